@@ -1,0 +1,48 @@
+"""Closed-form batched 3x3 linear algebra (no per-matrix LAPACK call)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+
+def det3(m: F64) -> F64:
+    """Determinant of a stack of 3x3 matrices.
+
+    Parameters
+    ----------
+    m : ndarray, shape (..., 3, 3)
+
+    Returns
+    -------
+    ndarray, shape (...)
+    """
+    return (
+        m[..., 0, 0] * (m[..., 1, 1] * m[..., 2, 2] - m[..., 1, 2] * m[..., 2, 1])
+        - m[..., 0, 1] * (m[..., 1, 0] * m[..., 2, 2] - m[..., 1, 2] * m[..., 2, 0])
+        + m[..., 0, 2] * (m[..., 1, 0] * m[..., 2, 1] - m[..., 1, 1] * m[..., 2, 0])
+    )
+
+
+def adj3(m: F64) -> F64:
+    """Adjugate (transposed cofactor matrix) of a stack of 3x3 matrices.
+
+    ``adj3(m) @ m == det3(m) * I``; its rows are cross products of the columns of ``m``.
+
+    Parameters
+    ----------
+    m : ndarray, shape (..., 3, 3)
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+    """
+    c0, c1, c2 = m[..., :, 0], m[..., :, 1], m[..., :, 2]
+    return np.stack([np.cross(c1, c2), np.cross(c2, c0), np.cross(c0, c1)], axis=-2)
+
+
+def unit(v: F64) -> F64:
+    """Rows of ``v`` scaled to unit length; shape (..., k) -> (..., k)."""
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)

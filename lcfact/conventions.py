@@ -1,0 +1,36 @@
+"""Every convention lcfact fixes, written once; the JSON headers and the README echo these."""
+
+from __future__ import annotations
+
+from enum import Enum
+
+
+class Mirror(str, Enum):
+    """Mirror plane of the reflection factor: the bisector ``pi + xoy`` or ``pi - xoy``."""
+
+    PLUS = "plus"
+    MINUS = "minus"
+
+
+class FSign(str, Enum):
+    """Sign of the oriented focal length of pinhole cameras (the paper's default: negative)."""
+
+    NEGATIVE = "negative"
+    POSITIVE = "positive"
+
+
+NORMALIZATION = "n_z >= 0 (tie-break n_y > 0, then n_x > 0); theta = 0 when r = 0"
+ANGLE_UNIT = "radians"
+
+PIXEL_ORIGIN = {
+    "colmap": (
+        "COLMAP: (0, 0) is the top-left corner of the top-left pixel; pixel centres at "
+        "integer + 0.5"
+    ),
+    "vgg": "VGG: coordinates as stored in the .corners files (the P matrices map to them)",
+    "camlist": "as defined by the matrices; lcfact never shifts coordinates",
+    "factors": "as recorded in the factors file's own input",
+}
+"""Pixel coordinate frame of each input format. lcfact never shifts coordinates."""
+
+PERMUTATIONS = "0: I, 1: swap rows 2,3, 2: swap rows 1,3 (pivot = argmax |l_k|)"
