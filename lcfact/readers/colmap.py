@@ -1,0 +1,557 @@
+"""COLMAP sparse models, binary or text, parsed into arrays with numpy.
+
+Accepted paths: the model folder itself (``cameras``, ``images``, ``points3D`` as ``.bin`` or
+``.txt``), its parent (``sparse/`` holding ``0/``), a project folder holding ``sparse/``, or
+one of the model's files. Models of COLMAP >= 3.12 carry ``rigs`` and ``frames`` files; the
+image records still hold each registered image's ``cam_from_world``, which is what lcfact
+uses, and the rig/frame files are kept verbatim so a written model keeps them.
+
+Each registered image becomes ``P = K [R | t]`` with K from its camera's focal length(s) and
+principal point; the camera model and its distortion stay in :class:`~lcfact.scene.CameraModel`.
+Pixel frame: COLMAP's, with (0, 0) the top-left corner of the top-left pixel.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lcfact import camera_models
+from lcfact._batched import F64
+from lcfact.errors import InputError
+from lcfact.readers.text import decode, lines, read_bytes
+from lcfact.scene import CameraModel, Scene
+
+FORMAT = "colmap"
+PARTS = ("cameras", "images", "points3D")
+EXTRA_PARTS = ("rigs", "frames")
+INVALID_ID = np.uint64(2**64 - 1)
+MAX_COUNT = 10**10
+"""Largest element count a header may claim (checked against the file size as well)."""
+
+I64 = NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class ColmapModel:
+    """A COLMAP model as arrays (ids as in the files; images and points sorted by id).
+
+    Attributes
+    ----------
+    camera_id, camera_model, camera_width, camera_height : ndarray, shape (C,)
+    camera_params : tuple of ndarray
+    image_id, image_camera_id : ndarray of int, shape (I,)
+    image_qvec : ndarray, shape (I, 4)
+        ``cam_from_world`` rotation, (w, x, y, z).
+    image_tvec : ndarray, shape (I, 3)
+    image_name : tuple of str
+    p2d_offsets : ndarray of int, shape (I + 1,)
+        Image i's keypoints are ``p2d_xy[p2d_offsets[i]:p2d_offsets[i+1]]``.
+    p2d_xy : ndarray, shape (K, 2)
+    p2d_point_id : ndarray of int, shape (K,)
+        -1 where the keypoint has no 3D point.
+    point_id : ndarray of int, shape (T,)
+    point_xyz : ndarray, shape (T, 3)
+    point_rgb : ndarray of uint8, shape (T, 3)
+    point_error : ndarray, shape (T,)
+    track_offsets : ndarray of int, shape (T + 1,)
+    track_image_id, track_p2d_idx : ndarray of int, shape (L,)
+    passthrough : dict of str to bytes
+        ``rigs``/``frames`` files, verbatim, by file name.
+    binary : bool
+    """
+
+    camera_id: I64
+    camera_model: I64
+    camera_width: I64
+    camera_height: I64
+    camera_params: tuple[F64, ...]
+    image_id: I64
+    image_camera_id: I64
+    image_qvec: F64
+    image_tvec: F64
+    image_name: tuple[str, ...]
+    p2d_offsets: I64
+    p2d_xy: F64
+    p2d_point_id: I64
+    point_id: I64
+    point_xyz: F64
+    point_rgb: NDArray[np.uint8]
+    point_error: F64
+    track_offsets: I64
+    track_image_id: I64
+    track_p2d_idx: I64
+    passthrough: dict[str, bytes]
+    binary: bool
+
+
+# ------------------------------------------------------------------------------ locating
+
+
+def _model_files(d: Path) -> tuple[dict[str, Path], bool] | None:
+    """The three model files in ``d`` (all .bin or all .txt, .bin preferred), or None."""
+    for ext, binary in ((".bin", True), (".txt", False)):
+        files = {p: d / f"{p}{ext}" for p in PARTS}
+        if all(f.is_file() for f in files.values()):
+            return files, binary
+    return None
+
+
+def locate(path: str | Path) -> Path | None:
+    """The model folder for ``path``, or None if it holds no COLMAP model.
+
+    Raises
+    ------
+    InputError
+        For a folder with only some of the model files, or several models to choose from.
+    """
+    p = Path(path)
+    if p.is_file():
+        stem = p.name.rsplit(".", 1)[0]
+        if stem in PARTS + EXTRA_PARTS and p.suffix in (".bin", ".txt"):
+            p = p.parent
+        else:
+            return None
+    if not p.is_dir():
+        return None
+    if _model_files(p):
+        return p
+    present = sorted(
+        f.name for f in p.iterdir() if f.name.rsplit(".", 1)[0] in PARTS and f.suffix in
+        (".bin", ".txt")
+    )
+    if present:
+        raise InputError(
+            p,
+            f"incomplete COLMAP model: found {', '.join(present)}; a model needs cameras, "
+            "images and points3D, all .bin or all .txt",
+        )
+    if (p / "sparse").is_dir():
+        return locate(p / "sparse")
+    subs = sorted(
+        (d for d in p.iterdir() if d.is_dir() and d.name.isdigit() and _model_files(d)),
+        key=lambda d: int(d.name),
+    )
+    if not subs:
+        return None
+    if len(subs) > 1 and subs[0].name != "0":
+        names = ", ".join(d.name for d in subs)
+        raise InputError(p, f"several COLMAP models ({names}); name one of them")
+    return subs[0]
+
+
+# ------------------------------------------------------------------------------ binary
+
+
+class _Bin:
+    """Little-endian reader over a bytes object with positions for messages."""
+
+    def __init__(self, path: Path, data: bytes) -> None:
+        self.path, self.data, self.pos = path, data, 0
+
+    def need(self, n: int, what: str) -> None:
+        if self.pos + n > len(self.data):
+            raise InputError(
+                self.path,
+                f"truncated file: {what} needs {n} bytes, {len(self.data) - self.pos} left",
+                record=f"byte {self.pos}",
+            )
+
+    def unpack(self, fmt: str, what: str) -> tuple[int | float, ...]:
+        size = struct.calcsize(fmt)
+        self.need(size, what)
+        out = struct.unpack_from(fmt, self.data, self.pos)
+        self.pos += size
+        return out
+
+    def count(self, what: str, item_size: int) -> int:
+        (n,) = self.unpack("<Q", f"the {what} count")
+        left = len(self.data) - self.pos
+        if n > MAX_COUNT or n * item_size > left:
+            raise InputError(
+                self.path,
+                f"header claims {n} {what}, but only {left} bytes follow "
+                f"(at least {item_size} bytes each)",
+                record=f"byte {self.pos - 8}",
+            )
+        return int(n)
+
+    def array(self, dtype: np.dtype, n: int, what: str) -> np.ndarray:
+        self.need(n * dtype.itemsize, what)
+        out = np.frombuffer(self.data, dtype=dtype, count=n, offset=self.pos)
+        self.pos += n * dtype.itemsize
+        return out
+
+    def end(self) -> None:
+        if self.pos != len(self.data):
+            raise InputError(
+                self.path,
+                f"{len(self.data) - self.pos} bytes of trailing garbage after the last record",
+                record=f"byte {self.pos}",
+            )
+
+
+_P2D = np.dtype([("x", "<f8"), ("y", "<f8"), ("id", "<u8")])
+_TRACK = np.dtype([("image", "<u4"), ("idx", "<u4")])
+
+
+def _read_cameras_bin(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
+    b = _Bin(path, read_bytes(path))
+    out = []
+    for i in range(b.count("cameras", 24)):
+        at = b.pos
+        cam_id, model_id, width, height = b.unpack("<IiQQ", f"camera {i}")
+        info = camera_models.model_by_id(int(model_id))
+        if info is None:
+            raise InputError(path, f"camera {cam_id}: unknown camera model id {model_id}",
+                             record=f"byte {at}")
+        params = b.array(np.dtype("<f8"), info.num_params, f"camera {cam_id} parameters")
+        out.append((int(cam_id), int(model_id), int(width), int(height), params.copy(),
+                    f"byte {at}"))
+    b.end()
+    return out
+
+
+def _read_images_bin(path: Path) -> tuple[list[tuple], list[np.ndarray]]:
+    b = _Bin(path, read_bytes(path))
+    records, blocks = [], []
+    for i in range(b.count("images", 64 + 1 + 8)):
+        at = b.pos
+        vals = b.unpack("<I7dI", f"image {i}")
+        try:
+            end = b.data.index(b"\0", b.pos)
+        except ValueError:
+            raise InputError(path, f"image {vals[0]}: name is not terminated",
+                             record=f"byte {b.pos}") from None
+        name = b.data[b.pos:end].decode("utf-8", errors="replace")
+        b.pos = end + 1
+        n = b.count(f"points2D of image {vals[0]}", 24)
+        blocks.append(b.array(_P2D, n, f"points2D of image {vals[0]}"))
+        records.append((int(vals[0]), vals[1:5], vals[5:8], int(vals[8]), name, f"byte {at}"))
+    b.end()
+    return records, blocks
+
+
+def _read_points_bin(path: Path) -> tuple[list[tuple], list[np.ndarray]]:
+    b = _Bin(path, read_bytes(path))
+    head = struct.Struct("<Q3d3BdQ")
+    records, tracks = [], []
+    for _ in range(b.count("points3D", head.size)):
+        at = b.pos
+        b.need(head.size, "a point3D record")
+        pid, x, y, z, r, g, bl, err, n = head.unpack_from(b.data, b.pos)
+        b.pos += head.size
+        if n * 8 > len(b.data) - b.pos:
+            raise InputError(path, f"point3D {pid}: track of {n} elements exceeds the file",
+                             record=f"byte {at}")
+        tracks.append(b.array(_TRACK, int(n), f"track of point3D {pid}"))
+        records.append((int(pid), (x, y, z), (r, g, bl), err, f"byte {at}"))
+    b.end()
+    return records, tracks
+
+
+# ------------------------------------------------------------------------------ text
+
+
+def _data_lines(path: Path) -> list[tuple[int, str]]:
+    return [(n, ln) for n, ln in lines(decode(path, read_bytes(path)))
+            if ln and not ln.startswith("#")]
+
+
+def _nums(path: Path, line: int, tokens: list[str], what: str, dtype: type) -> np.ndarray:
+    try:
+        out = np.array(tokens, dtype=np.float64 if dtype is float else np.int64)
+    except ValueError:
+        for t in tokens:
+            try:
+                (float if dtype is float else int)(t)
+            except ValueError:
+                raise InputError(path, f"expected {what}, found {t!r}", line=line) from None
+        raise
+    if dtype is float and not np.isfinite(out).all():
+        bad = tokens[int(np.argmin(np.isfinite(out)))]
+        raise InputError(path, f"expected a finite number, found {bad!r}", line=line)
+    return out
+
+
+def _read_cameras_txt(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
+    out = []
+    for line, text in _data_lines(path):
+        tok = text.split()
+        if len(tok) < 4:
+            raise InputError(path, "expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS[], found "
+                             f"{len(tok)} tokens", line=line)
+        info = camera_models.model_by_name(tok[1])
+        if info is None:
+            raise InputError(path, f"unknown camera model {tok[1]!r} (known: "
+                             f"{', '.join(camera_models.model_names())})", line=line)
+        ids = _nums(path, line, [tok[0], tok[2], tok[3]], "an integer", int)
+        if len(tok) - 4 != info.num_params:
+            raise InputError(path, f"camera model {info.name} takes {info.num_params} "
+                             f"parameters, found {len(tok) - 4}", line=line)
+        params = _nums(path, line, tok[4:], "a number", float)
+        out.append((int(ids[0]), info.model_id, int(ids[1]), int(ids[2]), params,
+                    f"line {line}"))
+    return out
+
+
+def _read_images_txt(path: Path) -> tuple[list[tuple], list[np.ndarray]]:
+    raw = decode(path, read_bytes(path)).splitlines()
+    records, blocks = [], []
+    i = 0
+    while i < len(raw):
+        text = raw[i].strip()
+        i += 1
+        if not text or text.startswith("#"):
+            continue
+        line = i
+        tok = text.split(maxsplit=9)
+        if len(tok) < 10:
+            raise InputError(path, "expected IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME, "
+                             f"found {len(tok)} tokens", line=line)
+        vals = _nums(path, line, tok[1:8], "a number", float)
+        ids = _nums(path, line, [tok[0], tok[8]], "an integer", int)
+        # The keypoint line follows directly and may be empty (COLMAP reads it verbatim).
+        pts = raw[i].split() if i < len(raw) else []
+        i += 1
+        if len(pts) % 3:
+            raise InputError(path, f"expected POINTS2D as X Y POINT3D_ID triples, found "
+                             f"{len(pts)} tokens", line=i)
+        block = np.zeros(len(pts) // 3, dtype=_P2D)
+        block["x"] = _nums(path, i, pts[0::3], "a number", float)
+        block["y"] = _nums(path, i, pts[1::3], "a number", float)
+        pid = _nums(path, i, pts[2::3], "a point3D id or -1", int)
+        if (pid < -1).any():
+            raise InputError(path, f"expected a point3D id or -1, found {pid.min()}", line=i)
+        block["id"] = np.where(pid < 0, INVALID_ID, pid.astype(np.uint64))
+        blocks.append(block)
+        records.append((int(ids[0]), tuple(vals[:4]), tuple(vals[4:7]), int(ids[1]),
+                        tok[9], f"line {line}"))
+    return records, blocks
+
+
+def _read_points_txt(path: Path) -> tuple[list[tuple], list[np.ndarray]]:
+    records, tracks = [], []
+    for line, text in _data_lines(path):
+        tok = text.split()
+        if len(tok) < 8 or (len(tok) - 8) % 2:
+            raise InputError(path, "expected POINT3D_ID X Y Z R G B ERROR and (IMAGE_ID "
+                             f"POINT2D_IDX) pairs, found {len(tok)} tokens", line=line)
+        xyz_err = _nums(path, line, tok[1:4] + tok[7:8], "a number", float)
+        ints = _nums(path, line, [tok[0]] + tok[4:7] + tok[8:], "an integer", int)
+        if ((ints[1:4] < 0) | (ints[1:4] > 255)).any():
+            raise InputError(path, "expected R G B in 0..255", line=line)
+        if (ints[4:] < 0).any():
+            raise InputError(path, "expected non-negative IMAGE_ID and POINT2D_IDX",
+                             line=line)
+        tr = np.zeros((len(tok) - 8) // 2, dtype=_TRACK)
+        tr["image"], tr["idx"] = ints[4::2], ints[5::2]
+        tracks.append(tr)
+        records.append((int(ints[0]), tuple(xyz_err[:3]), tuple(ints[1:4]),
+                        float(xyz_err[3]), f"line {line}"))
+    return records, tracks
+
+
+# ------------------------------------------------------------------------------ assembling
+
+
+def _pos(path: Path, where: str) -> dict[str, object]:
+    if where.startswith("line "):
+        return {"line": int(where[5:])}
+    return {"record": where}
+
+
+def _unique(path: Path, ids: I64, where: list[str], what: str) -> None:
+    order = np.argsort(ids, kind="stable")
+    dup = np.flatnonzero(np.diff(ids[order]) == 0)
+    if len(dup):
+        k = order[dup[0] + 1]
+        raise InputError(path, f"duplicate {what} id {ids[k]}", **_pos(path, where[k]))
+
+
+def read_model(path: str | Path) -> ColmapModel:
+    """Parse a COLMAP model into arrays, validating ids and cross references.
+
+    Raises
+    ------
+    InputError
+        With the file and the line (text) or byte offset (binary) of the first problem.
+    """
+    d = locate(path)
+    if d is None:
+        raise InputError(path, "no COLMAP model (cameras, images, points3D .bin or .txt) "
+                         "found")
+    found = _model_files(d)
+    assert found is not None
+    files, binary = found
+    if binary:
+        cams = _read_cameras_bin(files["cameras"])
+        imgs, blocks = _read_images_bin(files["images"])
+        pts, tracks = _read_points_bin(files["points3D"])
+    else:
+        cams = _read_cameras_txt(files["cameras"])
+        imgs, blocks = _read_images_txt(files["images"])
+        pts, tracks = _read_points_txt(files["points3D"])
+    ext = ".bin" if binary else ".txt"
+    passthrough = {
+        f"{part}{ext}": read_bytes(d / f"{part}{ext}")
+        for part in EXTRA_PARTS
+        if (d / f"{part}{ext}").is_file()
+    }
+    cam_ids = np.array([c[0] for c in cams], dtype=np.int64)
+    _unique(files["cameras"], cam_ids, [c[5] for c in cams], "camera")
+    img_ids = np.array([r[0] for r in imgs], dtype=np.int64)
+    _unique(files["images"], img_ids, [r[5] for r in imgs], "image")
+    img_cam = np.array([r[3] for r in imgs], dtype=np.int64)
+    missing = ~np.isin(img_cam, cam_ids)
+    if missing.any():
+        k = int(np.argmax(missing))
+        raise InputError(files["images"], f"image {img_ids[k]} references camera "
+                         f"{img_cam[k]}, which is not in {files['cameras'].name}",
+                         **_pos(files["images"], imgs[k][5]))
+    pt_ids = np.array([r[0] for r in pts], dtype=np.int64)
+    _unique(files["points3D"], pt_ids, [r[4] for r in pts], "point3D")
+
+    # sort images and points by id; keypoint blocks follow their image
+    io = np.argsort(img_ids, kind="stable")
+    po = np.argsort(pt_ids, kind="stable")
+    counts = np.array([len(blocks[k]) for k in io], dtype=np.int64)
+    p2d = np.concatenate([blocks[k] for k in io]) if len(io) else np.zeros(0, _P2D)
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    raw_pid = p2d["id"]
+    p2d_pid = np.where(raw_pid == INVALID_ID, -1, raw_pid.astype(np.int64))
+    tlen = np.array([len(tracks[k]) for k in po], dtype=np.int64)
+    tr = np.concatenate([tracks[k] for k in po]) if len(po) else np.zeros(0, _TRACK)
+    model = ColmapModel(
+        camera_id=cam_ids,
+        camera_model=np.array([c[1] for c in cams], dtype=np.int64),
+        camera_width=np.array([c[2] for c in cams], dtype=np.int64),
+        camera_height=np.array([c[3] for c in cams], dtype=np.int64),
+        camera_params=tuple(c[4] for c in cams),
+        image_id=img_ids[io],
+        image_camera_id=img_cam[io],
+        image_qvec=np.array([imgs[k][1] for k in io], dtype=np.float64).reshape(-1, 4),
+        image_tvec=np.array([imgs[k][2] for k in io], dtype=np.float64).reshape(-1, 3),
+        image_name=tuple(imgs[k][4] for k in io),
+        p2d_offsets=offsets,
+        p2d_xy=np.stack([p2d["x"], p2d["y"]], axis=-1).astype(np.float64),
+        p2d_point_id=p2d_pid,
+        point_id=pt_ids[po],
+        point_xyz=np.array([pts[k][1] for k in po], dtype=np.float64).reshape(-1, 3),
+        point_rgb=np.array([pts[k][2] for k in po], dtype=np.uint8).reshape(-1, 3),
+        point_error=np.array([pts[k][3] for k in po], dtype=np.float64),
+        track_offsets=np.concatenate([[0], np.cumsum(tlen)]),
+        track_image_id=tr["image"].astype(np.int64),
+        track_p2d_idx=tr["idx"].astype(np.int64),
+        passthrough=passthrough,
+        binary=binary,
+    )
+    _check_references(model, files, [pts[k][4] for k in po], [imgs[k][5] for k in io])
+    return model
+
+
+def _check_references(
+    m: ColmapModel, files: dict[str, Path], pt_where: list[str], img_where: list[str]
+) -> None:
+    """Tracks point at existing keypoints that point back, and vice versa."""
+    pfile, ifile = files["points3D"], files["images"]
+    owner = np.repeat(np.arange(len(m.point_id)), np.diff(m.track_offsets))
+    view = np.searchsorted(m.image_id, m.track_image_id)
+    view_c = np.minimum(view, max(len(m.image_id) - 1, 0))
+    bad = (view >= len(m.image_id)) | (m.image_id[view_c] != m.track_image_id) \
+        if len(m.image_id) else np.ones(len(view), dtype=bool)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise InputError(pfile, f"point3D {m.point_id[owner[k]]} references image "
+                         f"{m.track_image_id[k]}, which is not in {ifile.name}",
+                         **_pos(pfile, pt_where[owner[k]]))
+    nkp = np.diff(m.p2d_offsets)
+    bad = m.track_p2d_idx >= nkp[view]
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise InputError(pfile, f"point3D {m.point_id[owner[k]]} references point2D "
+                         f"{m.track_p2d_idx[k]} of image {m.track_image_id[k]}, which has "
+                         f"{nkp[view[k]]}", **_pos(pfile, pt_where[owner[k]]))
+    back = m.p2d_point_id[m.p2d_offsets[view] + m.track_p2d_idx]
+    bad = back != m.point_id[owner]
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise InputError(pfile, f"point3D {m.point_id[owner[k]]}: its track lists point2D "
+                         f"{m.track_p2d_idx[k]} of image {m.track_image_id[k]}, which "
+                         f"references point3D {back[k]}", **_pos(pfile, pt_where[owner[k]]))
+    has = m.p2d_point_id >= 0
+    pos = np.searchsorted(m.point_id, m.p2d_point_id)
+    pos_c = np.minimum(pos, max(len(m.point_id) - 1, 0))
+    missing = has & ((pos >= len(m.point_id)) | (m.point_id[pos_c] != m.p2d_point_id)) \
+        if len(m.point_id) else has
+    if missing.any():
+        k = int(np.argmax(missing))
+        img = int(np.searchsorted(m.p2d_offsets, k, side="right") - 1)
+        raise InputError(ifile, f"image {m.image_id[img]}: point2D {k - m.p2d_offsets[img]} "
+                         f"references point3D {m.p2d_point_id[k]}, which is not in "
+                         f"{pfile.name}", **_pos(ifile, img_where[img]))
+    if has.sum() != len(m.track_image_id):
+        # every referencing keypoint is in some track, else counts would differ
+        raise InputError(ifile, f"{has.sum()} keypoints reference points3D, but the tracks "
+                         f"hold {len(m.track_image_id)} elements")
+
+
+def rotation_from_qvec(q: F64) -> F64:
+    """Rotation matrices from (w, x, y, z) quaternions, normalized first; (N,4) -> (N,3,3)."""
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=-2,
+    )
+
+
+def to_scene(m: ColmapModel, path: str | Path) -> Scene:
+    """The :class:`Scene` of a parsed model: one camera per registered image."""
+    cam_index = {int(c): i for i, c in enumerate(m.camera_id)}
+    ks, models = [], []
+    for i, cid in enumerate(m.image_camera_id):
+        c = cam_index[int(cid)]
+        info = camera_models.model_by_id(int(m.camera_model[c]))
+        assert info is not None  # checked when parsing
+        k = camera_models.intrinsics(info, m.camera_params[c])
+        if k is None:
+            raise InputError(path, f"image {m.image_id[i]}: camera model {info.name} has no "
+                             "focal length, so no linear camera")
+        ks.append(k)
+        models.append(CameraModel(info.name, int(m.camera_width[c]),
+                                  int(m.camera_height[c]),
+                                  tuple(float(x) for x in m.camera_params[c]), int(cid)))
+    rot = rotation_from_qvec(m.image_qvec)
+    rt = np.concatenate([rot, m.image_tvec[:, :, None]], axis=2)
+    cams = np.array(ks).reshape(-1, 3, 3) @ rt
+    view = np.searchsorted(m.image_id, m.track_image_id)
+    track = np.repeat(np.arange(len(m.point_id)), np.diff(m.track_offsets))
+    xy = m.p2d_xy[m.p2d_offsets[view] + m.track_p2d_idx]
+    return Scene(
+        cameras=cams,
+        names=m.image_name,
+        format=FORMAT,
+        path=str(path),
+        obs_track=track.astype(np.int64),
+        obs_view=view.astype(np.int64),
+        obs_xy=xy,
+        points=m.point_xyz,
+        point_ids=m.point_id,
+        point_errors=m.point_error,
+        camera_models=tuple(models),
+        extra=m,
+    )
+
+
+def read(path: str | Path) -> Scene:
+    """Read a COLMAP model (binary or text); see the module docstring."""
+    return to_scene(read_model(path), path)

@@ -1,0 +1,89 @@
+"""The one array-backed type every reader returns."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lcfact._batched import F64
+
+I64 = NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """A COLMAP camera model of one view, kept to undistort and reproject observations.
+
+    Attributes
+    ----------
+    model : str
+        COLMAP model name, e.g. ``"SIMPLE_RADIAL"``.
+    width, height : int
+        Image size in pixels.
+    params : tuple of float
+        The model's parameters in COLMAP order.
+    camera_id : int
+        COLMAP camera id.
+    """
+
+    model: str
+    width: int
+    height: int
+    params: tuple[float, ...]
+    camera_id: int
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Cameras, tracks and original points of a multi-view data set.
+
+    Attributes
+    ----------
+    cameras : ndarray, shape (N, 3, 4)
+        Camera matrices, in the input's order.
+    names : tuple of str
+        One name per camera.
+    format : str
+        Reader that produced the scene (``colmap``, ``vgg``, ``camlist``, ``factors``).
+    path : str
+        The input as given.
+    obs_track, obs_view : ndarray of int, shape (M,)
+        For each observation, its track (index into ``points``) and its view (camera index).
+    obs_xy : ndarray, shape (M, 2)
+        Observed pixel coordinates, in the input's pixel frame (never shifted).
+    points : ndarray, shape (T, 3), optional
+        The input's own 3D points, one per track (NaN rows where a track has none).
+    point_ids : ndarray of int, shape (T,)
+        Track ids as in the input (COLMAP point3D ids; VGG row numbers).
+    point_errors : ndarray, shape (T,), optional
+        COLMAP's stored per-point mean reprojection error (``ERROR``).
+    camera_models : tuple of CameraModel, optional
+        One per camera, for inputs with intrinsics and distortion (COLMAP).
+    extra : object, optional
+        Format-specific data needed to write the input's format back (e.g. the COLMAP model).
+    """
+
+    cameras: F64
+    names: tuple[str, ...]
+    format: str
+    path: str
+    obs_track: I64 = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    obs_view: I64 = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    obs_xy: F64 = field(default_factory=lambda: np.zeros((0, 2)))
+    points: F64 | None = None
+    point_ids: I64 = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    point_errors: F64 | None = None
+    camera_models: tuple[CameraModel, ...] | None = None
+    extra: object = None
+
+    @property
+    def num_tracks(self) -> int:
+        """Number of tracks T."""
+        return len(self.point_ids)
+
+    @property
+    def num_observations(self) -> int:
+        """Number of observations M."""
+        return len(self.obs_track)
