@@ -1,0 +1,54 @@
+"""lcfact: LC factorization of linear cameras and symmedian-point triangulation.
+
+The library API::
+
+    from lcfact import factorize, rebuild, read_scene
+    fact = factorize(P)                     # P: (..., 3, 4)
+    P2 = rebuild("pinhole", fact.values, fact.scale)
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+__version__ = "0.1.0"
+
+from lcfact.factorize import (  # noqa: E402
+    KINDS,
+    PARAM_NAMES,
+    Factorization,
+    FSign,
+    Mirror,
+    classify,
+    compose,
+    factorize,
+    rebuild,
+)
+
+__all__ = [
+    "KINDS",
+    "PARAM_NAMES",
+    "FSign",
+    "Factorization",
+    "Mirror",
+    "__version__",
+    "classify",
+    "compose",
+    "factorize",
+    "read_scene",
+    "rebuild",
+]
+
+
+if TYPE_CHECKING:
+    from lcfact.scene import Scene
+
+
+def read_scene(path: str, fmt: str | None = None) -> Scene:
+    """Read any supported input; see :func:`lcfact.readers.read_scene`.
+
+    Imported lazily so that ``import lcfact`` does not load pycolmap.
+    """
+    from lcfact.readers import read_scene as _read
+
+    return _read(path, fmt)

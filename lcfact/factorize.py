@@ -217,6 +217,26 @@ def _minors(x: Soa) -> tuple[F64, F64, F64, F64]:
     )
 
 
+def _centre(x: Soa) -> tuple[F64, F64, F64]:
+    """Centre ``S = -M^-1 p4`` by Cramer's rule plus one step of iterative refinement.
+
+    Cramer's rule alone is not backward stable: on an ill-conditioned M (cond ~ 3e5) it left a
+    round-trip residual of 1e-12 where LU gives 4e-16; one refinement step restores that.
+    """
+    c = _cols(x)
+    adj = [_cross(c[1], c[2]), _cross(c[2], c[0]), _cross(c[0], c[1])]  # rows of adj(M)
+    det = adj[0][0] * c[0][0] + adj[0][1] * c[0][1] + adj[0][2] * c[0][2]
+    b = (-x[3], -x[7], -x[11])
+    s = [(a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) / det for a in adj]
+    res = [b[i] - (x[4 * i] * s[0] + x[4 * i + 1] * s[1] + x[4 * i + 2] * s[2])
+           for i in range(3)]
+    return (
+        s[0] + (adj[0][0] * res[0] + adj[0][1] * res[1] + adj[0][2] * res[2]) / det,
+        s[1] + (adj[1][0] * res[0] + adj[1][1] * res[1] + adj[1][2] * res[2]) / det,
+        s[2] + (adj[2][0] * res[0] + adj[2][1] * res[1] + adj[2][2] * res[2]) / det,
+    )
+
+
 def _orient(x: F64, y: F64, z: F64) -> F64:
     """+1/-1 per camera making the z component positive (tie-break y, then x)."""
     key = np.where(z != 0, z, np.where(y != 0, y, x))
@@ -329,7 +349,7 @@ def _pinhole_params(x: Soa, mirror: Mirror, f_sign: FSign) -> tuple[dict[str, F6
     k = s / norm3
     mn = [x[i] * k for i in (0, 1, 2, 4, 5, 6)]
     nx, ny, nz = x[8] * k, x[9] * k, x[10] * k
-    cen = _minors(x)
+    centre = _centre(x)
     r, theta = _theta(nx, ny)
     q, *_ = _reflection(r, theta, nz, mirror)
     # N = -Mn Q (plus) or Mn Q (minus); only rows 1, 2 are needed (row 3 is (0, 0, 1)).
@@ -353,9 +373,9 @@ def _pinhole_params(x: Soa, mirror: Mirror, f_sign: FSign) -> tuple[dict[str, F6
         "u": big[2],
         "v": big[5],
         "alpha": np.arctan2(sin_a, cos_a),
-        "x_s": cen[0] / cen[3],
-        "y_s": cen[1] / cen[3],
-        "z_s": cen[2] / cen[3],
+        "x_s": centre[0],
+        "y_s": centre[1],
+        "z_s": centre[2],
         "r": r,
         "theta": theta,
         "c": nz,

@@ -1,0 +1,5 @@
+"""``python -m lcfact``."""
+
+from lcfact.cli import main
+
+main()

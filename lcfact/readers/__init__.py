@@ -1,0 +1,77 @@
+"""Readers: every input format -> one :class:`~lcfact.scene.Scene`.
+
+Detection order: a COLMAP model folder (or its parent, or one of its files); a VGG data set
+(folder or file prefix); a factors JSON (``.json`` or text starting with ``{``); otherwise a
+camera-list text file. ``-`` reads a camera list or factors JSON from standard input.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from lcfact.errors import InputError
+from lcfact.readers import camlist, colmap, factors_json, vgg
+from lcfact.readers.text import STDIN, decode, read_bytes
+from lcfact.scene import Scene
+
+FORMATS = ("colmap", "vgg", "camlist", "factors")
+
+
+def _looks_like_json(text: str) -> bool:
+    return text.lstrip().startswith("{")
+
+
+def detect(path: str | Path) -> str:
+    """The format of ``path`` (one of :data:`FORMATS`), without parsing it fully.
+
+    Raises
+    ------
+    InputError
+        For a missing path or an input none of the readers recognises.
+    """
+    p = Path(path)
+    if str(path) == STDIN:
+        return "camlist"
+    if colmap.locate(p) is not None:
+        return "colmap"
+    if vgg.locate(p) is not None:
+        return "vgg"
+    if p.is_dir():
+        raise InputError(path, "unrecognised input folder: tried colmap (cameras, images, "
+                         "points3D .bin/.txt, also in 0/ or sparse/), vgg (*.P files, also in "
+                         "2D/ or 3D/)")
+    if not p.exists():
+        raise InputError(path, "no such file or directory")
+    if p.suffix == ".json":
+        return "factors"
+    return "camlist"
+
+
+def read_scene(path: str | Path, fmt: str | None = None) -> Scene:
+    """Read ``path`` as ``fmt``, or as the detected format.
+
+    Parameters
+    ----------
+    path : str or Path
+        File, folder, VGG prefix, or ``-`` for standard input.
+    fmt : {"colmap", "vgg", "camlist", "factors"}, optional
+    """
+    if fmt is not None and fmt not in FORMATS:
+        raise InputError(path, f"unknown format {fmt!r}; expected one of {', '.join(FORMATS)}")
+    detected = fmt is None
+    fmt = fmt or detect(path)
+    if fmt == "colmap":
+        return colmap.read(path)
+    if fmt == "vgg":
+        return vgg.read(path)
+    data = read_bytes(path)
+    try:
+        text = decode(path, data)
+    except InputError as exc:
+        if detected:
+            raise InputError(path, f"unrecognised format ({exc.message}); tried "
+                             f"{', '.join(FORMATS)}") from None
+        raise
+    if fmt == "factors" or (detected and _looks_like_json(text)):
+        return factors_json.parse(path, text)
+    return camlist.parse(path, text)
