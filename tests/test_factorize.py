@@ -22,7 +22,7 @@ def rel(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def rebuilt(fact, kind: str) -> np.ndarray:
-    sel = fact.kind == kind
+    sel = fact.ok & (fact.kind == kind)
     vals = {k: fact.values[k][sel] for k in PARAM_NAMES[kind] + ("c",)}
     return rebuild(kind, vals, fact.scale[sel], perm=fact.perm[sel], mirror=fact.mirror)
 
