@@ -1,0 +1,298 @@
+"""Every reader on its real fixture and in every layout; COLMAP against pycolmap."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pycolmap
+import pytest
+from conftest import (
+    BARTOSZEK,
+    COLMAP_MODELS,
+    DINO,
+    FIXTURES,
+    HEXGP_BIN,
+    HEXGP_TXT,
+    HOUSE,
+    affine_cameras,
+    general_cameras,
+    pinhole_cameras,
+)
+
+from lcfact import factorize
+from lcfact.document import factors_document
+from lcfact.errors import InputError
+from lcfact.jsonio import dumps
+from lcfact.readers import detect, read_scene
+from lcfact.readers.camlist import parse as parse_camlist
+from lcfact.readers.factors_json import parse as parse_factors
+
+
+@pytest.fixture(scope="module")
+def house():
+    return read_scene(str(HOUSE))
+
+
+def same_scene(a, b) -> None:
+    np.testing.assert_array_equal(a.cameras, b.cameras)
+    np.testing.assert_array_equal(a.obs_track, b.obs_track)
+    np.testing.assert_array_equal(a.obs_view, b.obs_view)
+    np.testing.assert_array_equal(a.obs_xy, b.obs_xy)
+    if a.points is None:
+        assert b.points is None
+    else:
+        np.testing.assert_array_equal(a.points, b.points)
+
+
+# ------------------------------------------------------------------------------ VGG
+
+
+def test_house_original_layout(house):
+    assert house.format == "vgg"
+    assert house.cameras.shape == (10, 3, 4)
+    assert house.names[0] == "house.000" and house.names[-1] == "house.009"
+    assert house.num_tracks == 672 and house.num_observations == 2846
+    assert house.points.shape == (672, 3)
+    # first nview row: "21 24 37 28 32 36 47 56 48 34" -> corner 21 of view 0
+    corners0 = np.loadtxt(HOUSE / "2D" / "house.000.corners")
+    np.testing.assert_array_equal(house.obs_xy[0], corners0[21])
+    np.testing.assert_array_equal(house.cameras[0], np.loadtxt(HOUSE / "3D" / "house.000.P"))
+
+
+def test_house_flat_layout(tmp_path, house):
+    for f in list((HOUSE / "2D").glob("house.*")) + list((HOUSE / "3D").glob("house.*")):
+        shutil.copy(f, tmp_path / f.name)
+    same_scene(read_scene(str(tmp_path)), house)
+
+
+@pytest.mark.parametrize("pdir", ["2D", "3D"])
+def test_house_numbered_layout(tmp_path, house, pdir):
+    (tmp_path / "2D").mkdir()
+    (tmp_path / "3D").mkdir()
+    for i in range(10):
+        shutil.copy(HOUSE / "3D" / f"house.{i:03d}.P", tmp_path / pdir / f"{i + 1:03d}.P")
+        shutil.copy(HOUSE / "2D" / f"house.{i:03d}.corners",
+                    tmp_path / "2D" / f"{i + 1:03d}.corners")
+    shutil.copy(HOUSE / "2D" / "house.nview-corners", tmp_path / "2D" / "nview-corners")
+    shutil.copy(HOUSE / "3D" / "house.p3d", tmp_path / "3D" / "p3d")
+    scene = read_scene(str(tmp_path))
+    same_scene(scene, house)
+    assert scene.names[0] == "001"
+
+
+def test_views_ordered_by_number(tmp_path):
+    (tmp_path / "3D").mkdir()
+    for i in (10, 2, 1):  # 1 < 2 < 10 numerically, not as text
+        (tmp_path / "3D" / f"{i}.P").write_text(f"{i} 0 0 0\n0 1 0 0\n0 0 1 1\n")
+    scene = read_scene(str(tmp_path))
+    assert scene.names == ("1", "2", "10")
+    assert scene.cameras[:, 0, 0].tolist() == [1, 2, 10]
+
+
+@pytest.mark.parametrize("prefix", ["2D/house", "3D/house", "3D/house."])
+def test_house_by_prefix(house, prefix):
+    same_scene(read_scene(str(HOUSE / prefix)), house)
+
+
+def test_minus_one_marks_missing(tmp_path, house):
+    shutil.copytree(HOUSE, tmp_path / "h")
+    nv = tmp_path / "h" / "2D" / "house.nview-corners"
+    nv.write_text(nv.read_text().replace("*", "-1"))
+    same_scene(read_scene(str(tmp_path / "h")), house)
+
+
+def test_cameras_only(tmp_path, house):
+    for i in range(10):
+        shutil.copy(HOUSE / "3D" / f"house.{i:03d}.P", tmp_path)
+    scene = read_scene(str(tmp_path))
+    np.testing.assert_array_equal(scene.cameras, house.cameras)
+    assert scene.num_observations == 0 and scene.points is None
+
+
+def test_dino_flat_affine():
+    scene = read_scene(str(DINO))
+    assert scene.cameras.shape == (36, 3, 4)
+    assert scene.num_tracks == 319 and scene.num_observations == 2651
+    assert (factorize(scene.cameras).kind == "affine").all()
+
+
+def test_vgg_errors(tmp_path):
+    shutil.copytree(HOUSE, tmp_path / "h")
+    nv = tmp_path / "h" / "2D" / "house.nview-corners"
+    text = nv.read_text().splitlines()
+    nv.write_text("\n".join(text[:2] + [text[2] + " 5"] + text[3:]) + "\n")
+    with pytest.raises(InputError, match=r"house.nview-corners:3: expected 10 entries \(one "
+                                         r"per view\), found 11"):
+        read_scene(str(tmp_path / "h"))
+    nv.write_text("\n".join(text[:1] + ["9999" + text[1][2:]] + text[2:]) + "\n")
+    with pytest.raises(InputError, match=r"house.nview-corners:2: corner index 9999 is beyond "
+                                         r"house.000.corners \(\d+ corners\)"):
+        read_scene(str(tmp_path / "h"))
+    nv.write_text("\n".join(["-2" + text[0][2:]] + text[1:]) + "\n")
+    with pytest.raises(InputError, match=r"house.nview-corners:1: expected a corner index >= 0, "
+                                         r"or '\*' or -1 for a missing entry, found '-2'"):
+        read_scene(str(tmp_path / "h"))
+
+
+# ------------------------------------------------------------------------------ camera lists
+
+
+def test_camlist_blocks_names_and_blank_lines(rng):
+    p, *_ = pinhole_cameras(rng, 3)
+    text = "# front\n" + "\n".join(" ".join(repr(float(x)) for x in row) for row in p[0]) + "\n\n\n"
+    text += "\n".join(" ".join(repr(float(x)) for x in row) for row in p[1]) + "\n"
+    text += "# a comment\n# back\n" + "\n".join(" ".join(repr(float(x)) for x in row) for row in p[2])
+    scene = parse_camlist("cams.txt", text)
+    np.testing.assert_array_equal(scene.cameras, p)
+    assert scene.names == ("front", "1", "back")
+
+
+def test_camlist_one_per_line_with_and_without_names(rng):
+    p, *_ = pinhole_cameras(rng, 2)
+    text = "left " + " ".join(repr(float(x)) for x in p[0].ravel()) + "\n"
+    text += " ".join(repr(float(x)) for x in p[1].ravel()) + "\n"
+    scene = parse_camlist("cams.txt", text)
+    np.testing.assert_array_equal(scene.cameras, p)
+    assert scene.names == ("left", "1")
+    numeric_name = "001 " + " ".join(repr(float(x)) for x in p[0].ravel())
+    assert parse_camlist("c.txt", numeric_name).names == ("001",)
+
+
+def test_single_p_file_is_a_one_camera_list(house):
+    scene = read_scene(str(HOUSE / "3D" / "house.003.P"))
+    assert scene.format == "camlist" and scene.names == ("house.003",)
+    np.testing.assert_array_equal(scene.cameras[0], house.cameras[3])
+
+
+@pytest.mark.parametrize("text,message", [
+    ("1 2 3 4\n5 6 7 8\n", r"c.txt:2: 3x4 matrix cut short: 2 of 3 rows \(block started at "
+                           r"line 1\) before the end of the file"),
+    ("1 2 3 4\n\n5 6 7 8\n", r"c.txt:2: 3x4 matrix cut short: 1 of 3 rows"),
+    ("1 2 3\n", r"c.txt:1: expected 4 numbers \(a matrix row\) or 12 numbers \(a whole "
+                r"camera\), found 3 tokens"),
+    ("1 2 3 4\n1 2 3 4\n1 2 3 4\n" + "1 " * 12 + "\n", r"c.txt:4: mixed layouts: 12 tokens "
+                                                      r"here, but line 1 started a file of "
+                                                      r"3x4 blocks"),
+    ("1 2 x 4\n", r"c.txt:1: expected a number, found 'x'"),
+    ("1 2 nan 4\n", r"c.txt:1: expected a finite number, found 'nan'"),
+    ("# only a comment\n", r"c.txt: no camera found"),
+    ("", r"c.txt: no camera found"),
+])
+def test_camlist_errors(text, message):
+    with pytest.raises(InputError, match=message):
+        parse_camlist("c.txt", text)
+
+
+# ------------------------------------------------------------------------------ COLMAP
+
+
+@pytest.mark.parametrize("path", COLMAP_MODELS, ids=lambda p: str(p.relative_to(FIXTURES)))
+def test_colmap_matches_pycolmap(path):
+    scene = read_scene(str(path))
+    rec = pycolmap.Reconstruction(str(path))
+    ids = sorted(rec.reg_image_ids())
+    assert scene.names == tuple(rec.images[i].name for i in ids)
+    for view, iid in enumerate(ids):
+        im = rec.images[iid]
+        p = im.camera.calibration_matrix() @ im.cam_from_world().matrix()
+        np.testing.assert_allclose(scene.cameras[view], p, rtol=1e-13, atol=1e-12)
+        assert scene.camera_models[view].model == im.camera.model.name
+        np.testing.assert_array_equal(scene.camera_models[view].params, im.camera.params)
+    pids = sorted(rec.points3D)
+    np.testing.assert_array_equal(scene.point_ids, pids)
+    np.testing.assert_array_equal(scene.points, [rec.points3D[i].xyz for i in pids])
+    np.testing.assert_array_equal(scene.point_errors, [rec.points3D[i].error for i in pids])
+    expected = []
+    for t, pid in enumerate(pids):
+        for el in rec.points3D[pid].track.elements:
+            xy = rec.images[el.image_id].points2D[el.point2D_idx].xy
+            expected.append((t, ids.index(el.image_id), xy[0], xy[1]))
+    got = sorted(zip(scene.obs_track, scene.obs_view, scene.obs_xy[:, 0], scene.obs_xy[:, 1]))
+    assert got == sorted(expected)
+    assert scene.num_observations == rec.compute_num_observations()
+
+
+def test_colmap_parent_and_project_folders():
+    a = read_scene(str(BARTOSZEK))
+    for p in (BARTOSZEK.parent, BARTOSZEK.parent.parent, BARTOSZEK / "cameras.bin"):
+        assert detect(p) == "colmap"
+        same_scene(read_scene(str(p)), a)
+    assert read_scene(str(FIXTURES / "colmap-bartoszek" / "dense" / "0")).camera_models[
+        0].model == "PINHOLE"
+
+
+def test_colmap_text_equals_binary():
+    b, t = read_scene(str(HEXGP_BIN)), read_scene(str(HEXGP_TXT))
+    np.testing.assert_allclose(b.cameras, t.cameras, rtol=1e-15)
+    same_scene(b, b)
+    np.testing.assert_array_equal(b.obs_track, t.obs_track)
+    np.testing.assert_allclose(b.obs_xy, t.obs_xy, rtol=1e-15)
+    assert set(b.extra.passthrough) == {"rigs.bin", "frames.bin"}
+    assert set(t.extra.passthrough) == {"rigs.txt", "frames.txt"}
+
+
+def test_colmap_incomplete_folder(tmp_path):
+    shutil.copy(BARTOSZEK / "cameras.bin", tmp_path)
+    shutil.copy(BARTOSZEK / "images.bin", tmp_path)
+    with pytest.raises(InputError, match=r"incomplete COLMAP model: found cameras.bin, "
+                                         r"images.bin; a model needs cameras, images and "
+                                         r"points3D, all .bin or all .txt"):
+        read_scene(str(tmp_path))
+
+
+# ------------------------------------------------------------------------------ factors JSON
+
+
+def test_factors_json_round_trip(rng, house, tmp_path):
+    p, *_ = pinhole_cameras(rng, 50)
+    cams = np.concatenate([p, affine_cameras(rng, 20), general_cameras(rng, 20)])
+    for mirror in ("plus", "minus"):
+        for scene in (house, parse_camlist("c.txt", "\n".join(
+                " ".join(repr(float(x)) for x in c.ravel()) for c in cams))):
+            fact = factorize(scene.cameras, mirror=mirror)
+            text = dumps(factors_document(scene, fact))
+            back = parse_factors("f.json", text)
+            assert back.names == scene.names
+            err = np.linalg.norm(back.cameras - scene.cameras, axis=(1, 2)) / np.linalg.norm(
+                scene.cameras, axis=(1, 2))
+            assert err.max() <= 1e-12
+    f = tmp_path / "house.json"
+    f.write_text(dumps(factors_document(house, factorize(house.cameras))))
+    assert detect(f) == "factors"
+    assert read_scene(str(f)).format == "factors"
+
+
+@pytest.mark.parametrize("text,message", [
+    ("{", r"f.json:1: invalid JSON: Expecting property name enclosed in double quotes"),
+    ('{"schema": "other"}', r"f.json: expected a JSON document with schema "
+                            r"'lcfact.factors/1', found \"other\""),
+    ('{"schema": "lcfact.factors/1", "cameras": [{"type": "pinhole", "params": {"f": 1}}]}',
+     r"f.json: camera 0: params of a pinhole camera: missing sigma"),
+    ('{"schema": "lcfact.factors/1", "cameras": [{"type": "lens"}]}',
+     r"f.json: camera 0: type: expected one of pinhole, affine, general, invalid"),
+])
+def test_factors_json_errors(text, message):
+    with pytest.raises(InputError, match=message):
+        parse_factors("f.json", text)
+
+
+def test_unrecognised_inputs(tmp_path):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match=r"unrecognised input folder: tried colmap"):
+        read_scene(str(tmp_path / "empty"))
+    binary = tmp_path / "blob.dat"
+    binary.write_bytes(b"\x00\x01\x02")
+    with pytest.raises(InputError, match=r"blob.dat: unrecognised format \(not a text file "
+                                         r"\(found a NUL byte\)\); tried colmap, vgg, "
+                                         r"camlist, factors"):
+        read_scene(str(binary))
+    with pytest.raises(InputError, match=r"nope: no such file or directory"):
+        read_scene(str(tmp_path / "nope" / "nope"))
+
+
+def test_forced_format(tmp_path):
+    with pytest.raises(InputError, match="unknown format 'jpeg'"):
+        read_scene(str(HOUSE), "jpeg")
+    assert read_scene(str(HOUSE / "3D" / "house.000.P"), "camlist").format == "camlist"
