@@ -21,6 +21,8 @@ Lu & Chen, "A New Way to Factorize Linear Cameras", eqs. (2.3), (2.4), (2.11), (
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,6 +77,18 @@ estimated in closed form from minors, to within a factor of 3 (see :func:`classi
 _ALL_NAMES = tuple(dict.fromkeys(n for k in PARAM_NAMES.values() for n in k)) + (
     "c", "d", "u_s", "v_s",
 )
+
+CHUNK = 16384
+"""Cameras per block: the (N,) temporaries of a block stay in cache; blocks run on threads."""
+
+
+def _workers() -> int:
+    """Threads for blocks: the usable cores (numpy releases the GIL in its loops)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
 
 Soa = list[F64]
 """A matrix stack as its entries, row-major, each a contiguous (N,) array."""
@@ -206,26 +220,33 @@ def _cols(x: Soa) -> list[tuple[F64, F64, F64]]:
     return [(x[j], x[4 + j], x[8 + j]) for j in range(4)]
 
 
-def _minors(x: Soa) -> tuple[F64, F64, F64, F64]:
-    """Right null vector ``C_k = (-1)^k det(P without column k)`` of a 3x4 stack."""
+@dataclass(frozen=True)
+class _Aux:
+    """By-products of the classification reused by the factorization (same cameras)."""
+
+    adj: tuple[tuple[F64, F64, F64], ...]
+    """Rows of adj(M): cross products of M's columns; left null vectors for rank-2 M."""
+    det: F64
+    """det M."""
+
+    def take(self, idx: NDArray[np.int64]) -> _Aux:
+        return _Aux(tuple(tuple(e[idx] for e in row) for row in self.adj), self.det[idx])
+
+
+def _adjugate(x: Soa) -> _Aux:
     c = _cols(x)
-    return (
-        _det(c[1], c[2], c[3]),
-        -_det(c[0], c[2], c[3]),
-        _det(c[0], c[1], c[3]),
-        -_det(c[0], c[1], c[2]),
-    )
+    adj = (_cross(c[1], c[2]), _cross(c[2], c[0]), _cross(c[0], c[1]))
+    det = adj[0][0] * c[0][0] + adj[0][1] * c[0][1] + adj[0][2] * c[0][2]
+    return _Aux(adj, det)
 
 
-def _centre(x: Soa) -> tuple[F64, F64, F64]:
+def _centre(x: Soa, aux: _Aux) -> tuple[F64, F64, F64]:
     """Centre ``S = -M^-1 p4`` by Cramer's rule plus one step of iterative refinement.
 
     Cramer's rule alone is not backward stable: on an ill-conditioned M (cond ~ 3e5) it left a
     round-trip residual of 1e-12 where LU gives 4e-16; one refinement step restores that.
     """
-    c = _cols(x)
-    adj = [_cross(c[1], c[2]), _cross(c[2], c[0]), _cross(c[0], c[1])]  # rows of adj(M)
-    det = adj[0][0] * c[0][0] + adj[0][1] * c[0][1] + adj[0][2] * c[0][2]
+    adj, det = aux.adj, aux.det
     b = (-x[3], -x[7], -x[11])
     s = [(a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) / det for a in adj]
     res = [b[i] - (x[4 * i] * s[0] + x[4 * i + 1] * s[1] + x[4 * i + 2] * s[2])
@@ -239,24 +260,30 @@ def _centre(x: Soa) -> tuple[F64, F64, F64]:
 
 def _orient(x: F64, y: F64, z: F64) -> F64:
     """+1/-1 per camera making the z component positive (tie-break y, then x)."""
-    key = np.where(z != 0, z, np.where(y != 0, y, x))
+    key = z
+    if not z.all():  # only the rare n_z = 0 cameras need the tie-break
+        key = np.where(z != 0, z, np.where(y != 0, y, x))
     return np.where(key < 0, -1.0, 1.0)
 
 
 def _theta(nx: F64, ny: F64) -> tuple[F64, F64]:
     """r and theta of a unit normal, with theta := 0 at r = 0 (ERRATA §2.1)."""
-    r = np.hypot(nx, ny)
-    return r, np.where(r == 0, 0.0, np.arctan2(ny, nx))
+    r = np.sqrt(nx * nx + ny * ny)  # |n| = 1: no overflow, and 10x faster than hypot
+    theta = np.arctan2(ny, nx)
+    if not r.all():  # atan2(+-0, -0) would give +-pi
+        theta = np.where(r == 0, 0.0, theta)
+    return r, theta
 
 
-def _reflection(r: F64, theta: F64, c: F64, mirror: Mirror) -> tuple[Soa, F64, F64, F64]:
-    """Reflection block Q (9 entries) and the normal (nx, ny, nz) from (r, theta, c).
+def _reflection(
+    r: F64, ct: F64, st: F64, c: F64, mirror: Mirror
+) -> tuple[Soa, F64, F64, F64]:
+    """Reflection block Q (9 entries) and the normal (nx, ny, nz) from r, cos/sin theta, c.
 
     ``plus``: ``Q = I - (n+e3)(n+e3)^T/(1+n_z)``, ``Q n = -e3``. ``minus``: the theta form of
     ``I - (n-e3)(n-e3)^T/(1-n_z)``, ``Q n = +e3``, which is cancellation-free and tends to
     ``I - 2 e_theta e_theta^T`` at r = 0 (ERRATA §1, §2.1, §3.1).
     """
-    ct, st = np.cos(theta), np.sin(theta)
     nx, ny = r * ct, r * st
     if mirror is Mirror.PLUS:
         a = 1.0 / (1.0 + c)
@@ -269,30 +296,59 @@ def _reflection(r: F64, theta: F64, c: F64, mirror: Mirror) -> tuple[Soa, F64, F
     return q, nx, ny, c
 
 
+def _cos_sin(r: F64, nx: F64, ny: F64) -> tuple[F64, F64]:
+    """cos and sin of theta from the normal, with theta = 0 at r = 0."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ct, st = nx / r, ny / r
+    if not r.all():
+        ct, st = np.where(r == 0, 1.0, ct), np.where(r == 0, 0.0, st)
+    return ct, st
+
+
 # ----------------------------------------------------------------------------- classification
 
 
-def _classify_soa(x: Soa) -> tuple[NDArray[np.str_], list[str | None]]:
+def _wedge_sq(x: Soa) -> F64:
+    """Sum of squares of the 18 2x2 minors of P, exactly (no Gram cancellation)."""
+    sq2 = np.zeros_like(x[0])
+    for i, j in ((0, 1), (0, 2), (1, 2)):
+        for k, m in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)):
+            sq2 += (x[4 * i + k] * x[4 * j + m] - x[4 * i + m] * x[4 * j + k]) ** 2
+    return sq2
+
+
+def _classify_soa(x: Soa) -> tuple[NDArray[np.str_], list[str | None], _Aux]:
     n = len(x[0])
     finite = np.ones(n, dtype=bool)
     for e in x:
         finite &= np.isfinite(e)
     if not finite.all():
         x = [np.where(finite, e, 0.0) for e in x]
-    norm_p = np.sqrt(sum(e * e for e in x))
+    rows = [x[0:4], x[4:8], x[8:12]]
+    g = {(i, j): sum(a * b for a, b in zip(rows[i], rows[j])) for i in range(3)
+         for j in range(i, 3)}
+    norm_p = np.sqrt(g[0, 0] + g[1, 1] + g[2, 2])
     norm_m = np.sqrt(sum(x[i] * x[i] for i in (0, 1, 2, 4, 5, 6, 8, 9, 10)))
     norm_m3 = np.sqrt(x[8] * x[8] + x[9] * x[9] + x[10] * x[10])
-    sq2 = np.zeros(n)
-    for i, j in ((0, 1), (0, 2), (1, 2)):
-        for k, m in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)):
-            sq2 += (x[4 * i + k] * x[4 * j + m] - x[4 * i + m] * x[4 * j + k]) ** 2
-    minors = _minors(x)
-    c = _cols(x)
-    adj_sq = sum(sum(e * e for e in _cross(a, b)) for a, b in ((c[1], c[2]), (c[2], c[0]),
-                                                              (c[0], c[1])))
+    aux = _adjugate(x)
+    p4 = (x[3], x[7], x[11])
+    # ||C||^2 = sum of the four 3x3 minors squared: C = (p4 . adj rows, -det M)
+    c_sq = aux.det * aux.det + sum((a[0] * p4[0] + a[1] * p4[1] + a[2] * p4[2]) ** 2
+                                   for a in aux.adj)
+    # sum of squared 2x2 minors from the Gram matrix; exact minors where rows are nearly
+    # parallel or the estimate is small (there the Gram form would cancel)
+    pairs = [(g[i, i] * g[j, j], g[i, j] * g[i, j]) for i, j in ((0, 1), (0, 2), (1, 2))]
+    sq2 = sum(a - b for a, b in pairs)
+    adj_sq = sum(e * e for row in aux.adj for e in row)
     with np.errstate(divide="ignore", invalid="ignore"):
-        rcond_p = np.sqrt(sum(m * m for m in minors)) / (np.sqrt(sq2) * norm_p)
-        rcond_m = np.abs(minors[3]) / (np.sqrt(adj_sq) * norm_m)
+        sine2 = np.minimum.reduce([(a - b) / a for a, b in pairs])
+        rcond_p = np.sqrt(c_sq / sq2) / norm_p
+        suspect = ~(sine2 > 1e-6) | ~(rcond_p > 1e-6)
+        if suspect.any():
+            idx = np.flatnonzero(suspect)
+            exact = _wedge_sq([e[idx] for e in x])
+            rcond_p[idx] = np.sqrt(c_sq[idx] / exact) / norm_p[idx]
+        rcond_m = np.abs(aux.det) / (np.sqrt(adj_sq) * norm_m)
         m3_rel = norm_m3 / norm_m
     full_rank = finite & (norm_p > 0) & (rcond_p > RANK_TOL)
     pinhole = full_rank & (rcond_m > RANK_TOL)
@@ -312,7 +368,7 @@ def _classify_soa(x: Soa) -> tuple[NDArray[np.str_], list[str | None]]:
                 f"rank P < 3 (sigma3/sigma1 ~ {rcond_p[i]:.3g} <= {RANK_TOL:g}): "
                 "not a camera"
             )
-    return kind, reason
+    return kind, reason, aux
 
 
 def classify(cameras: F64) -> tuple[NDArray[np.str_], tuple[str | None, ...]]:
@@ -335,23 +391,25 @@ def classify(cameras: F64) -> tuple[NDArray[np.str_], tuple[str | None, ...]]:
     ``||P^(2)|| ~ s1 s2``); that of M as ``|det M| / (||adj M|| ||M||)``. No Gram matrix is
     formed, so the estimate does not square the condition number. See :data:`RANK_TOL`.
     """
-    kind, reason = _classify_soa(_soa(as_camera_stack(cameras)))
+    kind, reason, _ = _classify_soa(_soa(as_camera_stack(cameras)))
     return kind, tuple(reason)
 
 
 # ------------------------------------------------------------------------- parameter extraction
 
 
-def _pinhole_params(x: Soa, mirror: Mirror, f_sign: FSign) -> tuple[dict[str, F64], F64]:
+def _pinhole_params(
+    x: Soa, aux: _Aux, mirror: Mirror, f_sign: FSign
+) -> tuple[dict[str, F64], F64]:
     """Direct construction (ERRATA §3.1) on pinhole cameras; returns parameters and scale."""
     norm3 = np.sqrt(x[8] * x[8] + x[9] * x[9] + x[10] * x[10])
     s = _orient(x[8], x[9], x[10])
     k = s / norm3
     mn = [x[i] * k for i in (0, 1, 2, 4, 5, 6)]
     nx, ny, nz = x[8] * k, x[9] * k, x[10] * k
-    centre = _centre(x)
+    centre = _centre(x, aux)
     r, theta = _theta(nx, ny)
-    q, *_ = _reflection(r, theta, nz, mirror)
+    q, *_ = _reflection(r, *_cos_sin(r, nx, ny), nz, mirror)
     # N = -Mn Q (plus) or Mn Q (minus); only rows 1, 2 are needed (row 3 is (0, 0, 1)).
     sign = -1.0 if mirror is Mirror.PLUS else 1.0
     big = [
@@ -362,7 +420,7 @@ def _pinhole_params(x: Soa, mirror: Mirror, f_sign: FSign) -> tuple[dict[str, F6
     n2 = big[0], big[1], big[3], big[4]
     if mirror is Mirror.MINUS:
         n2 = tuple(-e for e in n2)
-    f = np.hypot(n2[2], n2[3])
+    f = np.sqrt(n2[2] * n2[2] + n2[3] * n2[3])
     if f_sign is FSign.NEGATIVE:
         f = -f
     sin_a, cos_a = -n2[2] / f, n2[3] / f
@@ -389,14 +447,14 @@ def _affine_params(x: Soa, mirror: Mirror) -> dict[str, F64]:
     k = _orient(*nv) / np.sqrt(nv[0] ** 2 + nv[1] ** 2 + nv[2] ** 2)
     nx, ny, nz = nv[0] * k, nv[1] * k, nv[2] * k
     r, theta = _theta(nx, ny)
-    q, *_ = _reflection(r, theta, nz, mirror)
+    q, *_ = _reflection(r, *_cos_sin(r, nx, ny), nz, mirror)
     # N2 = Pn[:2, :3] @ Q[:2].T = [[sigma, rho tau], [0, rho]] R_alpha
     n2 = [
         x[4 * i] * q[3 * j] + x[4 * i + 1] * q[3 * j + 1] + x[4 * i + 2] * q[3 * j + 2]
         for i in (0, 1)
         for j in (0, 1)
     ]
-    rho = np.sign(n2[0] * n2[3] - n2[1] * n2[2]) * np.hypot(n2[2], n2[3])
+    rho = np.sign(n2[0] * n2[3] - n2[1] * n2[2]) * np.sqrt(n2[2] * n2[2] + n2[3] * n2[3])
     sin_a, cos_a = -n2[2] / rho, n2[3] / rho
     return {
         "u": x[3],
@@ -441,14 +499,16 @@ def _eliminate(p: F64) -> tuple[F64, F64, F64, F64, NDArray[np.int64]]:
 
 
 def _compose_soa(
-    kind: str, v: Mapping[str, F64], mirror: Mirror
+    kind: str, v: Mapping[str, F64], mirror: Mirror, full: bool = True
 ) -> tuple[Soa, Soa, Soa, dict[str, F64]]:
     """Closed-form camera (12), three2two (12) and two2three (12) entries of one class.
 
-    For pinhole cameras also returns ``d``, ``u_s``, ``v_s``, the normal and the centre.
-    See :func:`compose` for the formulas.
+    With ``full=False`` only the camera is built (three2two and two2three come back empty
+    for pinhole cameras). Also returns the normal and, for pinhole cameras, ``d``, ``u_s``,
+    ``v_s``. See :func:`compose` for the formulas.
     """
-    q, nx, ny, nz = _reflection(v["r"], v["theta"], v["c"], mirror)
+    ct, st = np.cos(v["theta"]), np.sin(v["theta"])
+    q, nx, ny, nz = _reflection(v["r"], ct, st, v["c"], mirror)
     ca, sa = np.cos(v["alpha"]), np.sin(v["alpha"])
     sig, tau, u, vv = v["sigma"], v["tau"], v["u"], v["v"]
     extra: dict[str, F64] = {"nx": nx, "ny": ny, "nz": nz}
@@ -470,18 +530,22 @@ def _compose_soa(
     r0 = [a11 * q[j] + a12 * q[3 + j] for j in range(3)]
     r1 = [a21 * q[j] + a22 * q[3 + j] for j in range(3)]
     zeros, ones = np.zeros_like(u), np.ones_like(u)
-    t2t = [
-        *r0, u - (r0[0] * ox + r0[1] * oy + r0[2] * oz),
-        *r1, vv - (r1[0] * ox + r1[1] * oy + r1[2] * oz),
-        zeros, zeros, zeros, ones,
-    ]
-    det = a11 * a22 - a12 * a21
-    i11, i12, i21, i22 = a22 / det, -a12 / det, -a21 / det, a11 / det
-    c1 = [q[3 * i] * i11 + q[3 * i + 1] * i21 for i in range(3)]
-    c2 = [q[3 * i] * i12 + q[3 * i + 1] * i22 for i in range(3)]
-    o = (ox, oy, oz)
-    two = [e for i in range(3) for e in (c1[i], c2[i], o[i] - c1[i] * u - c2[i] * vv)]
-    two += [zeros, zeros, ones]
+    t2t: Soa = []
+    two: Soa = []
+    if full or kind != "pinhole":  # the affine camera is three2two itself
+        t2t = [
+            *r0, u - (r0[0] * ox + r0[1] * oy + r0[2] * oz),
+            *r1, vv - (r1[0] * ox + r1[1] * oy + r1[2] * oz),
+            zeros, zeros, zeros, ones,
+        ]
+    if full:
+        det = a11 * a22 - a12 * a21
+        i11, i12, i21, i22 = a22 / det, -a12 / det, -a21 / det, a11 / det
+        c1 = [q[3 * i] * i11 + q[3 * i + 1] * i21 for i in range(3)]
+        c2 = [q[3 * i] * i12 + q[3 * i + 1] * i22 for i in range(3)]
+        o = (ox, oy, oz)
+        two = [e for i in range(3) for e in (c1[i], c2[i], o[i] - c1[i] * u - c2[i] * vv)]
+        two += [zeros, zeros, ones]
     if kind != "pinhole":
         return list(t2t), t2t, two, extra
     # three2two @ C = three2two - (u, v, 1)(n, d)^T / f and P[:, 3] = -P[:, :3] S.
@@ -499,7 +563,7 @@ def _compose_soa(
     else:
         with np.errstate(divide="ignore", invalid="ignore"):
             k = np.where(d == 0, 0.0, d * (1.0 + nz) / v["r"])
-        t = (-np.cos(v["theta"]) * k, -np.sin(v["theta"]) * k, d)
+        t = (-ct * k, -st * k, d)
     extra.update(
         d=d,
         u_s=q[0] * sx + q[1] * sy + q[2] * sz + t[0],
@@ -638,9 +702,30 @@ def factorize(
     mirror = Mirror(mirror)
     f_sign = FSign(f_sign)
     p = as_camera_stack(cameras)
+    if len(p) <= CHUNK:
+        return _factorize_block(p, mirror, f_sign)
+    starts = range(0, len(p), CHUNK)
+    with ThreadPoolExecutor(max_workers=_workers()) as pool:
+        parts = list(pool.map(lambda s: _factorize_block(p[s:s + CHUNK], mirror, f_sign),
+                              starts))
+    return Factorization(
+        kind=np.concatenate([f.kind for f in parts]),
+        values={k: np.concatenate([f.values[k] for f in parts]) for k in parts[0].values},
+        perm=np.concatenate([f.perm for f in parts]),
+        scale=np.concatenate([f.scale for f in parts]),
+        residual=np.concatenate([f.residual for f in parts]),
+        in_front=np.concatenate([f.in_front for f in parts]),
+        error=tuple(e for f in parts for e in f.error),
+        mirror=mirror,
+        f_sign=f_sign,
+    )
+
+
+def _factorize_block(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
+    """:func:`factorize` on one cache-sized block of cameras (N, 3, 4)."""
     n = len(p)
     x_all = _soa(p)
-    kind, errors = _classify_soa(x_all)
+    kind, errors, aux_all = _classify_soa(x_all)
     values = {name: np.full(n, np.nan) for name in _ALL_NAMES}
     perm = np.full(n, -1, dtype=np.int64)
     scale = np.full(n, np.nan)
@@ -652,9 +737,11 @@ def factorize(
             if not mask.any():
                 continue
             idx = np.flatnonzero(mask)
-            x = x_all if len(idx) == n else [e[idx] for e in x_all]
+            whole = len(idx) == n
+            x = x_all if whole else [e[idx] for e in x_all]
+            aux = aux_all if whole else aux_all.take(idx)
             if name == "pinhole":
-                vals, sc = _pinhole_params(x, mirror, f_sign)
+                vals, sc = _pinhole_params(x, aux, mirror, f_sign)
             elif name == "affine":
                 sc = x[11]
                 vals = _affine_params([e / sc for e in x], mirror)
@@ -662,7 +749,7 @@ def factorize(
                 a, sc, lam1, lam2, perm[idx] = _eliminate(p[idx])
                 vals = _affine_params(_soa(a), mirror)
                 vals.update(lambda1=lam1, lambda2=lam2)
-            cam, _, _, extra = _compose_soa(name, vals, mirror)
+            cam, _, _, extra = _compose_soa(name, vals, mirror, full=False)
             if name == "general":
                 cam = _soa(_general_left(_aos(cam, 3, 4), vals, perm[idx]))
             res = _residual(x, cam, sc)
@@ -670,8 +757,8 @@ def factorize(
             if name == "pinhole":
                 vals.update(d=extra["d"], u_s=extra["u_s"], v_s=extra["v_s"])
                 # pi is on the scene side iff f * sign(det Mn) < 0 (ERRATA §2.2);
-                # det Mn has the sign of -C_4 * s.
-                det_sign = -np.sign(_minors(x)[3]) * _orient(x[8], x[9], x[10])
+                # det Mn has the sign of s * det M.
+                det_sign = np.sign(aux.det) * _orient(x[8], x[9], x[10])
                 front = (vals["f"] * det_sign < 0).astype(np.int8)
                 if mirror is Mirror.MINUS:
                     ok = ~((vals["r"] == 0) & (vals["d"] != 0))
@@ -681,11 +768,15 @@ def factorize(
                             "(r = 0) and not through the origin (d != 0); use mirror 'plus'"
                         )
                 in_front[idx[ok]] = front[ok]
-            good = idx if ok.all() else idx[ok]
+            if len(idx) == n and ok.all():  # the common case: one class, all fine
+                values.update(vals)
+                scale, residual = sc, res
+                continue
+            good = idx[ok]
             for key, arr in vals.items():
-                values[key][good] = arr if ok.all() else arr[ok]
-            scale[good] = sc if ok.all() else sc[ok]
-            residual[good] = res if ok.all() else res[ok]
+                values[key][good] = arr[ok]
+            scale[good] = sc[ok]
+            residual[good] = res[ok]
     return Factorization(
         kind=kind,
         values=values,

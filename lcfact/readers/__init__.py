@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from lcfact.errors import InputError
 from lcfact.readers import camlist, colmap, factors_json, vgg
 from lcfact.readers.text import STDIN, decode, read_bytes
@@ -58,6 +60,17 @@ def read_scene(path: str | Path, fmt: str | None = None) -> Scene:
     """
     if fmt is not None and fmt not in FORMATS:
         raise InputError(path, f"unknown format {fmt!r}; expected one of {', '.join(FORMATS)}")
+    scene = _read(path, fmt)
+    bad = ~np.isfinite(scene.cameras).all(axis=(1, 2))
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputError(path, f"camera {i} ({scene.names[i]}) has non-finite entries")
+    if not np.isfinite(scene.obs_xy).all():
+        raise InputError(path, "an observation has non-finite coordinates")
+    return scene
+
+
+def _read(path: str | Path, fmt: str | None) -> Scene:
     detected = fmt is None
     fmt = fmt or detect(path)
     if fmt == "colmap":

@@ -1,0 +1,195 @@
+"""The CLI through click's CliRunner: JSON, exit codes, the exact Error: lines."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from conftest import DINO, HEXGP_BIN, HOUSE, ROOT
+
+from lcfact import __version__
+from lcfact.cli import cli
+
+GOLDEN = Path(__file__).parent / "golden"
+
+
+def run(*args: str, input: str | None = None):
+    return CliRunner().invoke(cli, list(args), input=input)
+
+
+def test_version_and_help():
+    assert run("--version").output.strip() == f"lcfact, version {__version__}"
+    out = run("--help").output
+    assert "Exit status" in out
+    for command in cli.commands:
+        res = run(command, "--help")
+        assert res.exit_code == 0
+        assert "Example" in res.output, f"{command} --help has no example"
+
+
+def test_factorize_house_json():
+    res = run("factorize", str(HOUSE))
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.output)
+    assert doc["schema"] == "lcfact.factors/1"
+    assert doc["input"] == {"path": str(HOUSE), "format": "vgg"}
+    assert doc["conventions"]["mirror"] == "plus"
+    assert doc["conventions"]["f_sign"] == "negative"
+    assert doc["conventions"]["angle_unit"] == "radians"
+    cams = doc["cameras"]
+    assert [c["name"] for c in cams] == [f"house.{i:03d}" for i in range(10)]
+    for c in cams:
+        assert c["type"] == "pinhole" and c["status"] == "ok"
+        assert list(c["params"]) == sorted(["f", "sigma", "tau", "u", "v", "alpha", "x_s",
+                                            "y_s", "z_s", "r", "theta"])
+        assert set(c["derived"]) == {"c", "d", "u_s", "v_s"}
+        assert c["residual"] <= 1e-12
+        assert c["image_plane_in_front"] is True
+        assert c["params"]["f"] < 0
+
+
+def _compare(a, b, path="$"):
+    """Structural comparison: keys and strings exact, numbers to 1e-9 relative."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and set(a) == set(b), f"{path}: keys differ"
+        for k in a:
+            _compare(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), f"{path}: lengths differ"
+        for i, (x, y) in enumerate(zip(a, b)):
+            _compare(x, y, f"{path}[{i}]")
+    elif isinstance(a, float) and not isinstance(b, bool):
+        assert isinstance(b, (int, float)), path
+        if "residual" in path:  # round-off, compared as a bound
+            assert b <= 1e-12, path
+        else:
+            assert abs(a - b) <= 1e-9 * max(1.0, abs(a)), f"{path}: {a} != {b}"
+    else:
+        assert a == b, f"{path}: {a!r} != {b!r}"
+
+
+def test_golden_house_json():
+    """Golden file compared structurally (numbers to 1e-9 relative, residuals <= 1e-12)."""
+    res = run("factorize", "fixtures/vgg-house", "--krt")
+    golden = json.loads((GOLDEN / "house_factors.json").read_text())
+    doc = json.loads(res.output)
+    doc["lcfact_version"] = golden["lcfact_version"]
+    _compare(golden, doc)
+
+
+def test_factorize_affine_and_krt_keys():
+    doc = json.loads(run("factorize", str(DINO), "--krt", "--matrices").output)
+    c = doc["cameras"][0]
+    assert c["type"] == "affine" and c["image_plane_in_front"] is None
+    assert list(c["params"]) == sorted(["u", "v", "sigma", "tau", "rho", "alpha", "theta",
+                                        "r"])
+    assert "krt" not in c
+    assert {"0_parallel_projection", "three2two", "two2three"} <= set(c["matrices"])
+    doc = json.loads(run("factorize", str(HEXGP_BIN), "--krt", "--matrices").output)
+    k = doc["cameras"][0]["krt"]
+    assert np.allclose(np.linalg.det(k["R"]), 1)
+    assert k["rq_difference"]["K"] <= 1e-10 and k["rq_difference"]["R"] <= 1e-10
+    assert set(doc["cameras"][0]["matrices"]) >= {
+        "1_central_projection", "2_reflection", "3_cutting", "4_translation", "5_rotation",
+        "6_scaling", "7_shearing", "8_translation", "three2two", "two2three"}
+
+
+def test_stdin_and_output_file(tmp_path):
+    text = (HOUSE / "3D" / "house.000.P").read_text()
+    res = run("factorize", "-", input=text)
+    assert res.exit_code == 0
+    doc = json.loads(res.output)
+    assert doc["cameras"][0]["name"] == "stdin"
+    out = tmp_path / "f.json"
+    res = run("factorize", str(HOUSE), "-o", str(out))
+    assert res.exit_code == 0 and res.output == ""
+    assert json.loads(out.read_text())["summary"]["cameras"] == 10
+    assert [p.name for p in tmp_path.iterdir()] == ["f.json"]  # no temp file left
+
+
+def test_some_invalid_exit_1(tmp_path):
+    f = tmp_path / "cams.txt"
+    f.write_text("# good\n800 0 320 1\n0 800 240 2\n0 0 1 3\n\n# rank2\n1 0 0 0\n0 1 0 0\n"
+                 "1 1 0 0\n")
+    res = run("factorize", str(f))
+    assert res.exit_code == 1
+    doc = json.loads(res.output)
+    bad = doc["cameras"][1]
+    assert bad["status"] == "invalid" and bad["params"] is None
+    assert bad["error"].startswith("rank P < 3")
+    assert doc["summary"]["types"]["invalid"] == 1
+    res = run("factorize", str(f), "--table")
+    assert res.exit_code == 1 and "rank P < 3" in res.output
+
+
+def test_minus_mirror_refusal_exit_1(tmp_path):
+    f = tmp_path / "cams.txt"
+    f.write_text("800 0 320 10\n0 800 240 20\n0 0 1 5\n")
+    res = run("factorize", str(f), "--mirror", "minus")
+    assert res.exit_code == 1
+    c = json.loads(res.output)["cameras"][0]
+    assert c["status"] == "refused" and c["type"] == "pinhole"
+    assert "mirror 'minus' is undefined" in c["error"]
+
+
+@pytest.mark.parametrize("content,message", [
+    ("1 2 3 4\n5 6 7 8 9\n", "Error: {f}:2: expected 4 numbers (one row of a 3x4 matrix), "
+                             "found 5 tokens"),
+    ("1 2 3 4\n5 six 7 8\n1 2 3 4\n", "Error: {f}:2: expected a number, found 'six'"),
+    ("1 2 3 4\n5 6 7 8\n1 2 NaN 4\n", "Error: {f}:3: expected a finite number, found 'NaN'"),
+])
+def test_bad_files_exit_2_one_line(tmp_path, content, message):
+    f = tmp_path / "bad.txt"
+    f.write_text(content)
+    out = tmp_path / "out.json"
+    res = run("factorize", str(f), "-o", str(out))
+    assert res.exit_code == 2
+    assert res.output == message.format(f=f) + "\n"
+    assert not out.exists()
+
+
+def test_missing_file_and_unknown_format(tmp_path):
+    res = run("factorize", str(tmp_path / "nope.txt"))
+    assert res.exit_code == 2
+    assert res.output == f"Error: {tmp_path / 'nope.txt'}: no such file or directory\n"
+    (tmp_path / "d").mkdir()
+    res = run("factorize", str(tmp_path / "d"))
+    assert res.exit_code == 2
+    assert res.output.startswith(f"Error: {tmp_path / 'd'}: unrecognised input folder: tried "
+                                 "colmap")
+    res = run("factorize", str(HOUSE), "--format", "jpeg")
+    assert res.exit_code == 2 and "Invalid value for '--format'" in res.output
+
+
+def test_output_file_kept_on_failure(tmp_path):
+    out = tmp_path / "f.json"
+    out.write_text("previous")
+    bad = tmp_path / "bad.txt"
+    bad.write_text("1 2\n")
+    assert run("factorize", str(bad), "-o", str(out)).exit_code == 2
+    assert out.read_text() == "previous"
+
+
+def test_python_m_and_no_traceback(tmp_path):
+    bad = tmp_path / "bad.txt"
+    bad.write_text("x\n")
+    proc = subprocess.run([sys.executable, "-m", "lcfact", "factorize", str(bad)],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2
+    assert proc.stdout == ""
+    assert proc.stderr.strip().splitlines() == [
+        f"Error: {bad}:1: expected 4 numbers (a matrix row) or 12 numbers (a whole camera), "
+        "found 1 tokens"]
+
+
+def test_core_imports_no_cli_or_pycolmap():
+    code = ("import sys, lcfact.factorize, lcfact.factors, lcfact.krt; "
+            "print(sorted(m for m in ('click', 'rich', 'pycolmap') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=ROOT, check=True).stdout
+    assert out.strip() == "[]"
