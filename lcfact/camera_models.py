@@ -138,5 +138,6 @@ def project(cm: CameraModel, xyz_in_cam: F64) -> F64:
     """
     cam = _camera(cm)
     pts = np.ascontiguousarray(xyz_in_cam, dtype=np.float64)
-    out = np.asarray(cam.img_from_cam(pts), dtype=np.float64)
+    # no cheirality check: points behind the camera get a number, flagged by the caller
+    out = np.asarray(cam.img_from_cam(pts, check_cheirality=False), dtype=np.float64)
     return out

@@ -114,6 +114,140 @@ def factorize(
         sys.exit(1)
 
 
+class _Steps:
+    """A spinner on stderr naming the current step, only when stderr is a terminal."""
+
+    def __init__(self) -> None:
+        self.console = Console(stderr=True)
+        self.status = self.console.status("") if self.console.is_terminal else None
+
+    def __enter__(self) -> _Steps:
+        if self.status is not None:
+            self.status.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.status is not None:
+            self.status.__exit__(None, None, None)
+
+    def __call__(self, name: str) -> None:
+        if self.status is not None:
+            self.status.update(f"lcfact: {name} ...")
+
+
+@cli.command()
+@_input_options
+@click.option("--refine", is_flag=True, help="L2-refine every point (Levenberg-Marquardt, "
+              "cameras fixed) starting from its symmedian point.")
+@click.option("--json", "as_json", is_flag=True, help="Write the report as JSON to stdout.")
+@click.option("--report", "report_file", type=click.Path(dir_okay=False), default=None,
+              help="Also write the JSON report to FILE.")
+@click.option("--per-image", is_flag=True, help="Add a per-image breakdown.")
+@click.option("--worst", type=click.IntRange(min=0), default=0, metavar="N",
+              help="List the N tracks with the largest RMS error.")
+@click.option("--max-mean-error", type=float, default=None, metavar="PX",
+              help="Exit 1 if the mean reprojection error exceeds PX.")
+@click.option("--max-rms-error", type=float, default=None, metavar="PX",
+              help="Exit 1 if the RMS reprojection error exceeds PX.")
+@click.option("--fail-if-worse", type=float, default=None, metavar="TOL",
+              help="Exit 1 if the mean error exceeds the original points' by more than TOL px.")
+@click.option("--output", "output_dir", type=click.Path(file_okay=False), default=None,
+              help="Write a COLMAP model with the re-triangulated points to DIR.")
+@click.option("--output-type", type=click.Choice(["bin", "txt"]), default=None,
+              help="Encoding of --output (default: the input's).")
+@click.option("--ply", type=click.Path(dir_okay=False), default=None,
+              help="Write the points as a binary PLY file.")
+@click.option("--p3d", type=click.Path(dir_okay=False), default=None,
+              help="Write the points as a VGG p3d file.")
+def triangulate(
+    input: str,
+    fmt: str | None,
+    refine: bool,
+    as_json: bool,
+    report_file: str | None,
+    per_image: bool,
+    worst: int,
+    max_mean_error: float | None,
+    max_rms_error: float | None,
+    fail_if_worse: float | None,
+    output_dir: str | None,
+    output_type: str | None,
+    ply: str | None,
+    p3d: str | None,
+) -> None:
+    """Re-triangulate every track with symmedian points and report reprojection errors.
+
+    Projection lines come from the LC factors of every camera (pinhole, affine and general
+    rank-2 alike); errors are measured through the full camera model against the observed
+    pixels, for the input's own points, the symmedian points and (--refine) refined points.
+
+    \b
+    Examples:
+      lcfact triangulate fixtures/vgg-house
+      lcfact triangulate model/ --refine --per-image --worst 10
+      lcfact triangulate model/ --json | jq .reprojection.symmedian.mean
+      lcfact triangulate model/ --max-mean-error 1.0       # a CI gate
+      lcfact triangulate model/ --refine --output model_refined/ --ply points.ply
+    """
+    from lcfact.report import Gates, build_report, check_gates, report_tables
+    from lcfact.triangulate import triangulate as run_triangulation
+
+    with _Steps() as step:
+        step("reading")
+        scene = read_scene(input, fmt)
+        if scene.num_observations == 0:
+            raise LcfactError(f"{input}: no observations to triangulate (the input has "
+                              "cameras only)")
+        if output_dir is not None and scene.format != "colmap":
+            raise LcfactError("--output writes a COLMAP model and needs a COLMAP input; use "
+                              "--ply or --p3d")
+        step("factorizing")
+        fact = lc_factorize(scene.cameras)
+        tri = run_triangulation(scene, fact, refine=refine, step=step)
+        step("reporting")
+        report = build_report(scene, fact, tri, per_image=per_image, worst=worst)
+        _write_points(scene, tri, output_dir, output_type, ply, p3d)
+    if report_file is not None:
+        write_text_atomic(report_file, dumps(report))
+    if as_json:
+        click.echo(dumps(report), nl=False)
+    else:
+        _console().print(report_tables(report))
+    reason = check_gates(report, Gates(max_mean_error, max_rms_error, fail_if_worse))
+    if reason is not None:
+        click.echo(f"Gate failed: {reason}", err=True)
+        sys.exit(1)
+    if not fact.ok.all():
+        click.echo(f"Warning: {int((~fact.ok).sum())} cameras have no LC factors; their "
+                   "observations were not used", err=True)
+        sys.exit(1)
+
+
+def _write_points(scene: Any, tri: Any, output_dir: str | None, output_type: str | None,
+                  ply: str | None, p3d: str | None) -> None:
+    """The requested point outputs; untriangulated tracks keep the input's own point."""
+    import numpy as np
+
+    from lcfact import writers
+    from lcfact.report import track_mean
+
+    xyz = tri.final_xyz
+    done = np.isfinite(xyz).all(axis=1)
+    if scene.points is not None:
+        xyz = np.where(done[:, None], xyz, scene.points)
+    if output_dir is not None:
+        model = scene.extra
+        err = track_mean(scene.obs_track, tri.final_error, scene.num_tracks)
+        err = np.where(done, err, scene.point_errors)
+        binary = model.binary if output_type is None else output_type == "bin"
+        writers.write_colmap(model, xyz, err, output_dir, binary=binary)
+    if ply is not None:
+        rgb = scene.extra.point_rgb if scene.format == "colmap" else None
+        writers.write_ply(ply, xyz, rgb)
+    if p3d is not None:
+        writers.write_p3d(p3d, xyz)
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Console-script entry point."""
     cli.main(args=list(argv) if argv is not None else None, prog_name="lcfact")

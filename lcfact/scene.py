@@ -61,6 +61,8 @@ class Scene:
         COLMAP's stored per-point mean reprojection error (``ERROR``).
     camera_models : tuple of CameraModel, optional
         One per camera, for inputs with intrinsics and distortion (COLMAP).
+    cam_from_world : ndarray, shape (N, 3, 4), optional
+        ``[R | t]`` of each view, with ``cameras = K @ cam_from_world`` (COLMAP).
     extra : object, optional
         Format-specific data needed to write the input's format back (e.g. the COLMAP model).
     """
@@ -76,6 +78,7 @@ class Scene:
     point_ids: I64 = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     point_errors: F64 | None = None
     camera_models: tuple[CameraModel, ...] | None = None
+    cam_from_world: F64 | None = None
     extra: object = None
 
     @property

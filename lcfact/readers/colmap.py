@@ -548,6 +548,7 @@ def to_scene(m: ColmapModel, path: str | Path) -> Scene:
         point_ids=m.point_id,
         point_errors=m.point_error,
         camera_models=tuple(models),
+        cam_from_world=rt,
         extra=m,
     )
 

@@ -1,0 +1,110 @@
+"""Observations through the full camera model: undistortion and reprojection.
+
+Views with a COLMAP camera model are handled through that model (pycolmap, vectorized per
+camera); other views are linear: ``x ~ P X``. Coordinates are never shifted: every pixel is in
+its input's own frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lcfact._batched import F64, det3
+from lcfact.scene import Scene
+
+
+def _model_groups(scene: Scene, view: NDArray[np.int64]) -> list[tuple[int, NDArray[np.bool_]]]:
+    """(first view of a COLMAP camera, mask of the observations of its views)."""
+    assert scene.camera_models is not None
+    cam_of_view = np.array([cm.camera_id for cm in scene.camera_models])
+    cams = cam_of_view[view]
+    out = []
+    for cid in np.unique(cams):
+        out.append((int(np.argmax(cam_of_view == cid)), cams == cid))
+    return out
+
+
+def has_distortion(scene: Scene) -> bool:
+    """Whether any view's camera model is more than its linear K."""
+    from lcfact import camera_models
+
+    if scene.camera_models is None:
+        return False
+    for cm in scene.camera_models:
+        info = camera_models.model_by_name(cm.model)
+        if info is None or not info.linear:
+            return True
+    return False
+
+
+def undistorted(scene: Scene, view: NDArray[np.int64], xy: F64) -> F64:
+    """Observed pixels -> pixels of each view's linear camera (``scene.cameras``).
+
+    Parameters
+    ----------
+    scene : Scene
+    view : ndarray of int, shape (M,)
+    xy : ndarray, shape (M, 2)
+
+    Returns
+    -------
+    ndarray, shape (M, 2)
+        NaN rows where the camera model cannot be inverted.
+    """
+    if not has_distortion(scene):
+        return xy
+    from lcfact import camera_models
+
+    assert scene.camera_models is not None
+    out = np.empty_like(xy)
+    for first, mask in _model_groups(scene, view):
+        out[mask] = camera_models.undistort(scene.camera_models[first], xy[mask])
+    return out
+
+
+def reproject(
+    scene: Scene,
+    xyz: F64,
+    track: NDArray[np.int64],
+    view: NDArray[np.int64],
+) -> tuple[F64, F64]:
+    """Project the points of the tracks into their observations' views.
+
+    Parameters
+    ----------
+    scene : Scene
+    xyz : ndarray, shape (T, 3)
+    track, view : ndarray of int, shape (M,)
+
+    Returns
+    -------
+    predicted : ndarray, shape (M, 2)
+        Pixels in the observations' frame (NaN for NaN points).
+    depth : ndarray, shape (M,)
+        Signed depth: the camera-frame z for COLMAP views, ``w * sign(det M)`` for other views
+        (H&Z 6.2.3; 0 for parallel projections, where it is undefined).
+    """
+    x = xyz[track]
+    if scene.cam_from_world is not None and scene.camera_models is not None:
+        from lcfact import camera_models
+
+        rt = scene.cam_from_world[view]
+        xc = np.einsum("mij,mj->mi", rt[:, :, :3], x) + rt[:, :, 3]
+        pred = np.empty((len(track), 2))
+        for first, mask in _model_groups(scene, view):
+            pred[mask] = camera_models.project(scene.camera_models[first], xc[mask])
+        depth: F64 = xc[:, 2]
+        return pred, depth
+    p = scene.cameras[view]
+    h = np.einsum("mij,mj->mi", p[:, :, :3], x) + p[:, :, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pred = h[:, :2] / h[:, 2:3]
+    depth = h[:, 2] * np.sign(det3(scene.cameras[:, :, :3]))[view]
+    return pred, depth
+
+
+def errors(predicted: F64, observed: F64) -> F64:
+    """Euclidean reprojection error per observation in pixels; shape (M,)."""
+    out: F64 = np.hypot(predicted[:, 0] - observed[:, 0], predicted[:, 1] - observed[:, 1])
+    return out

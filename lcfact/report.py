@@ -1,0 +1,320 @@
+"""The ``lcfact.triangulation/1`` report: counts, reprojection statistics, displacement."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from rich.console import Group
+from rich.table import Table
+
+from lcfact import __version__, conventions
+from lcfact._batched import F64
+from lcfact.factorize import Factorization
+from lcfact.scene import Scene
+from lcfact.symmedian import DEGENERATE_COND, STATUSES
+from lcfact.triangulate import Triangulation
+
+SCHEMA = "lcfact.triangulation/1"
+STORED_ERROR_TOL = 1e-6
+"""COLMAP's stored per-point ERROR counts as current where it matches lcfact's to this (px)."""
+
+
+def stats(e: F64) -> dict[str, float | int | None]:
+    """mean, rms, median, p90, p99, max and n of the finite entries of ``e`` (pixels)."""
+    e = e[np.isfinite(e)]
+    if not len(e):
+        return {"mean": None, "rms": None, "median": None, "p90": None, "p99": None,
+                "max": None, "n": 0}
+    p50, p90, p99 = np.percentile(e, [50, 90, 99])
+    return {"mean": float(e.mean()), "rms": float(np.sqrt(np.mean(e * e))),
+            "median": float(p50), "p90": float(p90), "p99": float(p99),
+            "max": float(e.max()), "n": int(len(e))}
+
+
+def track_mean(track: NDArray[np.int64], e: F64, num_tracks: int) -> F64:
+    """Mean error per track (NaN for tracks without observations)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out: F64 = np.bincount(track, e, num_tracks) / np.bincount(track, minlength=num_tracks)
+    return out
+
+
+def track_rms(track: NDArray[np.int64], e: F64, num_tracks: int) -> F64:
+    """RMS error per track."""
+    return np.sqrt(track_mean(track, e * e, num_tracks))
+
+
+@dataclass(frozen=True)
+class Gates:
+    """CI gates (None = not set), checked on the final points (refined if refined)."""
+
+    max_mean_error: float | None = None
+    max_rms_error: float | None = None
+    fail_if_worse: float | None = None
+
+
+def _error_sets(tri: Triangulation) -> dict[str, F64]:
+    sets = {"symmedian": tri.error}
+    if tri.original_error is not None:
+        sets = {"original": tri.original_error, **sets}
+    if tri.refined_error is not None:
+        sets["refined"] = tri.refined_error
+    return sets
+
+
+def check_gates(report: dict[str, Any], gates: Gates) -> str | None:
+    """The first failed gate as a one-line reason, or None."""
+    rep = report["reprojection"]
+    final = rep["refined"] if "refined" in rep else rep["symmedian"]
+    name = "refined" if "refined" in rep else "symmedian"
+    mean, rms = final["mean"], final["rms"]
+    if gates.max_mean_error is not None and (mean is None or mean > gates.max_mean_error):
+        return f"{name} mean reprojection error {mean:.6g} px > --max-mean-error " \
+               f"{gates.max_mean_error:g} px"
+    if gates.max_rms_error is not None and (rms is None or rms > gates.max_rms_error):
+        return f"{name} RMS reprojection error {rms:.6g} px > --max-rms-error " \
+               f"{gates.max_rms_error:g} px"
+    if gates.fail_if_worse is not None:
+        orig = rep.get("original")
+        if orig is None or orig["mean"] is None:
+            return "--fail-if-worse needs the input's own 3D points, and it has none"
+        if mean is None or mean - orig["mean"] > gates.fail_if_worse:
+            return (f"{name} mean reprojection error {mean:.6g} px exceeds the original "
+                    f"points' {orig['mean']:.6g} px by more than {gates.fail_if_worse:g} px")
+    return None
+
+
+def build_report(
+    scene: Scene,
+    fact: Factorization,
+    tri: Triangulation,
+    *,
+    per_image: bool = False,
+    worst: int = 0,
+) -> dict[str, Any]:
+    """The triangulation report as a JSON-ready dict (schema in the README)."""
+    track, view = scene.obs_track, scene.obs_view
+    triangulated = np.isin(tri.status, ("ok", "behind_camera"))
+    obs_in = triangulated[track]
+    sets = _error_sets(tri)
+    ok = fact.ok
+    cams = {k: int(np.sum(fact.kind == k)) for k in ("pinhole", "affine", "general",
+                                                     "invalid")}
+    cams["refused"] = int(np.sum((fact.kind != "invalid") & ~ok))
+    statuses = {s: int(np.sum(tri.status == s)) for s in STATUSES}
+    reprojection: dict[str, Any] = {k: stats(np.where(obs_in, e, np.nan))
+                                    for k, e in sets.items()}
+    reprojection["observations"] = "observations of triangulated tracks (ok, behind_camera)"
+    reprojection["colmap_convention"] = {
+        "definition": "mean over points of each point's mean track error "
+                      "(COLMAP's mean_reprojection_error)",
+        **{k: _nanmean(track_mean(track, np.where(obs_in, e, np.nan), scene.num_tracks))
+           for k, e in sets.items()},
+    }
+    if scene.point_errors is not None and tri.original_error is not None:
+        mine = track_mean(track, tri.original_error, scene.num_tracks)
+        diff = np.abs(mine - scene.point_errors)
+        reprojection["colmap_stored_error"] = {
+            "points": int(np.isfinite(diff).sum()),
+            "current": int((diff <= STORED_ERROR_TOL).sum()),
+            "tolerance_px": STORED_ERROR_TOL,
+            "max_abs_diff": _nanmax(diff),
+        }
+    report: dict[str, Any] = {
+        "schema": SCHEMA,
+        "lcfact_version": __version__,
+        "input": {"path": scene.path, "format": scene.format},
+        "conventions": {
+            "pixel_origin": conventions.PIXEL_ORIGIN[scene.format],
+            "error": "Euclidean distance in pixels between each observed pixel and the point's "
+                     "projection through the full camera model",
+            "degenerate_cond": DEGENERATE_COND,
+            "front": "camera-frame z > 0 (COLMAP); otherwise the side of each camera's "
+                     "principal plane holding the majority of its points",
+        },
+        "counts": {
+            "cameras": cams,
+            "images": len(scene.cameras),
+            "tracks": scene.num_tracks,
+            "observations": scene.num_observations,
+            "observations_without_ray": tri.rayless,
+            "triangulated": int(triangulated.sum()),
+            "skipped": int((~triangulated).sum()),
+            "status": statuses,
+        },
+        "reprojection": reprojection,
+        "displacement": _displacement(scene, tri, triangulated),
+    }
+    if tri.refined is not None:
+        report["refinement"] = _refinement(scene, tri, triangulated)
+    if per_image:
+        report["per_image"] = _per_image(scene, sets, obs_in)
+    if worst:
+        report["worst"] = _worst(scene, tri, sets, worst)
+    return report
+
+
+def _nanmean(x: F64) -> float | None:
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if len(x) else None
+
+
+def _nanmax(x: F64) -> float | None:
+    x = x[np.isfinite(x)]
+    return float(x.max()) if len(x) else None
+
+
+def _displacement(scene: Scene, tri: Triangulation, triangulated: NDArray[np.bool_],
+                  ) -> dict[str, Any] | None:
+    if scene.points is None:
+        return None
+    have = triangulated & np.isfinite(scene.points).all(axis=1)
+    pts = scene.points[np.isfinite(scene.points).all(axis=1)]
+    extent = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))) if len(pts) else 0.0
+    out: dict[str, Any] = {"extent": extent,
+                           "extent_definition": "diagonal of the original points' bounding box"}
+    for name, xyz in (("symmedian", tri.xyz),
+                      ("refined", tri.refined.xyz if tri.refined is not None else None)):
+        if xyz is None:
+            continue
+        d = np.linalg.norm(xyz[have] - scene.points[have], axis=1)
+        if not len(d):
+            out[name] = None
+            continue
+        med, p90 = np.percentile(d, [50, 90])
+        rel = (lambda v: float(v / extent) if extent > 0 else None)
+        out[name] = {"median": float(med), "p90": float(p90), "max": float(d.max()),
+                     "relative": {"median": rel(med), "p90": rel(p90), "max": rel(d.max())}}
+    return out
+
+
+def _refinement(scene: Scene, tri: Triangulation, triangulated: NDArray[np.bool_],
+                ) -> dict[str, Any]:
+    ref = tri.refined
+    assert ref is not None and tri.refined_error is not None
+    live = triangulated & np.isfinite(ref.cost)
+    out: dict[str, Any] = {
+        "method": "Levenberg-Marquardt per point, cameras fixed, full camera model",
+        "iterations": ref.iterations,
+        "points": int(live.sum()),
+        "converged": int((ref.converged & live).sum()),
+        "improved": int((live & (ref.cost < ref.cost_start)).sum()),
+        "worse_than_start": int((live & (ref.cost > ref.cost_start)).sum()),
+    }
+    if tri.original_error is not None:
+        t = scene.num_tracks
+        rms_new = track_rms(scene.obs_track, tri.refined_error, t)
+        rms_old = track_rms(scene.obs_track, tri.original_error, t)
+        cmp = live & np.isfinite(rms_old)
+        not_worse = int((cmp & (rms_new <= rms_old + 1e-9)).sum())
+        out["not_worse_than_original"] = {
+            "points": not_worse, "of": int(cmp.sum()),
+            "fraction": float(not_worse / cmp.sum()) if cmp.any() else None,
+            "definition": "track RMS error <= the original point's + 1e-9 px",
+        }
+    return out
+
+
+def _per_image(scene: Scene, sets: dict[str, F64], obs_in: NDArray[np.bool_],
+               ) -> list[dict[str, Any]]:
+    out = []
+    order = np.argsort(scene.obs_view, kind="stable")
+    bounds = np.searchsorted(scene.obs_view[order], np.arange(len(scene.cameras) + 1))
+    for v in range(len(scene.cameras)):
+        sel = order[bounds[v]:bounds[v + 1]]
+        entry: dict[str, Any] = {"index": v, "name": scene.names[v], "observations": len(sel)}
+        for k, e in sets.items():
+            entry[k] = stats(np.where(obs_in[sel], e[sel], np.nan))
+        out.append(entry)
+    return out
+
+
+def _worst(scene: Scene, tri: Triangulation, sets: dict[str, F64], n: int,
+           ) -> list[dict[str, Any]]:
+    t = scene.num_tracks
+    rms = {k: track_rms(scene.obs_track, e, t) for k, e in sets.items()}
+    final = rms["refined"] if "refined" in rms else rms["symmedian"]
+    key = np.where(np.isfinite(final), final, -np.inf)
+    idx = np.argsort(-key, kind="stable")[:n]
+    return [
+        {"track": int(scene.point_ids[i]), "views": int(tri.views[i]),
+         "status": str(tri.status[i]), **{f"{k}_rms": float(v[i]) for k, v in rms.items()}}
+        for i in idx
+    ]
+
+
+# ----------------------------------------------------------------------------- for people
+
+
+def _f(x: Any, spec: str = ".4g") -> str:
+    return "" if x is None else format(x, spec)
+
+
+def report_tables(report: dict[str, Any]) -> Group:
+    """Rich tables of a report: counts, reprojection, displacement, per image, worst."""
+    c = report["counts"]
+    parts: list[Any] = []
+    counts = Table(title=f"lcfact triangulate {report['input']['path']} "
+                         f"({report['input']['format']})", show_header=False)
+    cams = ", ".join(f"{v} {k}" for k, v in c["cameras"].items() if v)
+    counts.add_row("cameras", cams)
+    counts.add_row("tracks / observations", f"{c['tracks']} / {c['observations']}")
+    counts.add_row("triangulated", f"{c['triangulated']} ({c['skipped']} skipped)")
+    counts.add_row("status", ", ".join(f"{k} {v}" for k, v in c["status"].items()))
+    if c["observations_without_ray"]:
+        counts.add_row("observations without a ray", str(c["observations_without_ray"]))
+    parts.append(counts)
+    rep = report["reprojection"]
+    t = Table(title="reprojection error (px), observations of triangulated tracks")
+    for col in ("points", "mean", "rms", "median", "p90", "p99", "max", "n", "COLMAP mean"):
+        t.add_column(col, justify="left" if col == "points" else "right")
+    for name in ("original", "symmedian", "refined"):
+        if name in rep:
+            s = rep[name]
+            t.add_row(name, *[_f(s[k]) for k in ("mean", "rms", "median", "p90", "p99",
+                                                 "max")], str(s["n"]),
+                      _f(rep["colmap_convention"].get(name)))
+    parts.append(t)
+    if "colmap_stored_error" in rep:
+        st = rep["colmap_stored_error"]
+        parts.append(f"COLMAP's stored per-point errors: {st['current']} of {st['points']} "
+                     f"current (within {st['tolerance_px']:g} px; max difference "
+                     f"{_f(st['max_abs_diff'], '.3g')} px)")
+    disp = report.get("displacement")
+    if disp:
+        for name in ("symmedian", "refined"):
+            d = disp.get(name)
+            if d:
+                parts.append(f"displacement from the original points ({name}): median "
+                             f"{_f(d['median'])}, p90 {_f(d['p90'])}, max {_f(d['max'])} "
+                             f"(max {_f(d['relative']['max'], '.2e')} of the scene extent)")
+    ref = report.get("refinement")
+    if ref:
+        line = (f"refinement: {ref['converged']} of {ref['points']} points converged in "
+                f"{ref['iterations']} iterations; {ref['improved']} improved, "
+                f"{ref['worse_than_start']} worse than their start")
+        if "not_worse_than_original" in ref:
+            nw = ref["not_worse_than_original"]
+            line += f"; {nw['points']} of {nw['of']} not worse than the original point"
+        parts.append(line)
+    if "per_image" in report:
+        pi = Table(title="per image (px)")
+        for col in ("image", "obs", *[f"{k} mean" for k in ("original", "symmedian",
+                                                            "refined") if k in rep]):
+            pi.add_column(col, justify="left" if col == "image" else "right")
+        for e in report["per_image"]:
+            pi.add_row(e["name"], str(e["observations"]),
+                       *[_f(e[k]["mean"]) for k in ("original", "symmedian", "refined")
+                         if k in e])
+        parts.append(pi)
+    if "worst" in report:
+        w = Table(title="worst tracks (RMS px)")
+        keys = [k for k in report["worst"][0] if k.endswith("_rms")] if report["worst"] else []
+        for col in ("track", "views", "status", *keys):
+            w.add_column(col, justify="right")
+        for e in report["worst"]:
+            w.add_row(str(e["track"]), str(e["views"]), e["status"], *[_f(e[k]) for k in keys])
+        parts.append(w)
+    return Group(*parts)

@@ -1,0 +1,133 @@
+"""Symmedian points: the point nearest (least squares) to all projection lines of a track.
+
+For lines ``l_i = <X_i, W_i>`` with unit ``W_i``, the symmedian point solves
+``(sum_i P_i) X = sum_i P_i X_i`` with ``P_i = I - W_i W_i^T`` (paper (3.2)-(3.4)). Sums run
+over flat observation arrays with ``np.bincount`` (no loop per track); the 3x3 systems are
+solved in closed form with one step of iterative refinement, after a conditioning test:
+``solve`` does not fail on a singular system, it returns garbage (ERRATA §6).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lcfact._batched import F64
+
+DEGENERATE_COND = 1e10
+"""Tracks whose normal matrix ``sum P_i`` has ``cond > DEGENERATE_COND`` are ``degenerate``.
+
+For two lines at angle delta, ``cond ~ 4 / delta^2``, so the threshold is a triangulation
+angle of about 2e-5 rad (0.001 deg); beyond it the noise-free error measured in ERRATA §6 grows
+past 1e-4 of the scene scale and the point is not reported.
+"""
+
+STATUSES = ("ok", "too_few_views", "degenerate", "behind_camera")
+"""Track statuses. ``behind_camera`` points are triangulated and kept, but flagged."""
+
+
+@dataclass(frozen=True)
+class Symmedian:
+    """Symmedian points of T tracks.
+
+    Attributes
+    ----------
+    xyz : ndarray, shape (T, 3)
+        NaN for tracks with status ``too_few_views`` or ``degenerate``.
+    views : ndarray of int, shape (T,)
+        Number of projection lines used.
+    cond : ndarray, shape (T,)
+        Condition number of ``sum P_i`` (inf where singular).
+    """
+
+    xyz: F64
+    views: NDArray[np.int64]
+    cond: F64
+
+
+def _sym_eig_extremes(a: list[F64]) -> tuple[F64, F64]:
+    """Largest and smallest eigenvalue of symmetric 3x3 stacks (closed form, Smith 1961).
+
+    ``a`` holds the entries a11, a12, a13, a22, a23, a33, each shape (T,).
+    """
+    a11, a12, a13, a22, a23, a33 = a
+    q = (a11 + a22 + a33) / 3.0
+    p1 = a12 * a12 + a13 * a13 + a23 * a23
+    b11, b22, b33 = a11 - q, a22 - q, a33 - q
+    p = np.sqrt((b11 * b11 + b22 * b22 + b33 * b33 + 2.0 * p1) / 6.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        det_b = (b11 * (b22 * b33 - a23 * a23) - a12 * (a12 * b33 - a23 * a13)
+                 + a13 * (a12 * a23 - b22 * a13))
+        r = np.clip(det_b / (2.0 * p**3), -1.0, 1.0)
+    r = np.where(p > 0, r, 0.0)
+    phi = np.arccos(r) / 3.0
+    big = q + 2.0 * p * np.cos(phi)
+    small = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    return big, small
+
+
+def symmedian_points(
+    track: NDArray[np.int64], point: F64, direction: F64, num_tracks: int
+) -> Symmedian:
+    """Symmedian point of every track.
+
+    Parameters
+    ----------
+    track : ndarray of int, shape (M,)
+        Track index of each line; lines with NaN entries are ignored.
+    point, direction : ndarray, shape (M, 3)
+        ``X_i`` and unit ``W_i`` of each line (see :func:`lcfact.rays.rays`).
+    num_tracks : int
+
+    Returns
+    -------
+    Symmedian
+
+    References
+    ----------
+    (3.2)-(3.6); ERRATA §6.
+    """
+    use = np.isfinite(point).all(axis=1) & np.isfinite(direction).all(axis=1)
+    t, x, w = track[use], point[use], direction[use]
+
+    def acc(weights: F64) -> F64:
+        out: F64 = np.bincount(t, weights=weights, minlength=num_tracks)
+        return out
+
+    count = np.bincount(t, minlength=num_tracks).astype(np.int64)
+    wx = np.einsum("ij,ij->i", w, x)
+    s = [acc(w[:, i] * w[:, j]) for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))]
+    n = count.astype(np.float64)
+    a = [n - s[0], -s[1], -s[2], n - s[3], -s[4], n - s[5]]  # sum (I - w w^T)
+    b = [acc(x[:, i] - w[:, i] * wx) for i in range(3)]      # sum (I - w w^T) x
+    big, small = _sym_eig_extremes(a)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cond = np.where(small > 0, big / small, np.inf)
+    a11, a12, a13, a22, a23, a33 = a
+    # adjugate of the symmetric matrix
+    c11, c12, c13 = a22 * a33 - a23 * a23, a13 * a23 - a12 * a33, a12 * a23 - a13 * a22
+    c22, c23, c33 = a11 * a33 - a13 * a13, a12 * a13 - a11 * a23, a11 * a22 - a12 * a12
+    det = a11 * c11 + a12 * c12 + a13 * c13
+    good = (count >= 2) & (cond <= DEGENERATE_COND)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / np.where(good, det, 1.0)
+
+        def solve(r: list[F64]) -> list[F64]:
+            return [
+                (c11 * r[0] + c12 * r[1] + c13 * r[2]) * inv,
+                (c12 * r[0] + c22 * r[1] + c23 * r[2]) * inv,
+                (c13 * r[0] + c23 * r[1] + c33 * r[2]) * inv,
+            ]
+
+        xyz = solve(b)
+        res = [
+            b[0] - (a11 * xyz[0] + a12 * xyz[1] + a13 * xyz[2]),
+            b[1] - (a12 * xyz[0] + a22 * xyz[1] + a23 * xyz[2]),
+            b[2] - (a13 * xyz[0] + a23 * xyz[1] + a33 * xyz[2]),
+        ]
+        corr = solve(res)
+    out = np.stack([xyz[i] + corr[i] for i in range(3)], axis=-1)
+    out[~good] = np.nan
+    return Symmedian(out, count, cond)

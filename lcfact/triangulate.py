@@ -1,0 +1,134 @@
+"""Re-triangulate every track of a scene: rays from the LC factors, symmedian points, and
+optionally an L2 refinement; reprojection errors through the full camera model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lcfact._batched import F64
+from lcfact.factorize import Factorization
+from lcfact.observations import errors, reproject, undistorted
+from lcfact.rays import rays, view_geometry
+from lcfact.refine import Refinement, refine_points
+from lcfact.scene import Scene
+from lcfact.symmedian import STATUSES, symmedian_points
+
+Step = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class Triangulation:
+    """Re-triangulated tracks of a scene.
+
+    Attributes
+    ----------
+    xyz : ndarray, shape (T, 3)
+        Symmedian points; NaN where the status is ``too_few_views`` or ``degenerate``.
+    status : ndarray of str, shape (T,)
+        One of :data:`lcfact.symmedian.STATUSES`.
+    views : ndarray of int, shape (T,)
+        Projection lines per track (observations in factorized views).
+    cond : ndarray, shape (T,)
+    error : ndarray, shape (M,)
+        Reprojection error of the symmedian point per observation (px); NaN if untriangulated.
+    original_error : ndarray, shape (M,), optional
+        Same for the input's own points.
+    refined : Refinement, optional
+    refined_error : ndarray, shape (M,), optional
+    rayless : int
+        Observations without a projection line (view without factors, undistortion failed).
+    """
+
+    xyz: F64
+    status: NDArray[np.str_]
+    views: NDArray[np.int64]
+    cond: F64
+    error: F64
+    original_error: F64 | None
+    refined: Refinement | None
+    refined_error: F64 | None
+    rayless: int
+
+    @property
+    def final_xyz(self) -> F64:
+        """Refined points if refined, else the symmedian points."""
+        return self.refined.xyz if self.refined is not None else self.xyz
+
+    @property
+    def final_error(self) -> F64:
+        return self.refined_error if self.refined_error is not None else self.error
+
+
+def _front_sign(scene: Scene, depth: F64, view: NDArray[np.int64], pinhole: NDArray[np.bool_],
+                ) -> F64:
+    """+1/-1 per view: which sign of ``depth`` is in front.
+
+    COLMAP views: +1 (camera-frame z > 0). Other views have no oriented model (a VGG
+    reconstruction may be mirrored, as the Model House is): the side of the principal plane
+    holding the majority of the view's points is the front.
+    """
+    n = len(scene.cameras)
+    if scene.cam_from_world is not None:
+        return np.ones(n)
+    ok = np.isfinite(depth) & pinhole[view]
+    votes = np.bincount(view[ok], weights=np.sign(depth[ok]), minlength=n)
+    return np.where(votes < 0, -1.0, 1.0)
+
+
+def triangulate(
+    scene: Scene,
+    fact: Factorization,
+    *,
+    refine: bool = False,
+    step: Step | None = None,
+) -> Triangulation:
+    """Re-triangulate every track of ``scene`` with the LC factors ``fact`` of its cameras.
+
+    Parameters
+    ----------
+    scene : Scene
+    fact : Factorization
+        ``factorize(scene.cameras)``.
+    refine : bool
+        Also run the L2 refinement (:func:`lcfact.refine.refine_points`).
+    step : callable, optional
+        Called with the name of each step as it starts (for progress display).
+    """
+    say = step or (lambda _name: None)
+    track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
+    say("undistorting observations")
+    xy = undistorted(scene, view, observed)
+    say("building projection lines")
+    geom = view_geometry(fact)
+    point, direction = rays(geom, view, xy)
+    rayless = int((~np.isfinite(direction).all(axis=1)).sum())
+    say("triangulating symmedian points")
+    sym = symmedian_points(track, point, direction, scene.num_tracks)
+    say("reprojecting")
+    pred, depth = reproject(scene, sym.xyz, track, view)
+    err = errors(pred, observed)
+    front = _front_sign(scene, depth, view, geom.pinhole)
+    behind_obs = geom.pinhole[view] & np.isfinite(depth) & (depth * front[view] <= 0)
+    behind = np.bincount(track[behind_obs], minlength=scene.num_tracks) > 0
+    status = np.full(scene.num_tracks, STATUSES[0], dtype="<U13")
+    status[behind] = "behind_camera"
+    untriangulated = ~np.isfinite(sym.xyz).all(axis=1)
+    status[untriangulated & (sym.views >= 2)] = "degenerate"
+    status[sym.views < 2] = "too_few_views"
+    original_error = None
+    if scene.points is not None:
+        pred_o, _ = reproject(scene, scene.points, track, view)
+        original_error = errors(pred_o, observed)
+    refined = refined_error = None
+    if refine:
+        say("refining (L2)")
+        refined = refine_points(lambda x: reproject(scene, x, track, view)[0], observed,
+                                track, sym.xyz)
+        refined_error = errors(reproject(scene, refined.xyz, track, view)[0], observed)
+    return Triangulation(sym.xyz, status, sym.views, sym.cond, err, original_error, refined,
+                         refined_error, rayless)
