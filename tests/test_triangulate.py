@@ -1,0 +1,279 @@
+"""Triangulation: rays, symmedian points on synthetic and real scenes, statuses, refinement."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pycolmap
+import pytest
+from click.testing import CliRunner
+from conftest import BARTOSZEK, COLMAP_MODELS, DINO, FIXTURES, HOUSE, random_rotations
+
+from lcfact import factorize, read_scene
+from lcfact.cli import cli
+from lcfact.rays import rays, view_geometry
+from lcfact.report import build_report
+from lcfact.scene import Scene
+from lcfact.triangulate import triangulate
+
+
+def look_at(rng, n: int, dist: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
+    """Rotations looking at the origin from random directions, and their centres."""
+    c = rng.normal(size=(n, 3))
+    c = dist * c / np.linalg.norm(c, axis=1, keepdims=True)
+    z = -c / dist
+    up = np.where(np.abs(z[:, 1:2]) < 0.9, [[0, 1, 0]], [[1, 0, 0]])
+    x = np.cross(up, z)
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=1), c
+
+
+def synthetic(rng, kinds: list[str], tracks: int = 300) -> Scene:
+    """A noise-free scene: points in [-1, 1]^3, one camera per entry of ``kinds``."""
+    rot, centre = look_at(rng, len(kinds))
+    cams = []
+    for kind, r, c in zip(kinds, rot, centre):
+        if kind == "pinhole":
+            k = np.array([[1000.0, 0, 320], [0, 1000, 240], [0, 0, 1]])
+            cams.append(k @ np.hstack([r, -(r @ c)[:, None]]))
+        else:
+            a = np.vstack([np.hstack([100 * r[:2], rng.normal(300, 50, (2, 1))]),
+                           [0, 0, 0, 1]])
+            if kind == "general":
+                g = np.eye(3) + 0.05 * rng.normal(size=(3, 3))
+                g[2, :2] = rng.normal(0, 1e-3, 2)
+                a = g @ a
+            cams.append(a)
+    cams = np.array(cams)
+    pts = rng.uniform(-1, 1, (tracks, 3))
+    track, view = np.meshgrid(np.arange(tracks), np.arange(len(kinds)), indexing="ij")
+    keep = rng.random(track.shape) < 0.8
+    keep[:, :2] = True  # every track has >= 2 views
+    track, view = track[keep], view[keep]
+    h = np.einsum("mij,mj->mi", cams[view], np.hstack([pts[track], np.ones((len(track), 1))]))
+    return Scene(cameras=cams, names=tuple(map(str, range(len(kinds)))), format="camlist",
+                 path="synthetic", obs_track=track, obs_view=view, obs_xy=h[:, :2] / h[:, 2:],
+                 points=pts, point_ids=np.arange(tracks))
+
+
+SETUPS = {
+    "pinhole": ["pinhole"] * 5,
+    "affine": ["affine"] * 5,
+    "general": ["general"] * 5,
+    "mixed": ["pinhole", "affine", "general", "pinhole", "affine", "general"],
+}
+
+
+@pytest.mark.parametrize("setup", SETUPS)
+def test_noise_free_recovery(rng, setup):
+    scene = synthetic(rng, SETUPS[setup])
+    fact = factorize(scene.cameras)
+    assert set(fact.kind) == set(SETUPS[setup])
+    tri = triangulate(scene, fact)
+    assert (tri.status == "ok").all()
+    err = np.linalg.norm(tri.xyz - scene.points, axis=1)
+    assert err.max() <= 1e-9  # scene scale 1
+    assert np.nanmax(tri.error) <= 1e-6
+
+
+def test_rays_pass_through_centre_and_point(rng):
+    scene = synthetic(rng, SETUPS["mixed"])
+    fact = factorize(scene.cameras)
+    geom = view_geometry(fact)
+    x, w = rays(geom, scene.obs_view, scene.obs_xy)
+    np.testing.assert_allclose(np.linalg.norm(w, axis=1), 1.0, atol=1e-12)
+
+    def dist(p: np.ndarray) -> np.ndarray:
+        d = p - x
+        return np.linalg.norm(d - np.einsum("ij,ij->i", d, w)[:, None] * w, axis=1)
+
+    assert dist(scene.points[scene.obs_track]).max() <= 1e-9
+    pin = geom.pinhole[scene.obs_view]
+    assert dist(geom.centre[scene.obs_view])[pin].max() <= 1e-9
+    par = ~pin
+    cross = np.cross(w[par], geom.direction[scene.obs_view][par])
+    assert np.abs(cross).max() <= 1e-12
+    # X_i lies on the view's image plane: the 3D image (3.7), (3.8)
+    for v in range(len(scene.cameras)):
+        sel = scene.obs_view == v
+        p = scene.cameras[v] @ np.hstack([x[sel], np.ones((sel.sum(), 1))]).T
+        np.testing.assert_allclose((p[:2] / p[2]).T, scene.obs_xy[sel], atol=1e-8)
+
+
+def test_statuses(rng):
+    scene = synthetic(rng, ["pinhole", "pinhole", "affine", "affine"], tracks=4)
+    cams = scene.cameras.copy()
+    cams[3] = cams[2] + np.hstack([np.zeros((3, 3)), [[5], [7], [0]]])  # same direction
+    # track 0: one view; track 1: the two parallel affine views only; others: all views
+    track = np.array([0, 1, 1, 2, 2, 2, 3, 3, 3])
+    view = np.array([0, 2, 3, 0, 1, 2, 0, 1, 3])
+    pts = scene.points
+    h = np.einsum("mij,mj->mi", cams[view], np.hstack([pts[track], np.ones((len(track), 1))]))
+    s = Scene(cameras=cams, names=("a", "b", "c", "d"), format="camlist", path="s",
+              obs_track=track, obs_view=view, obs_xy=h[:, :2] / h[:, 2:], points=pts,
+              point_ids=np.arange(4))
+    tri = triangulate(s, factorize(cams))
+    assert list(tri.status) == ["too_few_views", "degenerate", "ok", "ok"]
+    assert np.isnan(tri.xyz[:2]).all()
+    report = build_report(s, factorize(cams), tri)
+    assert report["counts"]["status"] == {"ok": 2, "too_few_views": 1, "degenerate": 1,
+                                          "behind_camera": 0}
+    assert report["counts"]["skipped"] == 2
+
+
+def test_tiny_baseline_is_degenerate():
+    k = np.array([[1000.0, 0, 0], [0, 1000, 0], [0, 0, 1]])
+    cams = np.array([k @ np.hstack([np.eye(3), [[-b], [0], [0]]]) for b in (0.0, 1e-7)])
+    x = np.array([[0.1, 0.2, 10.0]])
+    h = np.einsum("vij,j->vi", cams, np.append(x[0], 1))
+    s = Scene(cameras=cams, names=("a", "b"), format="camlist", path="s",
+              obs_track=np.array([0, 0]), obs_view=np.array([0, 1]),
+              obs_xy=h[:, :2] / h[:, 2:], point_ids=np.arange(1))
+    tri = triangulate(s, factorize(cams))
+    assert tri.status[0] == "degenerate" and tri.cond[0] > 1e10
+
+
+def test_behind_camera_flagged_but_kept(rng):
+    scene = synthetic(rng, ["pinhole"] * 4, tracks=50)
+    pts = scene.points.copy()
+    geom = view_geometry(factorize(scene.cameras))
+    # put track 0 behind camera 0: mirror it through that camera's centre
+    pts[0] = 2 * geom.centre[0] - pts[0] * 0.01
+    h = np.einsum("mij,mj->mi", scene.cameras[scene.obs_view],
+                  np.hstack([pts[scene.obs_track], np.ones((scene.num_observations, 1))]))
+    s = Scene(cameras=scene.cameras, names=scene.names, format="camlist", path="s",
+              obs_track=scene.obs_track, obs_view=scene.obs_view, obs_xy=h[:, :2] / h[:, 2:],
+              points=pts, point_ids=scene.point_ids)
+    tri = triangulate(s, factorize(s.cameras))
+    assert tri.status[0] == "behind_camera"
+    assert np.isfinite(tri.xyz[0]).all()
+    assert (tri.status[1:] == "ok").all()
+
+
+# ------------------------------------------------------------------------------ real data
+
+
+def test_house_symmedian_within_2_percent():
+    scene = read_scene(str(HOUSE))
+    tri = triangulate(scene, factorize(scene.cameras), refine=True)
+    assert scene.num_observations == 2846
+    orig, sym = tri.original_error.mean(), tri.error.mean()
+    assert orig == pytest.approx(0.372, abs=5e-4)
+    assert abs(sym - orig) <= 0.02 * orig
+    assert (tri.status == "ok").all()  # the mirrored reconstruction is not "behind"
+    ref = tri.refined
+    assert (ref.cost <= ref.cost_start).all()
+    assert ref.converged.all()
+
+
+def test_dino_affine_triangulates():
+    scene = read_scene(str(DINO))
+    tri = triangulate(scene, factorize(scene.cameras), refine=True)
+    assert (tri.status == "ok").all()
+    # affine cameras and their fitted points: refinement reaches the fitted optimum
+    rms = np.sqrt(np.mean(tri.refined_error**2))
+    assert rms == pytest.approx(np.sqrt(np.mean(tri.original_error**2)), rel=1e-6)
+    assert (tri.refined.cost <= tri.refined.cost_start).all()
+
+
+@pytest.mark.parametrize("path", COLMAP_MODELS, ids=lambda p: str(p.relative_to(FIXTURES)))
+def test_colmap_refine_not_worse_than_original(path):
+    scene = read_scene(str(path))
+    fact = factorize(scene.cameras)
+    tri = triangulate(scene, fact, refine=True)
+    report = build_report(scene, fact, tri)
+    nw = report["refinement"]["not_worse_than_original"]
+    assert nw["fraction"] >= 0.99
+    assert report["refinement"]["worse_than_start"] == 0
+    # the original points' errors, recomputed, equal pycolmap's own reprojection
+    rec = pycolmap.Reconstruction(str(path))
+    rec.update_point_3d_errors()
+    pids = sorted(rec.points3D)
+    mine = np.bincount(scene.obs_track, tri.original_error) / np.bincount(scene.obs_track)
+    np.testing.assert_allclose(mine, [rec.points3D[i].error for i in pids], atol=1e-9)
+
+
+def test_bartoszek_stored_errors_current():
+    scene = read_scene(str(BARTOSZEK))
+    fact = factorize(scene.cameras)
+    rep = build_report(scene, fact, triangulate(scene, fact))["reprojection"]
+    stored = rep["colmap_stored_error"]
+    assert stored["current"] == stored["points"] == 1443
+    assert stored["max_abs_diff"] <= 1e-6
+    assert rep["colmap_convention"]["original"] == pytest.approx(
+        pycolmap.Reconstruction(str(BARTOSZEK)).compute_mean_reprojection_error(), abs=1e-9)
+
+
+# ------------------------------------------------------------------------------ CLI
+
+
+def run(*args: str):
+    return CliRunner().invoke(cli, list(args))
+
+
+def test_cli_json_report_keys(tmp_path):
+    res = run("triangulate", str(HOUSE), "--json", "--refine", "--per-image", "--worst", "3",
+              "--report", str(tmp_path / "r.json"))
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.output)
+    assert doc == json.loads((tmp_path / "r.json").read_text())
+    assert doc["schema"] == "lcfact.triangulation/1"
+    assert set(doc) >= {"schema", "lcfact_version", "input", "counts", "reprojection",
+                        "displacement", "per_image", "worst", "refinement"}
+    for k in ("original", "symmedian", "refined"):
+        assert set(doc["reprojection"][k]) == {"mean", "rms", "median", "p90", "p99", "max",
+                                               "n"}
+    assert doc["reprojection"]["original"]["n"] == 2846
+    assert len(doc["per_image"]) == 10 and len(doc["worst"]) == 3
+    assert doc["counts"]["triangulated"] == 672
+
+
+def test_cli_gates(tmp_path):
+    res = run("triangulate", str(HOUSE), "--max-mean-error", "0.1")
+    assert res.exit_code == 1
+    assert res.output.strip().splitlines()[-1].startswith(
+        "Gate failed: symmedian mean reprojection error 0.37398")
+    assert run("triangulate", str(HOUSE), "--max-mean-error", "1").exit_code == 0
+    res = run("triangulate", str(HOUSE), "--max-rms-error", "0.5", "--refine")
+    assert res.exit_code == 1 and "refined RMS reprojection error" in res.output
+    res = run("triangulate", str(HOUSE), "--fail-if-worse", "0.0001")
+    assert res.exit_code == 1 and "exceeds the original points'" in res.output
+    assert run("triangulate", str(HOUSE), "--refine", "--fail-if-worse", "1e-6").exit_code == 0
+
+
+def test_cli_outputs(tmp_path):
+    out = tmp_path / "model"
+    res = run("triangulate", str(BARTOSZEK), "--refine", "--output", str(out), "--ply",
+              str(tmp_path / "p.ply"))
+    assert res.exit_code == 0, res.output
+    rec = pycolmap.Reconstruction(str(out))
+    orig = pycolmap.Reconstruction(str(BARTOSZEK))
+    assert sorted(rec.images) == sorted(orig.images)
+    assert rec.num_points3D() == orig.num_points3D()
+    scene = read_scene(str(BARTOSZEK))
+    tri = triangulate(scene, factorize(scene.cameras), refine=True)
+    pids = sorted(rec.points3D)
+    np.testing.assert_allclose([rec.points3D[i].xyz for i in pids], tri.refined.xyz,
+                               rtol=1e-12, atol=1e-12)
+    rec.update_point_3d_errors()
+    np.testing.assert_allclose(
+        [rec.points3D[i].error for i in pids],
+        np.bincount(scene.obs_track, tri.refined_error) / np.bincount(scene.obs_track),
+        atol=1e-9)
+    ply = (tmp_path / "p.ply").read_bytes()
+    assert ply.startswith(b"ply\nformat binary_little_endian 1.0\n")
+    assert b"element vertex 1443\n" in ply
+    res = run("triangulate", str(HOUSE), "--p3d", str(tmp_path / "h.p3d"))
+    assert np.loadtxt(tmp_path / "h.p3d").shape == (672, 3)
+    res = run("triangulate", str(HOUSE), "--output", str(tmp_path / "x"))
+    assert res.exit_code == 2
+    assert res.output == ("Error: --output writes a COLMAP model and needs a COLMAP input; "
+                          "use --ply or --p3d\n")
+
+
+def test_cli_cameras_only_input(tmp_path):
+    res = run("triangulate", str(HOUSE / "3D" / "house.000.P"))
+    assert res.exit_code == 2
+    assert "no observations to triangulate" in res.output
