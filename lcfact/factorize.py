@@ -266,9 +266,17 @@ def _orient(x: F64, y: F64, z: F64) -> F64:
     return np.where(key < 0, -1.0, 1.0)
 
 
+def _hypot(a: F64, b: F64) -> F64:
+    """sqrt(a^2 + b^2) without underflow or overflow; cheaper than np.hypot."""
+    m = np.maximum(np.abs(a), np.abs(b))
+    s = np.where(m > 0, m, 1.0)
+    out: F64 = m * np.sqrt((a / s) ** 2 + (b / s) ** 2)
+    return out
+
+
 def _theta(nx: F64, ny: F64) -> tuple[F64, F64]:
     """r and theta of a unit normal, with theta := 0 at r = 0 (ERRATA §2.1)."""
-    r = np.sqrt(nx * nx + ny * ny)  # |n| = 1: no overflow, and 10x faster than hypot
+    r = _hypot(nx, ny)  # squaring would underflow for r < 1e-154
     theta = np.arctan2(ny, nx)
     if not r.all():  # atan2(+-0, -0) would give +-pi
         theta = np.where(r == 0, 0.0, theta)
@@ -420,7 +428,7 @@ def _pinhole_params(
     n2 = big[0], big[1], big[3], big[4]
     if mirror is Mirror.MINUS:
         n2 = tuple(-e for e in n2)
-    f = np.sqrt(n2[2] * n2[2] + n2[3] * n2[3])
+    f = _hypot(n2[2], n2[3])
     if f_sign is FSign.NEGATIVE:
         f = -f
     sin_a, cos_a = -n2[2] / f, n2[3] / f
@@ -444,6 +452,8 @@ def _pinhole_params(
 def _affine_params(x: Soa, mirror: Mirror) -> dict[str, F64]:
     """Direct construction (ERRATA §3.2) on affine cameras normalized to ``P[2,3] = 1``."""
     nv = _cross((x[0], x[1], x[2]), (x[4], x[5], x[6]))
+    big = np.maximum(np.maximum(np.abs(nv[0]), np.abs(nv[1])), np.abs(nv[2]))
+    nv = (nv[0] / big, nv[1] / big, nv[2] / big)  # no under/overflow when squaring
     k = _orient(*nv) / np.sqrt(nv[0] ** 2 + nv[1] ** 2 + nv[2] ** 2)
     nx, ny, nz = nv[0] * k, nv[1] * k, nv[2] * k
     r, theta = _theta(nx, ny)
@@ -454,7 +464,7 @@ def _affine_params(x: Soa, mirror: Mirror) -> dict[str, F64]:
         for i in (0, 1)
         for j in (0, 1)
     ]
-    rho = np.sign(n2[0] * n2[3] - n2[1] * n2[2]) * np.sqrt(n2[2] * n2[2] + n2[3] * n2[3])
+    rho = np.sign(n2[0] * n2[3] - n2[1] * n2[2]) * _hypot(n2[2], n2[3])
     sin_a, cos_a = -n2[2] / rho, n2[3] / rho
     return {
         "u": x[3],

@@ -89,19 +89,25 @@ def reproject(
     if scene.cam_from_world is not None and scene.camera_models is not None:
         from lcfact import camera_models
 
-        rt = scene.cam_from_world[view]
-        xc = np.einsum("mij,mj->mi", rt[:, :, :3], x) + rt[:, :, 3]
+        xc = _affine_apply(scene.cam_from_world, view, x)
         pred = np.empty((len(track), 2))
         for first, mask in _model_groups(scene, view):
             pred[mask] = camera_models.project(scene.camera_models[first], xc[mask])
         depth: F64 = xc[:, 2]
         return pred, depth
-    p = scene.cameras[view]
-    h = np.einsum("mij,mj->mi", p[:, :, :3], x) + p[:, :, 3]
+    h = _affine_apply(scene.cameras, view, x)
     with np.errstate(divide="ignore", invalid="ignore"):
         pred = h[:, :2] / h[:, 2:3]
     depth = h[:, 2] * np.sign(det3(scene.cameras[:, :, :3]))[view]
     return pred, depth
+
+
+def _affine_apply(mats: F64, view: NDArray[np.int64], x: F64) -> F64:
+    """``mats[view] @ (x, 1)`` per observation by per-entry gathers; mats (V,3,4), x (M,3)."""
+    t = mats.reshape(-1, 12)
+    return np.stack([t[:, 4 * i][view] * x[:, 0] + t[:, 4 * i + 1][view] * x[:, 1]
+                     + t[:, 4 * i + 2][view] * x[:, 2] + t[:, 4 * i + 3][view]
+                     for i in range(3)], axis=1)
 
 
 def errors(predicted: F64, observed: F64) -> F64:

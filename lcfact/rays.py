@@ -80,10 +80,13 @@ def rays(geom: ViewGeometry, view: NDArray[np.int64], xy: F64) -> tuple[F64, F64
     ----------
     (3.1), (3.7), (3.8); ERRATA §4 (general cameras), §6.
     """
-    t = geom.two2three[view]
-    h = t[:, :, 0] * xy[:, 0:1] + t[:, :, 1] * xy[:, 1:2] + t[:, :, 2]
-    point = h[:, :3] / h[:, 3:4]
+    t = geom.two2three.reshape(-1, 12)
+    x, y = xy[:, 0], xy[:, 1]
+    # per-entry gathers of the (V,) tables: no (M, 4, 3) temporary
+    h = [t[:, 3 * i][view] * x + t[:, 3 * i + 1][view] * y + t[:, 3 * i + 2][view]
+         for i in range(4)]
+    point = np.stack([h[0] / h[3], h[1] / h[3], h[2] / h[3]], axis=1)
     pin = geom.pinhole[view]
     w = np.where(pin[:, None], geom.centre[view] - point, geom.direction[view])
-    w /= np.linalg.norm(w, axis=1, keepdims=True)
+    w /= np.sqrt(np.einsum("ij,ij->i", w, w))[:, None]
     return point, w

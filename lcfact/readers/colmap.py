@@ -14,6 +14,7 @@ Pixel frame: COLMAP's, with (0, 0) the top-left corner of the top-left pixel.
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -216,42 +217,113 @@ def _read_cameras_bin(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
     return out
 
 
+def _split(data: bytes, starts: I64, sizes: I64) -> tuple[np.ndarray, np.ndarray]:
+    """Bytes inside the regions ``[starts, starts + sizes)`` and the bytes outside them.
+
+    One vectorized pass over the file (the regions are sorted and disjoint); the first 8
+    bytes (the record count) belong to neither.
+    """
+    buf = np.frombuffer(data, dtype=np.uint8)
+    marks = np.zeros(len(buf) + 1, dtype=np.int8)
+    marks[starts] = 1
+    np.subtract.at(marks, starts + sizes, 1)
+    inside = np.cumsum(marks[:-1], dtype=np.int8).astype(bool)
+    outside = ~inside
+    outside[:8] = False
+    return buf[inside], buf[outside]
+
+
 def _read_images_bin(path: Path) -> tuple[list[tuple], list[np.ndarray]]:
-    b = _Bin(path, read_bytes(path))
-    records, blocks = [], []
+    data = read_bytes(path)
+    b = _Bin(path, data)
+    records, kp_starts, kp_counts = [], [], []
+    head = struct.Struct("<I7dI")
     for i in range(b.count("images", 64 + 1 + 8)):
         at = b.pos
         vals = b.unpack("<I7dI", f"image {i}")
         try:
-            end = b.data.index(b"\0", b.pos)
+            end = data.index(b"\0", b.pos)
         except ValueError:
             raise InputError(path, f"image {vals[0]}: name is not terminated",
                              record=f"byte {b.pos}") from None
-        name = b.data[b.pos:end].decode("utf-8", errors="replace")
+        name = data[b.pos:end].decode("utf-8", errors="replace")
         b.pos = end + 1
         n = b.count(f"points2D of image {vals[0]}", 24)
-        blocks.append(b.array(_P2D, n, f"points2D of image {vals[0]}"))
+        kp_starts.append(b.pos)
+        kp_counts.append(n)
+        b.need(24 * n, f"points2D of image {vals[0]}")
+        b.pos += 24 * n
         records.append((int(vals[0]), vals[1:5], vals[5:8], int(vals[8]), name, f"byte {at}"))
     b.end()
-    return records, blocks
+    assert head.size == 64
+    counts = np.array(kp_counts, dtype=np.int64)
+    kp, _ = _split(data, np.array(kp_starts, dtype=np.int64), 24 * counts)
+    flat = kp.view(_P2D)
+    bounds = np.concatenate([[0], np.cumsum(counts)])
+    return records, [flat[bounds[i]:bounds[i + 1]] for i in range(len(records))]
 
 
-def _read_points_bin(path: Path) -> tuple[list[tuple], list[np.ndarray]]:
-    b = _Bin(path, read_bytes(path))
-    head = struct.Struct("<Q3d3BdQ")
-    records, tracks = [], []
-    for _ in range(b.count("points3D", head.size)):
-        at = b.pos
-        b.need(head.size, "a point3D record")
-        pid, x, y, z, r, g, bl, err, n = head.unpack_from(b.data, b.pos)
-        b.pos += head.size
-        if n * 8 > len(b.data) - b.pos:
-            raise InputError(path, f"point3D {pid}: track of {n} elements exceeds the file",
-                             record=f"byte {at}")
-        tracks.append(b.array(_TRACK, int(n), f"track of point3D {pid}"))
-        records.append((int(pid), (x, y, z), (r, g, bl), err, f"byte {at}"))
+_POINT = np.dtype([("id", "<u8"), ("xyz", "<f8", 3), ("rgb", "u1", 3), ("error", "<f8"),
+                   ("length", "<u8")])
+
+
+def _predicted_starts(data: bytes, n: int, lengths: I64 | None) -> I64 | None:
+    """Record offsets from predicted track lengths, if the file agrees with them.
+
+    COLMAP writes points sorted by id, and each point's track length is the number of
+    keypoints referencing it; where every predicted record header carries exactly that
+    length (checked vectorized) and the records end at the end of the file, the offsets are
+    known without walking the file.
+    """
+    if lengths is None or len(lengths) != n:
+        return None
+    starts = 8 + np.concatenate([[0], np.cumsum(_POINT.itemsize + 8 * lengths)])
+    if starts[-1] != len(data):
+        return None
+    starts = starts[:-1]
+    buf = np.frombuffer(data, dtype=np.uint8)
+    stored = buf[(starts + 43)[:, None] + np.arange(8)].view("<u8")[:, 0]
+    return starts if np.array_equal(stored, lengths.astype(np.uint64)) else None
+
+
+def _read_points_bin(path: Path, lengths: I64 | None = None,
+                     ) -> tuple[np.ndarray, np.ndarray, I64]:
+    """Point records (structured, file order), their track elements, and byte offsets.
+
+    The record offsets are predicted from ``lengths`` (track lengths by ascending point id,
+    from the images) when the file agrees, else chased in Python (one unpack per point);
+    headers and tracks are then cut out of the file with one vectorized pass.
+    """
+    data = read_bytes(path)
+    b = _Bin(path, data)
+    n = b.count("points3D", _POINT.itemsize)
+    predicted = _predicted_starts(data, n, lengths)
+    if predicted is not None:
+        head, tracks = _split(data, predicted, np.full(n, _POINT.itemsize))
+        return head.view(_POINT), tracks.view(_TRACK), predicted
+    size = len(data)
+    length_at = struct.Struct("<Q").unpack_from
+    starts = []
+    pos = 8
+    for _ in range(n):
+        if pos + _POINT.itemsize > size:
+            b.pos = pos
+            b.need(_POINT.itemsize, "a point3D record")
+        starts.append(pos)
+        (length,) = length_at(data, pos + 43)
+        if length > (size - pos) // 8:
+            (pid,) = length_at(data, pos)
+            raise InputError(path, f"point3D {pid}: track of {length} elements exceeds the "
+                             "file", record=f"byte {pos}")
+        pos += _POINT.itemsize + 8 * length
+    if pos > size:
+        raise InputError(path, "truncated file: the last point3D's track runs past the end",
+                         record=f"byte {starts[-1]}")
+    b.pos = pos
     b.end()
-    return records, tracks
+    st = np.array(starts, dtype=np.int64)
+    head, tracks = _split(data, st, np.full(len(st), _POINT.itemsize))
+    return head.view(_POINT), tracks.view(_TRACK), st
 
 
 # ------------------------------------------------------------------------------ text
@@ -334,8 +406,9 @@ def _read_images_txt(path: Path) -> tuple[list[tuple], list[np.ndarray]]:
     return records, blocks
 
 
-def _read_points_txt(path: Path) -> tuple[list[tuple], list[np.ndarray]]:
-    records, tracks = [], []
+def _read_points_txt(path: Path) -> tuple[np.ndarray, np.ndarray, I64]:
+    """Point records, track elements and line numbers, as :func:`_read_points_bin`."""
+    rows, tracks, where = [], [], []
     for line, text in _data_lines(path):
         tok = text.split()
         if len(tok) < 8 or (len(tok) - 8) % 2:
@@ -348,12 +421,20 @@ def _read_points_txt(path: Path) -> tuple[list[tuple], list[np.ndarray]]:
         if (ints[4:] < 0).any():
             raise InputError(path, "expected non-negative IMAGE_ID and POINT2D_IDX",
                              line=line)
-        tr = np.zeros((len(tok) - 8) // 2, dtype=_TRACK)
-        tr["image"], tr["idx"] = ints[4::2], ints[5::2]
-        tracks.append(tr)
-        records.append((int(ints[0]), tuple(xyz_err[:3]), tuple(ints[1:4]),
-                        float(xyz_err[3]), f"line {line}"))
-    return records, tracks
+        tracks.append(ints[4:])
+        rows.append((ints[0], xyz_err[:3], ints[1:4], xyz_err[3], (len(tok) - 8) // 2))
+        where.append(line)
+    points = np.zeros(len(rows), dtype=_POINT)
+    if rows:
+        points["id"] = [r[0] for r in rows]
+        points["xyz"] = [r[1] for r in rows]
+        points["rgb"] = [r[2] for r in rows]
+        points["error"] = [r[3] for r in rows]
+        points["length"] = [r[4] for r in rows]
+    flat = np.concatenate(tracks) if tracks else np.zeros(0, dtype=np.int64)
+    tr = np.zeros(len(flat) // 2, dtype=_TRACK)
+    tr["image"], tr["idx"] = flat[0::2], flat[1::2]
+    return points, tr, np.array(where, dtype=np.int64)
 
 
 # ------------------------------------------------------------------------------ assembling
@@ -365,12 +446,23 @@ def _pos(path: Path, where: str) -> dict[str, object]:
     return {"record": where}
 
 
-def _unique(path: Path, ids: I64, where: list[str], what: str) -> None:
+def _unique(path: Path, ids: I64, pos: Callable[[int], dict[str, object]], what: str,
+            ) -> None:
     order = np.argsort(ids, kind="stable")
     dup = np.flatnonzero(np.diff(ids[order]) == 0)
     if len(dup):
-        k = order[dup[0] + 1]
-        raise InputError(path, f"duplicate {what} id {ids[k]}", **_pos(path, where[k]))
+        k = int(order[dup[0] + 1])
+        raise InputError(path, f"duplicate {what} id {ids[k]}", **pos(k))
+
+
+def _track_lengths(blocks: list[np.ndarray]) -> I64 | None:
+    """Keypoints referencing each point id, by ascending id (a guess at the track lengths)."""
+    ids = np.concatenate([b["id"] for b in blocks]) if blocks else np.zeros(0, np.uint64)
+    ids = ids[ids != INVALID_ID]
+    if not len(ids):
+        return None
+    _, counts = np.unique(ids, return_counts=True)
+    return counts.astype(np.int64)
 
 
 def read_model(path: str | Path) -> ColmapModel:
@@ -391,11 +483,11 @@ def read_model(path: str | Path) -> ColmapModel:
     if binary:
         cams = _read_cameras_bin(files["cameras"])
         imgs, blocks = _read_images_bin(files["images"])
-        pts, tracks = _read_points_bin(files["points3D"])
+        pts, tracks, where = _read_points_bin(files["points3D"], _track_lengths(blocks))
     else:
         cams = _read_cameras_txt(files["cameras"])
         imgs, blocks = _read_images_txt(files["images"])
-        pts, tracks = _read_points_txt(files["points3D"])
+        pts, tracks, where = _read_points_txt(files["points3D"])
     ext = ".bin" if binary else ".txt"
     passthrough = {
         f"{part}{ext}": read_bytes(d / f"{part}{ext}")
@@ -403,9 +495,9 @@ def read_model(path: str | Path) -> ColmapModel:
         if (d / f"{part}{ext}").is_file()
     }
     cam_ids = np.array([c[0] for c in cams], dtype=np.int64)
-    _unique(files["cameras"], cam_ids, [c[5] for c in cams], "camera")
+    _unique(files["cameras"], cam_ids, lambda k: _pos(files["cameras"], cams[k][5]), "camera")
     img_ids = np.array([r[0] for r in imgs], dtype=np.int64)
-    _unique(files["images"], img_ids, [r[5] for r in imgs], "image")
+    _unique(files["images"], img_ids, lambda k: _pos(files["images"], imgs[k][5]), "image")
     img_cam = np.array([r[3] for r in imgs], dtype=np.int64)
     missing = ~np.isin(img_cam, cam_ids)
     if missing.any():
@@ -413,8 +505,12 @@ def read_model(path: str | Path) -> ColmapModel:
         raise InputError(files["images"], f"image {img_ids[k]} references camera "
                          f"{img_cam[k]}, which is not in {files['cameras'].name}",
                          **_pos(files["images"], imgs[k][5]))
-    pt_ids = np.array([r[0] for r in pts], dtype=np.int64)
-    _unique(files["points3D"], pt_ids, [r[4] for r in pts], "point3D")
+    pt_ids = pts["id"].astype(np.int64)
+
+    def pt_pos(k: int) -> dict[str, object]:
+        return {"record": f"byte {where[k]}"} if binary else {"line": int(where[k])}
+
+    _unique(files["points3D"], pt_ids, pt_pos, "point3D")
 
     # sort images and points by id; keypoint blocks follow their image
     io = np.argsort(img_ids, kind="stable")
@@ -424,8 +520,14 @@ def read_model(path: str | Path) -> ColmapModel:
     offsets = np.concatenate([[0], np.cumsum(counts)])
     raw_pid = p2d["id"]
     p2d_pid = np.where(raw_pid == INVALID_ID, -1, raw_pid.astype(np.int64))
-    tlen = np.array([len(tracks[k]) for k in po], dtype=np.int64)
-    tr = np.concatenate([tracks[k] for k in po]) if len(po) else np.zeros(0, _TRACK)
+    length = pts["length"].astype(np.int64)
+    if (np.diff(pt_ids) > 0).all():  # COLMAP writes points sorted by id
+        tlen, tr = length, tracks
+    else:
+        first = np.concatenate([[0], np.cumsum(length)])[:-1]
+        tlen = length[po]
+        starts = np.repeat(first[po] - (np.cumsum(tlen) - tlen), tlen)
+        tr = tracks[starts + np.arange(len(starts))]
     model = ColmapModel(
         camera_id=cam_ids,
         camera_model=np.array([c[1] for c in cams], dtype=np.int64),
@@ -441,21 +543,30 @@ def read_model(path: str | Path) -> ColmapModel:
         p2d_xy=np.stack([p2d["x"], p2d["y"]], axis=-1).astype(np.float64),
         p2d_point_id=p2d_pid,
         point_id=pt_ids[po],
-        point_xyz=np.array([pts[k][1] for k in po], dtype=np.float64).reshape(-1, 3),
-        point_rgb=np.array([pts[k][2] for k in po], dtype=np.uint8).reshape(-1, 3),
-        point_error=np.array([pts[k][3] for k in po], dtype=np.float64),
+        point_xyz=pts["xyz"][po].astype(np.float64),
+        point_rgb=pts["rgb"][po].astype(np.uint8),
+        point_error=pts["error"][po].astype(np.float64),
         track_offsets=np.concatenate([[0], np.cumsum(tlen)]),
         track_image_id=tr["image"].astype(np.int64),
         track_p2d_idx=tr["idx"].astype(np.int64),
         passthrough=passthrough,
         binary=binary,
     )
-    _check_references(model, files, [pts[k][4] for k in po], [imgs[k][5] for k in io])
+    if not (np.isfinite(model.point_xyz).all() and np.isfinite(model.point_error).all()):
+        k = int(po[np.argmax(~(np.isfinite(model.point_xyz).all(1)
+                                & np.isfinite(model.point_error)))])
+        raise InputError(files["points3D"], f"point3D {pt_ids[k]} has non-finite "
+                         "coordinates or error", **pt_pos(k))
+    _check_references(model, files, lambda k: pt_pos(int(po[k])),
+                      [imgs[k][5] for k in io])
     return model
 
 
 def _check_references(
-    m: ColmapModel, files: dict[str, Path], pt_where: list[str], img_where: list[str]
+    m: ColmapModel,
+    files: dict[str, Path],
+    pt_pos: Callable[[int], dict[str, object]],
+    img_where: list[str],
 ) -> None:
     """Tracks point at existing keypoints that point back, and vice versa."""
     pfile, ifile = files["points3D"], files["images"]
@@ -468,21 +579,21 @@ def _check_references(
         k = int(np.argmax(bad))
         raise InputError(pfile, f"point3D {m.point_id[owner[k]]} references image "
                          f"{m.track_image_id[k]}, which is not in {ifile.name}",
-                         **_pos(pfile, pt_where[owner[k]]))
+                         **pt_pos(int(owner[k])))
     nkp = np.diff(m.p2d_offsets)
     bad = m.track_p2d_idx >= nkp[view]
     if bad.any():
         k = int(np.argmax(bad))
         raise InputError(pfile, f"point3D {m.point_id[owner[k]]} references point2D "
                          f"{m.track_p2d_idx[k]} of image {m.track_image_id[k]}, which has "
-                         f"{nkp[view[k]]}", **_pos(pfile, pt_where[owner[k]]))
+                         f"{nkp[view[k]]}", **pt_pos(int(owner[k])))
     back = m.p2d_point_id[m.p2d_offsets[view] + m.track_p2d_idx]
     bad = back != m.point_id[owner]
     if bad.any():
         k = int(np.argmax(bad))
         raise InputError(pfile, f"point3D {m.point_id[owner[k]]}: its track lists point2D "
                          f"{m.track_p2d_idx[k]} of image {m.track_image_id[k]}, which "
-                         f"references point3D {back[k]}", **_pos(pfile, pt_where[owner[k]]))
+                         f"references point3D {back[k]}", **pt_pos(int(owner[k])))
     has = m.p2d_point_id >= 0
     pos = np.searchsorted(m.point_id, m.p2d_point_id)
     pos_c = np.minimum(pos, max(len(m.point_id) - 1, 0))
