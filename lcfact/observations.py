@@ -14,15 +14,20 @@ from lcfact._batched import F64, det3
 from lcfact.scene import Scene
 
 
-def _model_groups(scene: Scene, view: NDArray[np.int64]) -> list[tuple[int, NDArray[np.bool_]]]:
-    """(first view of a COLMAP camera, mask of the observations of its views)."""
+def _model_groups(
+    scene: Scene, view: NDArray[np.int64]
+) -> list[tuple[int, NDArray[np.bool_] | slice]]:
+    """(first view of a COLMAP camera, selection of the observations of its views).
+
+    A scene with one camera (the common case) gets ``slice(None)``: no mask copies.
+    """
     assert scene.camera_models is not None
     cam_of_view = np.array([cm.camera_id for cm in scene.camera_models])
+    uniq = np.unique(cam_of_view)
+    if len(uniq) == 1:
+        return [(0, slice(None))]
     cams = cam_of_view[view]
-    out = []
-    for cid in np.unique(cams):
-        out.append((int(np.argmax(cam_of_view == cid)), cams == cid))
-    return out
+    return [(int(np.argmax(cam_of_view == cid)), cams == cid) for cid in uniq]
 
 
 def has_distortion(scene: Scene) -> bool:

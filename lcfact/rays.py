@@ -86,7 +86,12 @@ def rays(geom: ViewGeometry, view: NDArray[np.int64], xy: F64) -> tuple[F64, F64
     h = [t[:, 3 * i][view] * x + t[:, 3 * i + 1][view] * y + t[:, 3 * i + 2][view]
          for i in range(4)]
     point = np.stack([h[0] / h[3], h[1] / h[3], h[2] / h[3]], axis=1)
-    pin = geom.pinhole[view]
-    w = np.where(pin[:, None], geom.centre[view] - point, geom.direction[view])
+    if geom.pinhole.all():
+        w = geom.centre[view] - point
+    elif not geom.pinhole.any():
+        w = geom.direction[view]
+    else:
+        w = np.where(geom.pinhole[view][:, None], geom.centre[view] - point,
+                     geom.direction[view])
     w /= np.sqrt(np.einsum("ij,ij->i", w, w))[:, None]
     return point, w

@@ -90,7 +90,8 @@ def symmedian_points(
     (3.2)-(3.6); ERRATA §6.
     """
     use = np.isfinite(point).all(axis=1) & np.isfinite(direction).all(axis=1)
-    t, x, w = track[use], point[use], direction[use]
+    t, x, w = (track, point, direction) if use.all() else (track[use], point[use],
+                                                          direction[use])
 
     def acc(weights: F64) -> F64:
         out: F64 = np.bincount(t, weights=weights, minlength=num_tracks)

@@ -227,7 +227,7 @@ def _split(data: bytes, starts: I64, sizes: I64) -> tuple[np.ndarray, np.ndarray
     marks = np.zeros(len(buf) + 1, dtype=np.int8)
     marks[starts] = 1
     np.subtract.at(marks, starts + sizes, 1)
-    inside = np.cumsum(marks[:-1], dtype=np.int8).astype(bool)
+    inside = np.cumsum(marks[:-1], dtype=np.int8).view(bool)  # values are 0 or 1
     outside = ~inside
     outside[:8] = False
     return buf[inside], buf[outside]
@@ -256,11 +256,9 @@ def _read_images_bin(path: Path) -> tuple[list[tuple], list[np.ndarray]]:
         records.append((int(vals[0]), vals[1:5], vals[5:8], int(vals[8]), name, f"byte {at}"))
     b.end()
     assert head.size == 64
-    counts = np.array(kp_counts, dtype=np.int64)
-    kp, _ = _split(data, np.array(kp_starts, dtype=np.int64), 24 * counts)
-    flat = kp.view(_P2D)
-    bounds = np.concatenate([[0], np.cumsum(counts)])
-    return records, [flat[bounds[i]:bounds[i + 1]] for i in range(len(records))]
+    buf = np.frombuffer(data, dtype=np.uint8)
+    blocks = [buf[s:s + 24 * n].view(_P2D) for s, n in zip(kp_starts, kp_counts)]
+    return records, blocks
 
 
 _POINT = np.dtype([("id", "<u8"), ("xyz", "<f8", 3), ("rgb", "u1", 3), ("error", "<f8"),
@@ -461,8 +459,25 @@ def _track_lengths(blocks: list[np.ndarray]) -> I64 | None:
     ids = ids[ids != INVALID_ID]
     if not len(ids):
         return None
+    if int(ids.max()) < 8 * len(ids) + 1024:  # dense ids: a histogram, no sort
+        counts = np.bincount(ids.astype(np.int64))
+        return counts[counts > 0].astype(np.int64)
     _, counts = np.unique(ids, return_counts=True)
     return counts.astype(np.int64)
+
+
+def index_of(sorted_ids: I64, query: I64) -> I64:
+    """Position of each ``query`` id in ``sorted_ids`` (len(sorted_ids) where absent)."""
+    n = len(sorted_ids)
+    if n and 0 <= sorted_ids[0] and sorted_ids[-1] < 8 * n + 1024 and (
+            not len(query) or (query.min() >= 0 and query.max() <= sorted_ids[-1])):
+        table = np.full(int(sorted_ids[-1]) + 1, n, dtype=np.int64)
+        table[sorted_ids] = np.arange(n)
+        return table[query]
+    pos = np.searchsorted(sorted_ids, query)
+    found = pos < n
+    found[found] = sorted_ids[pos[found]] == query[found]
+    return np.where(found, pos, n)
 
 
 def read_model(path: str | Path) -> ColmapModel:
@@ -571,10 +586,8 @@ def _check_references(
     """Tracks point at existing keypoints that point back, and vice versa."""
     pfile, ifile = files["points3D"], files["images"]
     owner = np.repeat(np.arange(len(m.point_id)), np.diff(m.track_offsets))
-    view = np.searchsorted(m.image_id, m.track_image_id)
-    view_c = np.minimum(view, max(len(m.image_id) - 1, 0))
-    bad = (view >= len(m.image_id)) | (m.image_id[view_c] != m.track_image_id) \
-        if len(m.image_id) else np.ones(len(view), dtype=bool)
+    view = index_of(m.image_id, m.track_image_id)
+    bad = view >= len(m.image_id)
     if bad.any():
         k = int(np.argmax(bad))
         raise InputError(pfile, f"point3D {m.point_id[owner[k]]} references image "
@@ -595,10 +608,8 @@ def _check_references(
                          f"{m.track_p2d_idx[k]} of image {m.track_image_id[k]}, which "
                          f"references point3D {back[k]}", **pt_pos(int(owner[k])))
     has = m.p2d_point_id >= 0
-    pos = np.searchsorted(m.point_id, m.p2d_point_id)
-    pos_c = np.minimum(pos, max(len(m.point_id) - 1, 0))
-    missing = has & ((pos >= len(m.point_id)) | (m.point_id[pos_c] != m.p2d_point_id)) \
-        if len(m.point_id) else has
+    missing = has.copy()
+    missing[has] = index_of(m.point_id, m.p2d_point_id[has]) >= len(m.point_id)
     if missing.any():
         k = int(np.argmax(missing))
         img = int(np.searchsorted(m.p2d_offsets, k, side="right") - 1)
@@ -644,7 +655,7 @@ def to_scene(m: ColmapModel, path: str | Path) -> Scene:
     rot = rotation_from_qvec(m.image_qvec)
     rt = np.concatenate([rot, m.image_tvec[:, :, None]], axis=2)
     cams = np.array(ks).reshape(-1, 3, 3) @ rt
-    view = np.searchsorted(m.image_id, m.track_image_id)
+    view = index_of(m.image_id, m.track_image_id)
     track = np.repeat(np.arange(len(m.point_id)), np.diff(m.track_offsets))
     xy = m.p2d_xy[m.p2d_offsets[view] + m.track_p2d_idx]
     return Scene(
