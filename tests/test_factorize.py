@@ -123,7 +123,9 @@ def test_parallel_round_trip_property(rot, sx, sy, skew, t, s, mirror, general, 
         kind = classify(p)[0][0]
     fact = factorize(p, mirror=mirror)
     assert fact.kind[0] == kind
-    assert rel(rebuilt(fact, kind), p[None]).max() <= TOL
+    # a backward-stable round trip errs by ~eps * cond(P): allow for ill-conditioned draws
+    tol = TOL * max(1.0, np.linalg.cond(p) / 1e3)
+    assert rel(rebuilt(fact, kind), p[None]).max() <= tol
 
 
 # --------------------------------------------------------------------------- intrinsics
