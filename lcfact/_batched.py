@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -46,3 +48,11 @@ def adj3(m: F64) -> F64:
 def unit(v: F64) -> F64:
     """Rows of ``v`` scaled to unit length; shape (..., k) -> (..., k)."""
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def workers() -> int:
+    """Threads for chunked kernels: the usable cores (numpy releases the GIL in its loops)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)

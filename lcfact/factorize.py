@@ -21,14 +21,13 @@ Lu & Chen, "A New Way to Factorize Linear Cameras", eqs. (2.3), (2.4), (2.11), (
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact._batched import F64
+from lcfact._batched import F64, workers
 from lcfact.conventions import FSign, Mirror
 
 __all__ = [
@@ -80,14 +79,6 @@ _ALL_NAMES = tuple(dict.fromkeys(n for k in PARAM_NAMES.values() for n in k)) + 
 
 CHUNK = 16384
 """Cameras per block: the (N,) temporaries of a block stay in cache; blocks run on threads."""
-
-
-def _workers() -> int:
-    """Threads for blocks: the usable cores (numpy releases the GIL in its loops)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
 
 
 Soa = list[F64]
@@ -715,7 +706,7 @@ def factorize(
     if len(p) <= CHUNK:
         return _factorize_block(p, mirror, f_sign)
     starts = range(0, len(p), CHUNK)
-    with ThreadPoolExecutor(max_workers=_workers()) as pool:
+    with ThreadPoolExecutor(max_workers=workers()) as pool:
         parts = list(pool.map(lambda s: _factorize_block(p[s:s + CHUNK], mirror, f_sign),
                               starts))
     return Factorization(

@@ -59,6 +59,31 @@ def view_geometry(fact: Factorization) -> ViewGeometry:
     return ViewGeometry(two, centre, direction, ok & (fact.kind == "pinhole"), ok)
 
 
+def line_components(
+    geom: ViewGeometry, view: NDArray[np.int64], x: F64, y: F64
+) -> tuple[F64, F64, F64, F64, F64, F64]:
+    """:func:`rays` as six contiguous (M,) arrays: X_i (px, py, pz) and unit W_i (wx, wy, wz).
+
+    Component-major, so that callers working in cache-sized chunks touch each value once.
+    """
+    t = geom.two2three.reshape(-1, 12)
+    h = [t[:, 3 * i][view] * x + t[:, 3 * i + 1][view] * y + t[:, 3 * i + 2][view]
+         for i in range(4)]
+    inv = 1.0 / h[3]
+    px, py, pz = h[0] * inv, h[1] * inv, h[2] * inv
+    c, d = geom.centre, geom.direction
+    if geom.pinhole.all():
+        w = [c[:, 0][view] - px, c[:, 1][view] - py, c[:, 2][view] - pz]
+    elif not geom.pinhole.any():
+        w = [d[:, 0][view], d[:, 1][view], d[:, 2][view]]
+    else:
+        pin = geom.pinhole[view]
+        w = [np.where(pin, c[:, i][view] - p, d[:, i][view]) for i, p in
+             enumerate((px, py, pz))]
+    norm = 1.0 / np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    return px, py, pz, w[0] * norm, w[1] * norm, w[2] * norm
+
+
 def rays(geom: ViewGeometry, view: NDArray[np.int64], xy: F64) -> tuple[F64, F64]:
     """Projection lines of observations.
 
@@ -80,18 +105,6 @@ def rays(geom: ViewGeometry, view: NDArray[np.int64], xy: F64) -> tuple[F64, F64
     ----------
     (3.1), (3.7), (3.8); ERRATA §4 (general cameras), §6.
     """
-    t = geom.two2three.reshape(-1, 12)
-    x, y = xy[:, 0], xy[:, 1]
-    # per-entry gathers of the (V,) tables: no (M, 4, 3) temporary
-    h = [t[:, 3 * i][view] * x + t[:, 3 * i + 1][view] * y + t[:, 3 * i + 2][view]
-         for i in range(4)]
-    point = np.stack([h[0] / h[3], h[1] / h[3], h[2] / h[3]], axis=1)
-    if geom.pinhole.all():
-        w = geom.centre[view] - point
-    elif not geom.pinhole.any():
-        w = geom.direction[view]
-    else:
-        w = np.where(geom.pinhole[view][:, None], geom.centre[view] - point,
-                     geom.direction[view])
-    w /= np.sqrt(np.einsum("ij,ij->i", w, w))[:, None]
-    return point, w
+    px, py, pz, wx, wy, wz = line_components(geom, view, np.ascontiguousarray(xy[:, 0]),
+                                             np.ascontiguousarray(xy[:, 1]))
+    return np.stack([px, py, pz], axis=1), np.stack([wx, wy, wz], axis=1)

@@ -9,12 +9,14 @@ solved in closed form with one step of iterative refinement, after a conditionin
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact._batched import F64
+from lcfact._batched import F64, workers
+from lcfact.rays import ViewGeometry, line_components
 
 DEGENERATE_COND = 1e10
 """Tracks whose normal matrix ``sum P_i`` has ``cond > DEGENERATE_COND`` are ``degenerate``.
@@ -68,10 +70,63 @@ def _sym_eig_extremes(a: list[F64]) -> tuple[F64, F64]:
     return big, small
 
 
+def _sums(t: NDArray[np.int64], comps: tuple[F64, ...], n: int) -> list[F64]:
+    """Normal-equation sums per track: count, six of sum w w^T, sum x, sum w (w . x)."""
+    px, py, pz, wx, wy, wz = comps
+    wp = wx * px + wy * py + wz * pz
+
+    def acc(weights: F64) -> F64:
+        out: F64 = np.bincount(t, weights=weights, minlength=n)
+        return out
+
+    return [np.bincount(t, minlength=n).astype(np.float64),
+            acc(wx * wx), acc(wx * wy), acc(wx * wz), acc(wy * wy), acc(wy * wz), acc(wz * wz),
+            acc(px - wx * wp), acc(py - wy * wp), acc(pz - wz * wp)]
+
+
+def _solve(s: list[F64]) -> tuple[F64, F64]:
+    """Closed-form solve of ``(sum P_i) X = sum P_i X_i`` with one refinement step.
+
+    Returns the points (T, 3), NaN where not solvable (< 2 lines or ``cond`` above
+    :data:`DEGENERATE_COND`), and the condition numbers.
+    """
+    n = s[0]
+    a = [n - s[1], -s[2], -s[3], n - s[4], -s[5], n - s[6]]  # sum (I - w w^T)
+    b = s[7:10]                                               # sum (I - w w^T) x
+    big, small = _sym_eig_extremes(a)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cond = np.where(small > 0, big / small, np.inf)
+    a11, a12, a13, a22, a23, a33 = a
+    c11, c12, c13 = a22 * a33 - a23 * a23, a13 * a23 - a12 * a33, a12 * a23 - a13 * a22
+    c22, c23, c33 = a11 * a33 - a13 * a13, a12 * a13 - a11 * a23, a11 * a22 - a12 * a12
+    det = a11 * c11 + a12 * c12 + a13 * c13
+    good = (n >= 2) & (cond <= DEGENERATE_COND)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / np.where(good, det, 1.0)
+
+        def solve(r: list[F64]) -> list[F64]:
+            return [
+                (c11 * r[0] + c12 * r[1] + c13 * r[2]) * inv,
+                (c12 * r[0] + c22 * r[1] + c23 * r[2]) * inv,
+                (c13 * r[0] + c23 * r[1] + c33 * r[2]) * inv,
+            ]
+
+        xyz = solve(b)
+        res = [
+            b[0] - (a11 * xyz[0] + a12 * xyz[1] + a13 * xyz[2]),
+            b[1] - (a12 * xyz[0] + a22 * xyz[1] + a23 * xyz[2]),
+            b[2] - (a13 * xyz[0] + a23 * xyz[1] + a33 * xyz[2]),
+        ]
+        corr = solve(res)
+    out = np.stack([xyz[i] + corr[i] for i in range(3)], axis=-1)
+    out[~good] = np.nan
+    return out, cond
+
+
 def symmedian_points(
     track: NDArray[np.int64], point: F64, direction: F64, num_tracks: int
 ) -> Symmedian:
-    """Symmedian point of every track.
+    """Symmedian point of every track, from explicit lines.
 
     Parameters
     ----------
@@ -92,43 +147,58 @@ def symmedian_points(
     use = np.isfinite(point).all(axis=1) & np.isfinite(direction).all(axis=1)
     t, x, w = (track, point, direction) if use.all() else (track[use], point[use],
                                                           direction[use])
+    comps = (x[:, 0], x[:, 1], x[:, 2], w[:, 0], w[:, 1], w[:, 2])
+    s = _sums(t, comps, num_tracks)
+    xyz, cond = _solve(s)
+    return Symmedian(xyz, s[0].astype(np.int64), cond)
 
-    def acc(weights: F64) -> F64:
-        out: F64 = np.bincount(t, weights=weights, minlength=num_tracks)
-        return out
 
-    count = np.bincount(t, minlength=num_tracks).astype(np.int64)
-    wx = np.einsum("ij,ij->i", w, x)
-    s = [acc(w[:, i] * w[:, j]) for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))]
-    n = count.astype(np.float64)
-    a = [n - s[0], -s[1], -s[2], n - s[3], -s[4], n - s[5]]  # sum (I - w w^T)
-    b = [acc(x[:, i] - w[:, i] * wx) for i in range(3)]      # sum (I - w w^T) x
-    big, small = _sym_eig_extremes(a)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cond = np.where(small > 0, big / small, np.inf)
-    a11, a12, a13, a22, a23, a33 = a
-    # adjugate of the symmetric matrix
-    c11, c12, c13 = a22 * a33 - a23 * a23, a13 * a23 - a12 * a33, a12 * a23 - a13 * a22
-    c22, c23, c33 = a11 * a33 - a13 * a13, a12 * a13 - a11 * a23, a11 * a22 - a12 * a12
-    det = a11 * c11 + a12 * c12 + a13 * c13
-    good = (count >= 2) & (cond <= DEGENERATE_COND)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / np.where(good, det, 1.0)
+CHUNK_OBS = 1 << 16
+"""Observations per chunk of :func:`triangulate_observations` (cache-sized), on threads."""
 
-        def solve(r: list[F64]) -> list[F64]:
-            return [
-                (c11 * r[0] + c12 * r[1] + c13 * r[2]) * inv,
-                (c12 * r[0] + c22 * r[1] + c23 * r[2]) * inv,
-                (c13 * r[0] + c23 * r[1] + c33 * r[2]) * inv,
-            ]
 
-        xyz = solve(b)
-        res = [
-            b[0] - (a11 * xyz[0] + a12 * xyz[1] + a13 * xyz[2]),
-            b[1] - (a12 * xyz[0] + a22 * xyz[1] + a23 * xyz[2]),
-            b[2] - (a13 * xyz[0] + a23 * xyz[1] + a33 * xyz[2]),
-        ]
-        corr = solve(res)
-    out = np.stack([xyz[i] + corr[i] for i in range(3)], axis=-1)
-    out[~good] = np.nan
-    return Symmedian(out, count, cond)
+def triangulate_observations(
+    geom: ViewGeometry, track: NDArray[np.int64], view: NDArray[np.int64], xy: F64,
+    num_tracks: int,
+) -> Symmedian:
+    """Projection lines and symmedian points in one pass over cache-sized chunks.
+
+    The same result as :func:`lcfact.rays.rays` followed by :func:`symmedian_points`, but
+    chunks of whole tracks are processed start to finish while they are in cache, on all
+    cores (numpy releases the GIL in its loops).
+
+    Parameters
+    ----------
+    geom : ViewGeometry
+    track, view : ndarray of int, shape (M,)
+    xy : ndarray, shape (M, 2)
+        Pixels of the views' linear cameras (undistorted).
+    num_tracks : int
+    """
+    if len(track) and not (np.diff(track) >= 0).all():
+        order = np.argsort(track, kind="stable")
+        track, view, xy = track[order], view[order], xy[order]
+    x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+    first_obs = np.searchsorted(track, np.arange(num_tracks + 1))
+    cuts = np.unique(np.concatenate([
+        np.searchsorted(first_obs, np.arange(0, len(track), CHUNK_OBS), side="right") - 1,
+        [num_tracks]]))
+    xyz = np.full((num_tracks, 3), np.nan)
+    views = np.zeros(num_tracks, dtype=np.int64)
+    cond = np.full(num_tracks, np.inf)
+
+    def chunk(k: int) -> None:
+        t0, t1 = int(cuts[k]), int(cuts[k + 1])
+        o0, o1 = int(first_obs[t0]), int(first_obs[t1])
+        comps = line_components(geom, view[o0:o1], x[o0:o1], y[o0:o1])
+        tl = track[o0:o1] - t0
+        ok = np.isfinite(comps[0]) & np.isfinite(comps[3])
+        if not ok.all():
+            tl, comps = tl[ok], tuple(c[ok] for c in comps)
+        s = _sums(tl, comps, t1 - t0)
+        xyz[t0:t1], cond[t0:t1] = _solve(s)
+        views[t0:t1] = s[0]
+
+    with ThreadPoolExecutor(max_workers=workers()) as pool:
+        list(pool.map(chunk, range(len(cuts) - 1)))
+    return Symmedian(xyz, views, cond)

@@ -13,10 +13,10 @@ from numpy.typing import NDArray
 from lcfact._batched import F64
 from lcfact.factorize import Factorization
 from lcfact.observations import errors, reproject, undistorted
-from lcfact.rays import rays, view_geometry
+from lcfact.rays import view_geometry
 from lcfact.refine import Refinement, refine_points
 from lcfact.scene import Scene
-from lcfact.symmedian import STATUSES, symmedian_points
+from lcfact.symmedian import STATUSES, triangulate_observations
 
 Step = Callable[[str], None]
 
@@ -103,12 +103,10 @@ def triangulate(
     track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
     say("undistorting observations")
     xy = undistorted(scene, view, observed)
-    say("building projection lines")
-    geom = view_geometry(fact)
-    point, direction = rays(geom, view, xy)
-    rayless = int((~np.isfinite(direction).all(axis=1)).sum())
     say("triangulating symmedian points")
-    sym = symmedian_points(track, point, direction, scene.num_tracks)
+    geom = view_geometry(fact)
+    sym = triangulate_observations(geom, track, view, xy, scene.num_tracks)
+    rayless = int(scene.num_observations - sym.views.sum())
     say("reprojecting")
     pred, depth = reproject(scene, sym.xyz, track, view)
     err = errors(pred, observed)

@@ -277,3 +277,18 @@ def test_cli_cameras_only_input(tmp_path):
     res = run("triangulate", str(HOUSE / "3D" / "house.000.P"))
     assert res.exit_code == 2
     assert "no observations to triangulate" in res.output
+
+
+def test_fused_kernel_equals_rays_then_symmedian(rng, monkeypatch):
+    import lcfact.symmedian as sm
+
+    scene = synthetic(rng, SETUPS["mixed"], tracks=500)
+    geom = view_geometry(factorize(scene.cameras))
+    x, w = rays(geom, scene.obs_view, scene.obs_xy)
+    ref = sm.symmedian_points(scene.obs_track, x, w, scene.num_tracks)
+    monkeypatch.setattr(sm, "CHUNK_OBS", 64)  # many chunks, threads, track-aligned cuts
+    perm = rng.permutation(scene.num_observations)  # tracks not grouped: sorted inside
+    got = sm.triangulate_observations(geom, scene.obs_track[perm], scene.obs_view[perm],
+                                      scene.obs_xy[perm], scene.num_tracks)
+    np.testing.assert_allclose(got.xyz, ref.xyz, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(got.views, ref.views)

@@ -1,0 +1,135 @@
+"""Triangulation throughput on a synthetic COLMAP model, lcfact vs anchors in one run.
+
+    python tests/benchmarks/bench_triangulate.py [--observations 1000000] [--subset 20000]
+
+Contenders, all on the same model (SIMPLE_RADIAL camera, 0.5 px noise):
+
+* lcfact's symmedian kernel: projection lines from the LC factors + symmedian points, all
+  tracks at once;
+* ``pycolmap.triangulate_multi_view_point`` called per track (on the first ``--subset``
+  tracks; rates are per observation, so subsets compare fairly);
+* ``cv2.triangulatePoints`` on the first two views of every track (batched per view pair);
+* a straightforward per-track numpy loop (``np.linalg.solve`` of the 3x3 normal equations).
+
+End to end: ``lcfact triangulate MODEL --json`` as a process vs a process that only reads the
+model with ``pycolmap.Reconstruction`` (best of ``--repeat``), and both in-process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pycolmap
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from synth import write_model  # noqa: E402
+
+from lcfact import factorize, read_scene  # noqa: E402
+from lcfact.observations import undistorted  # noqa: E402
+from lcfact.rays import rays, view_geometry  # noqa: E402
+from lcfact.symmedian import triangulate_observations  # noqa: E402
+
+
+def best(fn: Callable[[], object], repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--observations", type=int, default=1_000_000)
+    ap.add_argument("--subset", type=int, default=20_000, help="tracks for per-track loops")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--model", default=None, help="use this model instead of a synthetic one")
+    args = ap.parse_args()
+    tmp = tempfile.TemporaryDirectory()
+    path = Path(args.model) if args.model else write_model(Path(tmp.name) / "model",
+                                                           args.observations)
+    scene = read_scene(str(path))
+    fact = factorize(scene.cameras)
+    m = scene.num_observations
+    xy = undistorted(scene, scene.obs_view, scene.obs_xy)
+    geom = view_geometry(fact)
+
+    def kernel() -> None:
+        triangulate_observations(geom, scene.obs_track, scene.obs_view, xy, scene.num_tracks)
+
+    rows: list[tuple[str, int, float]] = [("lcfact symmedian kernel (all tracks)", m,
+                                           best(kernel, args.repeat))]
+
+    # per-track inputs for the anchors
+    order = np.argsort(scene.obs_track, kind="stable")
+    bounds = np.searchsorted(scene.obs_track[order], np.arange(scene.num_tracks + 1))
+    sub = min(args.subset, scene.num_tracks)
+    rt = scene.cam_from_world
+    k_inv = np.linalg.inv(scene.cameras[:, :, :3] @ np.linalg.inv(rt[:, :, :3]))
+    bearing = np.einsum("mij,mj->mi", k_inv[scene.obs_view], np.hstack([xy, np.ones((m, 1))]))
+    cams_list = [rt[v] for v in range(len(rt))]
+    tracks = [order[bounds[t]:bounds[t + 1]] for t in range(sub)]
+    sub_obs = sum(len(t) for t in tracks)
+
+    def colmap_loop() -> None:
+        for obs in tracks:
+            pycolmap.triangulate_multi_view_point([cams_list[v] for v in scene.obs_view[obs]],
+                                                  bearing[obs])
+
+    rows.append(("pycolmap.triangulate_multi_view_point / track", sub_obs,
+                 best(colmap_loop, 1)))
+
+    x_all, w_all = rays(geom, scene.obs_view, xy)
+
+    def numpy_loop() -> None:
+        for obs in tracks:
+            w = w_all[obs]
+            a = len(obs) * np.eye(3) - w.T @ w
+            b = x_all[obs].sum(0) - w.T @ np.einsum("ij,ij->i", w, x_all[obs])
+            np.linalg.solve(a, b)
+
+    rows.append(("per-track numpy loop", sub_obs, best(numpy_loop, 1)))
+
+    first = order[bounds[:-1]]
+    second = order[bounds[:-1] + 1]
+    pair = scene.obs_view[first] * len(rt) + scene.obs_view[second]
+    groups = [(p, np.flatnonzero(pair == p)) for p in np.unique(pair)]
+
+    def cv_pairs() -> None:
+        for p, tr in groups:
+            v1, v2 = divmod(int(p), len(rt))
+            cv2.triangulatePoints(scene.cameras[v1], scene.cameras[v2],
+                                  xy[first[tr]].T.copy(), xy[second[tr]].T.copy())
+
+    rows.append(("cv2.triangulatePoints, first two views", 2 * scene.num_tracks,
+                 best(cv_pairs, args.repeat)))
+
+    print(f"model: {path} ({m} observations, {scene.num_tracks} tracks, "
+          f"{len(scene.cameras)} images); per-track loops on {sub} tracks")
+    base_rate = rows[0][1] / rows[0][2]
+    print(f"{'contender':48s} {'obs':>9s} {'seconds':>9s} {'obs/s':>11s} {'lcfact x':>9s}")
+    for name, n, t in rows:
+        print(f"{name:48s} {n:9d} {t:9.4f} {n / t:11.3e} {base_rate / (n / t):8.1f}x")
+
+    cli = [sys.executable, "-m", "lcfact", "triangulate", str(path), "--json"]
+    read = [sys.executable, "-c", f"import pycolmap; pycolmap.Reconstruction({str(path)!r})"]
+    t_cli = best(lambda: subprocess.run(cli, check=True, stdout=subprocess.DEVNULL),
+                 args.repeat)
+    t_read = best(lambda: subprocess.run(read, check=True), args.repeat)
+    t_read_in = best(lambda: pycolmap.Reconstruction(str(path)), args.repeat)
+    print(f"end to end: `lcfact triangulate --json` process {t_cli:.3f} s; pycolmap read "
+          f"process {t_read:.3f} s -> ratio {t_cli / t_read:.2f}; pycolmap read in-process "
+          f"{t_read_in:.3f} s")
+
+
+if __name__ == "__main__":
+    main()
