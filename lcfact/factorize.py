@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from lcfact import _jit
 from lcfact._batched import F64, workers
 from lcfact.conventions import FSign, Mirror
 
@@ -672,11 +673,18 @@ def _residual(x: Soa, cam: Soa, scale: F64) -> F64:
     return out
 
 
+_REFUSED = (
+    "mirror 'minus' is undefined: the image plane is parallel to xoy (r = 0) and not through "
+    "the origin (d != 0); use mirror 'plus'"
+)
+
+
 def factorize(
     cameras: F64,
     *,
     mirror: Mirror | str = Mirror.PLUS,
     f_sign: FSign | str = FSign.NEGATIVE,
+    jit: bool | None = None,
 ) -> Factorization:
     """LC-factorize a stack of linear cameras.
 
@@ -687,8 +695,12 @@ def factorize(
     mirror : Mirror or {"plus", "minus"}
         ``plus`` (default) is defined for every camera. ``minus`` is refused, per camera, for
         pinhole cameras whose image plane is parallel to xoy (r = 0) and not through the origin.
-    f_sign : Mirror or {"negative", "positive"}
+    f_sign : FSign or {"negative", "positive"}
         Sign of the oriented focal length of pinhole cameras.
+    jit : bool, optional
+        Use the compiled pinhole kernel (``lcfact[fast]``, numba). Default: for batches of at
+        least ``lcfact._jit.MIN_CAMERAS`` cameras when numba is installed and
+        ``LCFACT_NO_JIT`` is not 1. The numpy path gives the same numbers.
 
     Returns
     -------
@@ -703,6 +715,47 @@ def factorize(
     mirror = Mirror(mirror)
     f_sign = FSign(f_sign)
     p = as_camera_stack(cameras)
+    use_jit = (_jit.enabled() and len(p) >= _jit.MIN_CAMERAS) if jit is None else (
+        jit and _jit.AVAILABLE)
+    if not use_jit:
+        return _factorize_numpy(p, mirror, f_sign)
+    out = _jit.pinhole_factors(p, mirror is Mirror.PLUS, f_sign is FSign.NEGATIVE, RANK_TOL)
+    cols = dict(zip(_jit.OUT_NAMES, out))
+    status = cols["status"]
+    n = len(p)
+    ok = status == 0
+    bad = np.flatnonzero(~ok)
+    kind = np.full(n, "pinhole", dtype="<U7")
+    kind[status == 2] = "invalid"
+    values = {}
+    for name in _ALL_NAMES + ("scale", "residual"):
+        if name in cols:
+            values[name] = cols[name]  # a row of ``out``, which we own
+            values[name][bad] = np.nan
+        else:
+            values[name] = np.full(n, np.nan)
+    errors: list[str | None] = [None] * n
+    for i in np.flatnonzero(status == 1):
+        errors[i] = _REFUSED
+    perm = np.full(n, -1, dtype=np.int64)
+    scale, residual = values.pop("scale"), values.pop("residual")
+    in_front = np.where(ok, cols["in_front"], -1).astype(np.int8)
+    rest = np.flatnonzero(status == 2)
+    if len(rest):
+        sub = _factorize_numpy(p[rest], mirror, f_sign)
+        kind[rest] = sub.kind
+        for name in _ALL_NAMES:
+            values[name][rest] = sub.values[name]
+        perm[rest], scale[rest], residual[rest] = sub.perm, sub.scale, sub.residual
+        in_front[rest] = sub.in_front
+        for j, i in enumerate(rest):
+            errors[i] = sub.error[j]
+    return Factorization(kind=kind, values=values, perm=perm, scale=scale, residual=residual,
+                         in_front=in_front, error=tuple(errors), mirror=mirror, f_sign=f_sign)
+
+
+def _factorize_numpy(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
+    """The numpy path: cache-sized blocks of cameras, on threads."""
     if len(p) <= CHUNK:
         return _factorize_block(p, mirror, f_sign)
     starts = range(0, len(p), CHUNK)
@@ -764,10 +817,7 @@ def _factorize_block(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
                 if mirror is Mirror.MINUS:
                     ok = ~((vals["r"] == 0) & (vals["d"] != 0))
                     for i in idx[~ok]:
-                        errors[i] = (
-                            "mirror 'minus' is undefined: the image plane is parallel to xoy "
-                            "(r = 0) and not through the origin (d != 0); use mirror 'plus'"
-                        )
+                        errors[i] = _REFUSED
                 in_front[idx[ok]] = front[ok]
             if len(idx) == n and ok.all():  # the common case: one class, all fine
                 values.update(vals)

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 import scipy.linalg
 
-from lcfact import factorize
+from lcfact import _jit, factorize
 
 
 def cameras(n: int, seed: int = 0) -> np.ndarray:
@@ -60,6 +60,10 @@ def main() -> None:
         fact = factorize(p)
         assert np.nanmax(fact.residual) <= 1e-12
 
+    def lc_numpy() -> None:
+        fact = factorize(p, jit=False)
+        assert np.nanmax(fact.residual) <= 1e-12
+
     def cv() -> None:
         for cam in p:
             cv2.decomposeProjectionMatrix(cam)
@@ -68,15 +72,18 @@ def main() -> None:
         for cam in p:
             scipy.linalg.rq(cam[:, :3])
 
+    factorize(p[:10], jit=True) if _jit.AVAILABLE else None  # compile (or load) the kernel
     results = {
         "lcfact.factorize (vectorized, with residual)": best_of(lc, args.repeat),
+        "lcfact.factorize, numpy path (jit=False)": best_of(lc_numpy, args.repeat),
         "cv2.decomposeProjectionMatrix loop": best_of(cv, max(1, args.repeat - 2)),
         "scipy.linalg.rq loop": best_of(rq, max(1, args.repeat - 2)),
     }
     base = results["lcfact.factorize (vectorized, with residual)"]
     print(f"{args.n} pinhole cameras, best of {args.repeat} (anchors: best of "
-          f"{max(1, args.repeat - 2)})")
-    print(f"{'contender':48s} {'seconds':>9s} {'cameras/s':>12s} {'lcfact speed-up':>16s}")
+          f"{max(1, args.repeat - 2)}); compiled kernel: "
+          f"{'numba' if _jit.enabled() else 'not installed (numpy path)'}")
+    print(f"{'contender':48s} {'seconds':>9s} {'cameras/s':>12s} {'vs lcfact':>16s}")
     for name, t in results.items():
         print(f"{name:48s} {t:9.4f} {args.n / t:12.3e} {t / base:15.1f}x")
 

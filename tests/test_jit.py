@@ -1,0 +1,58 @@
+"""The compiled kernel (numba) and the numpy path give the same factors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import affine_cameras, general_cameras, pinhole_cameras
+
+from lcfact import _jit, factorize
+from lcfact.factorize import PARAM_NAMES, rebuild
+
+pytestmark = pytest.mark.skipif(not _jit.AVAILABLE, reason="numba is not installed")
+
+
+def assert_same(a, b) -> None:
+    np.testing.assert_array_equal(a.kind, b.kind)
+    assert a.error == b.error
+    np.testing.assert_array_equal(a.in_front, b.in_front)
+    np.testing.assert_array_equal(a.perm, b.perm)
+    for k in a.values:
+        np.testing.assert_allclose(a.values[k], b.values[k], rtol=1e-14, atol=1e-14,
+                                   err_msg=k)
+    np.testing.assert_allclose(a.scale, b.scale, rtol=1e-14)
+    np.testing.assert_allclose(a.residual, b.residual, rtol=1e-6, atol=1e-17)
+
+
+@pytest.mark.parametrize("mirror", ["plus", "minus"])
+@pytest.mark.parametrize("f_sign", ["negative", "positive"])
+def test_jit_equals_numpy(rng, mirror, f_sign):
+    p, *_ = pinhole_cameras(rng, 50_000)
+    specials = np.array([
+        [[800.0, 0, 320, 10], [0, 800, 240, 20], [0, 0, 1, 5]],      # r = 0 (minus: refused)
+        [[800.0, 0, 320, 10], [0, 0, 800, 20], [0, 1, 0, 5]],        # r = 1
+        [[1.0, 0, 0, 0], [0, 1, 0, 0], [1, 1, 0, 0]],                # invalid
+        [[800.0, 0, 320, 10], [0, 800, 240, 20], [0, 0, -1, 5]],     # n = -e3
+    ])
+    cams = np.concatenate([p[:100], specials, affine_cameras(rng, 50), general_cameras(rng, 50),
+                           p[100:]])
+    a = factorize(cams, mirror=mirror, f_sign=f_sign, jit=True)
+    b = factorize(cams, mirror=mirror, f_sign=f_sign, jit=False)
+    assert_same(a, b)
+    ok = a.ok & (a.kind == "pinhole")
+    vals = {k: a.values[k][ok] for k in PARAM_NAMES["pinhole"] + ("c",)}
+    back = rebuild("pinhole", vals, a.scale[ok], mirror=mirror)
+    err = np.linalg.norm(back - cams[ok], axis=(1, 2)) / np.linalg.norm(cams[ok], axis=(1, 2))
+    assert err.max() <= 1e-12
+
+
+def test_default_uses_numpy_for_small_batches(monkeypatch, rng):
+    calls = []
+    monkeypatch.setattr(_jit, "pinhole_factors", lambda *a: calls.append(1))
+    p, *_ = pinhole_cameras(rng, 10)
+    factorize(p)
+    assert calls == []
+    monkeypatch.setenv("LCFACT_NO_JIT", "1")
+    p, *_ = pinhole_cameras(rng, _jit.MIN_CAMERAS)
+    factorize(p)
+    assert calls == []
