@@ -10,14 +10,17 @@ random pinhole cameras (seeded) go to every contender; each is timed as the best
 from __future__ import annotations
 
 import argparse
-import time
-from collections.abc import Callable
+import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
 import scipy.linalg
 
 from lcfact import _jit, factorize
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import best_of  # noqa: E402
 
 
 def cameras(n: int, seed: int = 0) -> np.ndarray:
@@ -38,15 +41,6 @@ def cameras(n: int, seed: int = 0) -> np.ndarray:
     c = rng.normal(0, 10, (n, 3))
     s = rng.choice([-1.0, 1.0], n) * 10 ** rng.uniform(-2, 2, n)
     return s[:, None, None] * (k @ np.concatenate([r, -(r @ c[:, :, None])], axis=2))
-
-
-def best_of(fn: Callable[[], object], repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main() -> None:

@@ -21,8 +21,6 @@ import argparse
 import subprocess
 import sys
 import tempfile
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -30,21 +28,13 @@ import numpy as np
 import pycolmap
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import best_of  # noqa: E402
 from synth import write_model  # noqa: E402
 
 from lcfact import factorize, read_scene  # noqa: E402
 from lcfact.observations import undistorted  # noqa: E402
 from lcfact.rays import rays, view_geometry  # noqa: E402
 from lcfact.symmedian import triangulate_observations  # noqa: E402
-
-
-def best(fn: Callable[[], object], repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main() -> None:
@@ -67,7 +57,7 @@ def main() -> None:
         triangulate_observations(geom, scene.obs_track, scene.obs_view, xy, scene.num_tracks)
 
     rows: list[tuple[str, int, float]] = [("lcfact symmedian kernel (all tracks)", m,
-                                           best(kernel, args.repeat))]
+                                           best_of(kernel, args.repeat))]
 
     # per-track inputs for the anchors
     order = np.argsort(scene.obs_track, kind="stable")
@@ -86,7 +76,7 @@ def main() -> None:
                                                   bearing[obs])
 
     rows.append(("pycolmap.triangulate_multi_view_point / track", sub_obs,
-                 best(colmap_loop, 1)))
+                 best_of(colmap_loop, 1)))
 
     x_all, w_all = rays(geom, scene.obs_view, xy)
 
@@ -97,7 +87,7 @@ def main() -> None:
             b = x_all[obs].sum(0) - w.T @ np.einsum("ij,ij->i", w, x_all[obs])
             np.linalg.solve(a, b)
 
-    rows.append(("per-track numpy loop", sub_obs, best(numpy_loop, 1)))
+    rows.append(("per-track numpy loop", sub_obs, best_of(numpy_loop, 1)))
 
     first = order[bounds[:-1]]
     second = order[bounds[:-1] + 1]
@@ -111,7 +101,7 @@ def main() -> None:
                                   xy[first[tr]].T.copy(), xy[second[tr]].T.copy())
 
     rows.append(("cv2.triangulatePoints, first two views", 2 * scene.num_tracks,
-                 best(cv_pairs, args.repeat)))
+                 best_of(cv_pairs, args.repeat)))
 
     print(f"model: {path} ({m} observations, {scene.num_tracks} tracks, "
           f"{len(scene.cameras)} images); per-track loops on {sub} tracks")
@@ -122,10 +112,10 @@ def main() -> None:
 
     cli = [sys.executable, "-m", "lcfact", "triangulate", str(path), "--json"]
     read = [sys.executable, "-c", f"import pycolmap; pycolmap.Reconstruction({str(path)!r})"]
-    t_cli = best(lambda: subprocess.run(cli, check=True, stdout=subprocess.DEVNULL),
+    t_cli = best_of(lambda: subprocess.run(cli, check=True, stdout=subprocess.DEVNULL),
                  args.repeat)
-    t_read = best(lambda: subprocess.run(read, check=True), args.repeat)
-    t_read_in = best(lambda: pycolmap.Reconstruction(str(path)), args.repeat)
+    t_read = best_of(lambda: subprocess.run(read, check=True), args.repeat)
+    t_read_in = best_of(lambda: pycolmap.Reconstruction(str(path)), args.repeat)
     print(f"end to end: `lcfact triangulate --json` process {t_cli:.3f} s; pycolmap read "
           f"process {t_read:.3f} s -> ratio {t_cli / t_read:.2f}; pycolmap read in-process "
           f"{t_read_in:.3f} s")

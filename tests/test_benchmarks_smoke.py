@@ -1,0 +1,28 @@
+"""The benchmark scripts run (tiny sizes); their numbers are not checked here."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from conftest import ROOT
+
+BENCH = ROOT / "tests" / "benchmarks"
+
+
+def run(script: str, *args: str) -> str:
+    proc = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True,
+                          text=True, cwd=ROOT, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
+def test_bench_factorize_runs():
+    out = run("bench_factorize.py", "--n", "500", "--repeat", "1")
+    assert "cv2.decomposeProjectionMatrix loop" in out
+
+
+def test_bench_triangulate_runs():
+    out = run("bench_triangulate.py", "--observations", "3000", "--subset", "50",
+              "--repeat", "1")
+    assert "pycolmap.triangulate_multi_view_point" in out and "end to end" in out
