@@ -82,7 +82,7 @@ def _read(path: str | Path, fmt: str | None) -> Scene:
         text = decode(path, data)
     except InputError as exc:
         if detected:
-            raise InputError(path, f"unrecognised format ({exc.message}); tried "
+            raise InputError(path, f"unrecognised format: {exc.message}; tried "
                              f"{', '.join(FORMATS)}") from None
         raise
     if fmt == "factors" or (detected and _looks_like_json(text)):

@@ -600,13 +600,6 @@ def _check_references(
         raise InputError(pfile, f"point3D {m.point_id[owner[k]]} references point2D "
                          f"{m.track_p2d_idx[k]} of image {m.track_image_id[k]}, which has "
                          f"{nkp[view[k]]}", **pt_pos(int(owner[k])))
-    back = m.p2d_point_id[m.p2d_offsets[view] + m.track_p2d_idx]
-    bad = back != m.point_id[owner]
-    if bad.any():
-        k = int(np.argmax(bad))
-        raise InputError(pfile, f"point3D {m.point_id[owner[k]]}: its track lists point2D "
-                         f"{m.track_p2d_idx[k]} of image {m.track_image_id[k]}, which "
-                         f"references point3D {back[k]}", **pt_pos(int(owner[k])))
     has = m.p2d_point_id >= 0
     missing = has.copy()
     missing[has] = index_of(m.point_id, m.p2d_point_id[has]) >= len(m.point_id)
@@ -616,6 +609,13 @@ def _check_references(
         raise InputError(ifile, f"image {m.image_id[img]}: point2D {k - m.p2d_offsets[img]} "
                          f"references point3D {m.p2d_point_id[k]}, which is not in "
                          f"{pfile.name}", **_pos(ifile, img_where[img]))
+    back = m.p2d_point_id[m.p2d_offsets[view] + m.track_p2d_idx]
+    bad = back != m.point_id[owner]
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise InputError(pfile, f"point3D {m.point_id[owner[k]]}: its track lists point2D "
+                         f"{m.track_p2d_idx[k]} of image {m.track_image_id[k]}, which "
+                         f"references point3D {back[k]}", **pt_pos(int(owner[k])))
     if has.sum() != len(m.track_image_id):
         # every referencing keypoint is in some track, else counts would differ
         raise InputError(ifile, f"{has.sum()} keypoints reference points3D, but the tracks "

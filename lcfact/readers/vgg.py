@@ -93,10 +93,10 @@ def locate(path: str | Path) -> VggFiles | None:
         return None
     if len(with_cams) > 1:
         names = ", ".join(s or "(numbered)" for s in with_cams)
+        example = found[with_cams[-1]]["P"][0][1].parent / (with_cams[-1] or "")
         raise InputError(
             path,
-            f"several VGG data sets here ({names}); give a file prefix such as "
-            f"{root / '2D' / with_cams[-1]}",
+            f"several VGG data sets here ({names}); give a file prefix such as {example}",
         )
     chosen = with_cams[0]
     files = found[chosen]

@@ -1,0 +1,36 @@
+"""The malformed-input corpus: each file gets exactly its one-line error, exit 2, no output.
+
+Cases live in ``tests/corpus/<case>/`` with their command, input and expected ``Error:`` line
+in ``tests/corpus/cases.json``; paths are relative to the repository root.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from click.testing import CliRunner
+from conftest import ROOT
+
+from lcfact.cli import cli
+
+CASES = json.loads((ROOT / "tests" / "corpus" / "cases.json").read_text())
+
+
+def test_corpus_is_large_enough():
+    assert len(CASES) >= 40
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_malformed_input(name, monkeypatch, tmp_path):
+    case = CASES[name]
+    monkeypatch.chdir(ROOT)
+    out = tmp_path / "out.json"
+    args = [case["command"], case["input"]]
+    args += ["-o", str(out)] if case["command"] == "factorize" else ["--report", str(out)]
+    res = CliRunner().invoke(cli, args)
+    assert res.exit_code == 2
+    assert res.stdout == ""
+    assert res.stderr == case["error"] + "\n"
+    assert "Traceback" not in res.output
+    assert not out.exists()
