@@ -284,7 +284,7 @@ def test_unrecognised_inputs(tmp_path):
         read_scene(str(tmp_path / "empty"))
     binary = tmp_path / "blob.dat"
     binary.write_bytes(b"\x00\x01\x02")
-    with pytest.raises(InputError, match=r"blob.dat: unrecognised format: not a text file "
+    with pytest.raises(InputError, match=r"blob.dat: byte 0: unrecognised format: not a text file "
                                          r"\(found a NUL byte\); tried colmap, vgg, "
                                          r"camlist, factors"):
         read_scene(str(binary))

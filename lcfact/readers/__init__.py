@@ -83,7 +83,7 @@ def _read(path: str | Path, fmt: str | None) -> Scene:
     except InputError as exc:
         if detected:
             raise InputError(path, f"unrecognised format: {exc.message}; tried "
-                             f"{', '.join(FORMATS)}") from None
+                             f"{', '.join(FORMATS)}", record=exc.record) from None
         raise
     if fmt == "factors" or (detected and _looks_like_json(text)):
         return factors_json.parse(path, text)

@@ -332,16 +332,24 @@ def _data_lines(path: Path) -> list[tuple[int, str]]:
             if ln and not ln.startswith("#")]
 
 
-def _nums(path: Path, line: int, tokens: list[str], what: str, dtype: type) -> np.ndarray:
+def _nums(path: Path, line: int, tokens: list[str], what: str, dtype: type,
+          limit: int = 2**63 - 1, low: int = 0) -> np.ndarray:
+    """Tokens as float64 (finite) or int64 (within low..limit), with the bad token named."""
     try:
         out = np.array(tokens, dtype=np.float64 if dtype is float else np.int64)
-    except ValueError:
+    except (ValueError, OverflowError):
         for t in tokens:
             try:
-                (float if dtype is float else int)(t)
+                v = (float if dtype is float else int)(t)
             except ValueError:
                 raise InputError(path, f"expected {what}, found {t!r}", line=line) from None
+            if dtype is int and not low <= v <= limit:
+                raise InputError(path, f"expected {what} in {low}..{limit}, found {t!r}",
+                                 line=line) from None
         raise
+    if dtype is int and len(out) and (int(out.max()) > limit or int(out.min()) < low):
+        bad = tokens[int(np.argmax((out > limit) | (out < low)))]
+        raise InputError(path, f"expected {what} in {low}..{limit}, found {bad!r}", line=line)
     if dtype is float and not np.isfinite(out).all():
         bad = tokens[int(np.argmin(np.isfinite(out)))]
         raise InputError(path, f"expected a finite number, found {bad!r}", line=line)
@@ -359,7 +367,7 @@ def _read_cameras_txt(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
         if info is None:
             raise InputError(path, f"unknown camera model {tok[1]!r} (known: "
                              f"{', '.join(camera_models.model_names())})", line=line)
-        ids = _nums(path, line, [tok[0], tok[2], tok[3]], "an integer", int)
+        ids = _nums(path, line, [tok[0], tok[2], tok[3]], "an integer", int, 2**32 - 1)
         if len(tok) - 4 != info.num_params:
             raise InputError(path, f"camera model {info.name} takes {info.num_params} "
                              f"parameters, found {len(tok) - 4}", line=line)
@@ -384,7 +392,7 @@ def _read_images_txt(path: Path) -> tuple[list[tuple], list[np.ndarray]]:
             raise InputError(path, "expected IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME, "
                              f"found {len(tok)} tokens", line=line)
         vals = _nums(path, line, tok[1:8], "a number", float)
-        ids = _nums(path, line, [tok[0], tok[8]], "an integer", int)
+        ids = _nums(path, line, [tok[0], tok[8]], "an integer", int, 2**32 - 1)
         # The keypoint line follows directly and may be empty (COLMAP reads it verbatim).
         pts = raw[i].split() if i < len(raw) else []
         i += 1
@@ -394,9 +402,7 @@ def _read_images_txt(path: Path) -> tuple[list[tuple], list[np.ndarray]]:
         block = np.zeros(len(pts) // 3, dtype=_P2D)
         block["x"] = _nums(path, i, pts[0::3], "a number", float)
         block["y"] = _nums(path, i, pts[1::3], "a number", float)
-        pid = _nums(path, i, pts[2::3], "a point3D id or -1", int)
-        if (pid < -1).any():
-            raise InputError(path, f"expected a point3D id or -1, found {pid.min()}", line=i)
+        pid = _nums(path, i, pts[2::3], "a point3D id or -1", int, low=-1)
         block["id"] = np.where(pid < 0, INVALID_ID, pid.astype(np.uint64))
         blocks.append(block)
         records.append((int(ids[0]), tuple(vals[:4]), tuple(vals[4:7]), int(ids[1]),
@@ -413,7 +419,9 @@ def _read_points_txt(path: Path) -> tuple[np.ndarray, np.ndarray, I64]:
             raise InputError(path, "expected POINT3D_ID X Y Z R G B ERROR and (IMAGE_ID "
                              f"POINT2D_IDX) pairs, found {len(tok)} tokens", line=line)
         xyz_err = _nums(path, line, tok[1:4] + tok[7:8], "a number", float)
-        ints = _nums(path, line, [tok[0]] + tok[4:7] + tok[8:], "an integer", int)
+        ints = np.concatenate([_nums(path, line, [tok[0]], "an integer", int),
+                               _nums(path, line, tok[4:7] + tok[8:], "an integer", int,
+                                     2**32 - 1)])
         if ((ints[1:4] < 0) | (ints[1:4] > 255)).any():
             raise InputError(path, "expected R G B in 0..255", line=line)
         if (ints[4:] < 0).any():

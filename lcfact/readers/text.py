@@ -36,14 +36,14 @@ def read_bytes(path: str | Path) -> bytes:
 
 def decode(path: str | Path, data: bytes) -> str:
     """Bytes as text; a NUL byte or invalid UTF-8 means a binary file."""
-    if b"\0" in data:
-        raise InputError(path, "not a text file (found a NUL byte)")
+    nul = data.find(b"\0")
+    if nul >= 0:
+        raise InputError(path, "not a text file (found a NUL byte)", record=f"byte {nul}")
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise InputError(
-            path, f"not a UTF-8 text file (invalid byte at offset {exc.start})"
-        ) from None
+        raise InputError(path, "not a UTF-8 text file (invalid byte)",
+                         record=f"byte {exc.start}") from None
 
 
 def read_text(path: str | Path) -> str:

@@ -143,6 +143,8 @@ def _parse_nview(path: Path, text: str, nviews: int) -> list[tuple[int, list[int
                 entries.append(-1)
                 continue
             k = integer(path, lineno, t, "a corner index or '*'")
+            if k >= 2**40:
+                raise InputError(path, f"corner index {t} is too large", line=lineno)
             if k < -1:
                 raise InputError(
                     path,
