@@ -41,15 +41,21 @@ def _hyp(a: float, b: float) -> float:
 
 def _kernel(p: F64, plus: bool, negative: bool, tol: float, out: F64) -> None:  # noqa: C901
     """Factor every pinhole camera of ``p`` (N, 12) into ``out`` (columns OUT_NAMES, N)."""
+    scaled = np.empty_like(p)
     for i in prange(p.shape[0]):  # noqa: F821 - bound by _compiled()
-        x = p[i]
         out[18, i] = 2.0
         finite = True
+        big = 0.0
         for k in range(12):
-            if not math.isfinite(x[k]):
+            if not math.isfinite(p[i, k]):
                 finite = False
-        if not finite:
+            big = max(big, abs(p[i, k]))
+        if not finite or big == 0.0:
             continue
+        # divide by the largest entry, exactly as the numpy path does
+        x = scaled[i]
+        for k in range(12):
+            x[k] = p[i, k] / big
         # ---- classification (as _classify_soa): Gram estimate of sigma1 sigma2
         g00 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3]
         g11 = x[4] * x[4] + x[5] * x[5] + x[6] * x[6] + x[7] * x[7]
@@ -127,7 +133,7 @@ def _kernel(p: F64, plus: bool, negative: bool, tol: float, out: F64) -> None:  
         sigma = (n20 * cos_a + n21 * sin_a) / f
         tau = (-n20 * sin_a + n21 * cos_a) / f
         alpha = math.atan2(sin_a, cos_a)
-        scale = -s * norm3 * f
+        scale = -s * norm3 * f * big
         # ---- compose from the parameters (as _compose_soa, full=False) and the residual
         ct2, st2 = math.cos(theta), math.sin(theta)
         q = _q(r, ct2, st2, nz, plus)
@@ -135,6 +141,7 @@ def _kernel(p: F64, plus: bool, negative: bool, tol: float, out: F64) -> None:  
         ca, sa = math.cos(alpha), math.sin(alpha)
         a11, a12, a21, a22 = sigma * ca - tau * sa, sigma * sa + tau * ca, -sa, ca
         d = f - (qnx * sx + qny * sy + nz * sz)
+        sc = -s * norm3 * f  # the scale of the normalized camera x
         nf0, nf1, nf2 = qnx / f, qny / f, nz / f
         num = 0.0
         for ii in range(3):
@@ -149,8 +156,8 @@ def _kernel(p: F64, plus: bool, negative: bool, tol: float, out: F64) -> None:  
             else:
                 m0, m1, m2 = -nf0, -nf1, -nf2
             m3 = -(m0 * sx + m1 * sy + m2 * sz)
-            e0, e1 = x[4 * ii] - scale * m0, x[4 * ii + 1] - scale * m1
-            e2, e3 = x[4 * ii + 2] - scale * m2, x[4 * ii + 3] - scale * m3
+            e0, e1 = x[4 * ii] - sc * m0, x[4 * ii + 1] - sc * m1
+            e2, e3 = x[4 * ii + 2] - sc * m2, x[4 * ii + 3] - sc * m3
             num += e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3
         den = g00 + g11 + g22
         if plus:

@@ -714,7 +714,12 @@ def factorize(
     """
     mirror = Mirror(mirror)
     f_sign = FSign(f_sign)
-    p = as_camera_stack(cameras)
+    return _factorize_dispatch(as_camera_stack(cameras), mirror, f_sign, jit)
+
+
+def _factorize_dispatch(p: F64, mirror: Mirror, f_sign: FSign, jit: bool | None,
+                        ) -> Factorization:
+    """The compiled kernel for pinhole cameras where it pays, the numpy path otherwise."""
     use_jit = (_jit.enabled() and len(p) >= _jit.MIN_CAMERAS) if jit is None else (
         jit and _jit.AVAILABLE)
     if not use_jit:
@@ -778,7 +783,14 @@ def _factorize_numpy(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
 def _factorize_block(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
     """:func:`factorize` on one cache-sized block of cameras (N, 3, 4)."""
     n = len(p)
-    x_all = _soa(p)
+    # Every LC parameter but the scale is invariant to the scale of P: dividing by the
+    # largest entry keeps entries near 1e300 or 1e-300 from over- or underflowing.
+    raw = _soa(p)
+    big = np.abs(raw[0])
+    for e in raw[1:]:
+        big = np.maximum(big, np.abs(e))
+    big = np.where(np.isfinite(big) & (big > 0), big, 1.0)
+    x_all = [e / big for e in raw]
     kind, errors, aux_all = _classify_soa(x_all)
     values = {name: np.full(n, np.nan) for name in _ALL_NAMES}
     perm = np.full(n, -1, dtype=np.int64)
@@ -800,7 +812,7 @@ def _factorize_block(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
                 sc = x[11]
                 vals = _affine_params([e / sc for e in x], mirror)
             else:
-                a, sc, lam1, lam2, perm[idx] = _eliminate(p[idx])
+                a, sc, lam1, lam2, perm[idx] = _eliminate(p[idx] / big[idx, None, None])
                 vals = _affine_params(_soa(a), mirror)
                 vals.update(lambda1=lam1, lambda2=lam2)
             cam, _, _, extra = _compose_soa(name, vals, mirror, full=False)
@@ -821,12 +833,12 @@ def _factorize_block(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
                 in_front[idx[ok]] = front[ok]
             if len(idx) == n and ok.all():  # the common case: one class, all fine
                 values.update(vals)
-                scale, residual = sc, res
+                scale, residual = sc * big, res
                 continue
             good = idx[ok]
             for key, arr in vals.items():
                 values[key][good] = arr[ok]
-            scale[good] = sc[ok]
+            scale[good] = sc[ok] * big[good]
             residual[good] = res[ok]
     return Factorization(
         kind=kind,

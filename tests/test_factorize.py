@@ -121,6 +121,8 @@ def test_parallel_round_trip_property(rot, sx, sy, skew, t, s, mirror, general, 
             return
         p = gm @ p
         kind = classify(p)[0][0]
+        if kind == "invalid":  # G made P numerically rank-deficient: nothing to round-trip
+            return
     fact = factorize(p, mirror=mirror)
     assert fact.kind[0] == kind
     # a backward-stable round trip errs by ~eps * cond(P): allow for ill-conditioned draws
