@@ -23,7 +23,7 @@ from lcfact.scene import Scene
 FORMAT = "camlist"
 
 
-def parse(path: str | Path, text: str) -> Scene:
+def parse(path: str | Path, text: str, *, max_cameras: int | None = None) -> Scene:
     """Parse camera-list text; see the module docstring for the layouts.
 
     Parameters
@@ -31,6 +31,8 @@ def parse(path: str | Path, text: str) -> Scene:
     path : str or Path
         Used in messages and for the default name of a single camera.
     text : str
+    max_cameras : int, optional
+        Refuse (at the line where it starts) a camera beyond this many.
 
     Returns
     -------
@@ -69,6 +71,9 @@ def parse(path: str | Path, text: str) -> Scene:
             pending_name = line[1:].strip() or None
             continue
         tokens = line.split()
+        if max_cameras is not None and len(mats) >= max_cameras and not block:
+            raise InputError(path, f"expected {max_cameras} 3x4 matrix, found another",
+                             line=lineno)
         # 13 tokens: a name (which may look like a number, e.g. "001") and 12 numbers
         kind = {4: "block", 12: "line", 13: "line"}.get(len(tokens))
         if kind is None:

@@ -206,6 +206,9 @@ def _read_cameras_bin(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
     for i in range(b.count("cameras", 24)):
         at = b.pos
         cam_id, model_id, width, height = b.unpack("<IiQQ", f"camera {i}")
+        if width > 2**31 - 1 or height > 2**31 - 1:
+            raise InputError(path, f"camera {cam_id}: implausible image size {width} x "
+                             f"{height}", record=f"byte {at}")
         info = camera_models.model_by_id(int(model_id))
         if info is None:
             raise InputError(path, f"camera {cam_id}: unknown camera model id {model_id}",

@@ -173,11 +173,8 @@ def read(path: str | Path) -> Scene:
     names = tuple(f"{prefix}{files.p_files[v].name.split('.')[-2]}" for v in views)
     cams = []
     for v in views:
-        cam = camlist.read(files.p_files[v])
-        if len(cam.cameras) != 1:
-            raise InputError(files.p_files[v], f"expected one 3x4 matrix, found "
-                                               f"{len(cam.cameras)}")
-        cams.append(cam.cameras[0])
+        f = files.p_files[v]
+        cams.append(camlist.parse(f, read_text(f), max_cameras=1).cameras[0])
     points = None
     if files.p3d is not None:
         points = np.array(table(files.p3d, read_text(files.p3d), 3, "x y z"),
