@@ -13,6 +13,8 @@ from lcfact.factorize import (
     RANK_TOL,
     Factorization,
     compose,
+    conditioning,
+    edge_warnings,
 )
 from lcfact.factors import build_factors
 from lcfact.krt import by_rq, from_lc
@@ -90,6 +92,8 @@ def factors_document(
         Add K, R, t and the centre of pinhole cameras from the LC factors, and their
         difference to an RQ decomposition.
     """
+    cond = conditioning(scene.cameras)
+    warnings = edge_warnings(fact.kind, cond)
     cams: list[dict[str, Any]] = []
     for i in range(len(fact)):
         kind = str(fact.kind[i])
@@ -105,6 +109,8 @@ def factors_document(
             "scale": None,
             "residual": None,
             "image_plane_in_front": None,
+            "conditioning": {"p": cond["p"][i], "m": cond["m"][i], "m3": cond["m3"][i]},
+            "warnings": warnings[i],
         }
         if status == "ok":
             entry["params"] = fact.params_of(i)
@@ -140,6 +146,7 @@ def factors_document(
         "summary": {
             "cameras": len(fact),
             "types": counts,
+            "warnings": sum(1 for w in warnings if w),
             "max_residual": float(np.max(fact.residual[ok])) if ok.any() else None,
         },
         "cameras": cams,

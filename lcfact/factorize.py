@@ -220,6 +220,8 @@ class _Aux:
     """Rows of adj(M): cross products of M's columns; left null vectors for rank-2 M."""
     det: F64
     """det M."""
+    rcond: dict[str, F64] | None = None
+    """The classification's estimates (see :func:`conditioning`)."""
 
     def take(self, idx: NDArray[np.int64]) -> _Aux:
         return _Aux(tuple(tuple(e[idx] for e in row) for row in self.adj), self.det[idx])
@@ -357,6 +359,7 @@ def _classify_soa(x: Soa) -> tuple[NDArray[np.str_], list[str | None], _Aux]:
     kind[pinhole] = "pinhole"
     kind[affine] = "affine"
     kind[full_rank & ~pinhole & ~affine] = "general"
+    aux = _Aux(aux.adj, aux.det, {"p": rcond_p, "m": rcond_m, "m3": m3_rel})
     reason: list[str | None] = [None] * n
     for i in np.flatnonzero(~full_rank):
         if not finite[i]:
@@ -369,6 +372,51 @@ def _classify_soa(x: Soa) -> tuple[NDArray[np.str_], list[str | None], _Aux]:
                 "not a camera"
             )
     return kind, reason, aux
+
+
+EDGE_TOL = 1e-8
+"""A class estimate within ``EDGE_TOL`` of its threshold marks a camera at a class's edge."""
+
+
+def conditioning(cameras: F64) -> dict[str, F64]:
+    """The classification's scale-free estimates per camera.
+
+    Parameters
+    ----------
+    cameras : array_like, shape (..., 3, 4)
+
+    Returns
+    -------
+    dict with ``p`` (sigma3/sigma1 of P), ``m`` (sigma3/sigma1 of M) and ``m3``
+    (||m_3|| / ||M||), each shape (N,); estimates within a factor of 3, NaN for non-finite
+    cameras.
+    """
+    raw = _soa(as_camera_stack(cameras))
+    big = np.abs(raw[0])
+    for e in raw[1:]:
+        big = np.maximum(big, np.abs(e))
+    big = np.where(np.isfinite(big) & (big > 0), big, 1.0)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        _, _, aux = _classify_soa([e / big for e in raw])
+    assert aux.rcond is not None
+    return aux.rcond
+
+
+def edge_warnings(kind: NDArray[np.str_], cond: dict[str, F64]) -> list[list[str]]:
+    """Per camera, why it sits at the numerical edge of its class (empty if it does not)."""
+    out: list[list[str]] = []
+    for i, k in enumerate(kind):
+        w = []
+        p, m, m3 = cond["p"][i], cond["m"][i], cond["m3"][i]
+        if k != "invalid" and p <= EDGE_TOL:
+            w.append(f"nearly rank-deficient: sigma3/sigma1 of P ~ {p:.3g}")
+        if k == "pinhole" and m <= EDGE_TOL:
+            w.append(f"nearly affine: sigma3/sigma1 of M ~ {m:.3g} (the centre is far and "
+                     "ill-determined)")
+        if k == "general" and m3 <= EDGE_TOL:
+            w.append(f"nearly affine: ||m3|| ~ {m3:.3g} ||M||")
+        out.append(w)
+    return out
 
 
 def classify(cameras: F64) -> tuple[NDArray[np.str_], tuple[str | None, ...]]:

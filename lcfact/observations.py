@@ -87,8 +87,9 @@ def reproject(
     predicted : ndarray, shape (M, 2)
         Pixels in the observations' frame (NaN for NaN points).
     depth : ndarray, shape (M,)
-        Signed depth: the camera-frame z for COLMAP views, ``w * sign(det M)`` for other views
-        (H&Z 6.2.3; 0 for parallel projections, where it is undefined).
+        Signed depth in world units: the camera-frame z for COLMAP views,
+        ``w sign(det M) / ||m3||`` for other views (H&Z 6.2.3; 0 for parallel projections,
+        where it is undefined).
     """
     x = xyz[track]
     if scene.cam_from_world is not None and scene.camera_models is not None:
@@ -103,7 +104,11 @@ def reproject(
     h = _affine_apply(scene.cameras, view, x)
     with np.errstate(divide="ignore", invalid="ignore"):
         pred = h[:, :2] / h[:, 2:3]
-    depth = h[:, 2] * np.sign(det3(scene.cameras[:, :, :3]))[view]
+    m = scene.cameras[:, :, :3]
+    norm3 = np.linalg.norm(m[:, 2], axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        unit = np.where(norm3 > 0, np.sign(det3(m)) / norm3, 0.0)
+    depth = h[:, 2] * unit[view]
     return pred, depth
 
 

@@ -147,6 +147,7 @@ def build_report(
         "reprojection": reprojection,
         "displacement": _displacement(scene, tri, triangulated),
     }
+    report["problems"] = _problems(scene, tri)
     if tri.refined is not None:
         report["refinement"] = _refinement(scene, tri, triangulated)
     if per_image:
@@ -154,6 +155,31 @@ def build_report(
     if worst:
         report["worst"] = _worst(scene, tri, sets, worst)
     return report
+
+
+def _problems(scene: Scene, tri: Triangulation) -> list[dict[str, Any]]:
+    """Every track whose status is not ``ok``, with the reason."""
+    bad = np.flatnonzero(tri.status != "ok")
+    behind_views: dict[int, list[str]] = {}
+    for o in np.flatnonzero(tri.behind):
+        behind_views.setdefault(int(scene.obs_track[o]), []).append(
+            scene.names[int(scene.obs_view[o])])
+    out = []
+    for t in bad:
+        status = str(tri.status[t])
+        if status == "too_few_views":
+            reason = f"{tri.views[t]} projection line(s); 2 are needed"
+        elif status == "degenerate" and tri.zero_baseline[t]:
+            reason = "zero baseline: every view of the track has the same centre"
+        elif status == "degenerate":
+            reason = (f"projection lines nearly parallel: condition number {tri.cond[t]:.3g} "
+                      f"> {DEGENERATE_COND:g}")
+        else:
+            names = behind_views.get(int(t), [])
+            reason = f"at or behind camera(s) {', '.join(names)}"
+        out.append({"track": int(scene.point_ids[t]), "status": status,
+                    "views": int(tri.views[t]), "reason": reason})
+    return out
 
 
 def _nanmean(x: F64) -> float | None:

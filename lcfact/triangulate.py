@@ -42,6 +42,10 @@ class Triangulation:
     refined_error : ndarray, shape (M,), optional
     rayless : int
         Observations without a projection line (view without factors, undistortion failed).
+    behind : ndarray of bool, shape (M,)
+        Observations whose symmedian point is at or behind their (pinhole) camera.
+    zero_baseline : ndarray of bool, shape (T,)
+        Tracks seen only from one centre (all views pinhole, centres within 1e-9): no depth.
     """
 
     xyz: F64
@@ -53,6 +57,8 @@ class Triangulation:
     refined: Refinement | None
     refined_error: F64 | None
     rayless: int
+    behind: NDArray[np.bool_]
+    zero_baseline: NDArray[np.bool_]
 
     @property
     def final_xyz(self) -> F64:
@@ -65,19 +71,18 @@ class Triangulation:
 
 
 def _front_sign(scene: Scene, depth: F64, view: NDArray[np.int64], pinhole: NDArray[np.bool_],
-                ) -> F64:
-    """+1/-1 per view: which sign of ``depth`` is in front.
+                ) -> float:
+    """+1/-1: which sign of ``depth`` is in front.
 
-    COLMAP views: +1 (camera-frame z > 0). Other views have no oriented model (a VGG
-    reconstruction may be mirrored, as the Model House is): the side of the principal plane
-    holding the majority of the view's points is the front.
+    COLMAP views: +1 (camera-frame z > 0). Other inputs carry no oriented camera model, and
+    H&Z's oriented depth ``w sign(det M)`` is invariant to the sign of P: it flips only when
+    the whole reconstruction is mirrored (as the VGG Model House is). So the sign held by
+    the majority of all observations is the front, for every camera alike.
     """
-    n = len(scene.cameras)
     if scene.cam_from_world is not None:
-        return np.ones(n)
+        return 1.0
     ok = np.isfinite(depth) & pinhole[view]
-    votes = np.bincount(view[ok], weights=np.sign(depth[ok]), minlength=n)
-    return np.where(votes < 0, -1.0, 1.0)
+    return -1.0 if np.sign(depth[ok]).sum() < 0 else 1.0
 
 
 def triangulate(
@@ -111,8 +116,14 @@ def triangulate(
     pred, depth = reproject(scene, sym.xyz, track, view)
     err = errors(pred, observed)
     front = _front_sign(scene, depth, view, geom.pinhole)
-    behind_obs = geom.pinhole[view] & np.isfinite(depth) & (depth * front[view] <= 0)
+    # at or behind: depth <= 1e-12 of the point's distance from the centre (or of 1)
+    dist = np.linalg.norm(sym.xyz[track] - geom.centre[view], axis=1)
+    with np.errstate(invalid="ignore"):
+        behind_obs = geom.pinhole[view] & np.isfinite(depth) & (
+            depth * front <= 1e-12 * np.maximum(1.0, dist))
     behind = np.bincount(track[behind_obs], minlength=scene.num_tracks) > 0
+    zero = _zero_baseline(track, geom.centre[view], scene.num_tracks) & (sym.views >= 2)
+    sym.xyz[zero] = np.nan
     status = np.full(scene.num_tracks, STATUSES[0], dtype="<U13")
     status[behind] = "behind_camera"
     untriangulated = ~np.isfinite(sym.xyz).all(axis=1)
@@ -129,4 +140,20 @@ def triangulate(
                                 track, sym.xyz)
         refined_error = errors(reproject(scene, refined.xyz, track, view)[0], observed)
     return Triangulation(sym.xyz, status, sym.views, sym.cond, err, original_error, refined,
-                         refined_error, rayless)
+                         refined_error, rayless, behind_obs, zero)
+
+
+def _zero_baseline(track: NDArray[np.int64], centre: F64, num_tracks: int,
+                   ) -> NDArray[np.bool_]:
+    """Tracks whose lines all start from one centre (within 1e-9 of its distance from 0)."""
+    count = np.bincount(track, minlength=num_tracks)
+    finite = np.isfinite(centre).all(axis=1)
+    parallel = np.bincount(track[~finite], minlength=num_tracks) > 0
+    c = np.where(finite[:, None], centre, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.stack([np.bincount(track, c[:, i], num_tracks) for i in range(3)], 1) / \
+            count[:, None]
+        spread = np.sqrt(np.bincount(track, ((c - mean[track]) ** 2).sum(1), num_tracks))
+    scale = np.maximum(1.0, np.linalg.norm(mean, axis=1))
+    out: NDArray[np.bool_] = ~parallel & (count > 0) & (spread <= 1e-9 * scale)
+    return out
