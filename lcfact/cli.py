@@ -80,6 +80,9 @@ def cli() -> None:
 @click.option("--krt", is_flag=True, help="Add K, R, t and the centre (pinhole cameras) "
               "and their difference to an RQ decomposition.")
 @click.option("--table", is_flag=True, help="Print a table for people instead of JSON.")
+@click.option("--plot", type=click.Path(dir_okay=False), default=None,
+              help="Draw the cameras' LC geometry to FILE (.png, .svg, .pdf; needs "
+              "lcfact[plot]).")
 def factorize(
     input: str,
     fmt: str | None,
@@ -89,6 +92,7 @@ def factorize(
     matrices: bool,
     krt: bool,
     table: bool,
+    plot: str | None,
 ) -> None:
     """LC-factorize every camera of INPUT and write the parameters as JSON.
 
@@ -98,9 +102,16 @@ def factorize(
       lcfact factorize fixtures/vgg-house --krt -o house.json
       lcfact factorize model/ --table
       cat cams.txt | lcfact factorize - | jq '.cameras[].params.f'
+      lcfact factorize fixtures/vgg-house --plot cameras.png
     """
+    if plot is not None:
+        from lcfact import plots
+
+        plots.check(plot)
     scene = read_scene(input, fmt)
     fact = lc_factorize(scene.cameras, mirror=mirror, f_sign=f_sign)
+    if plot is not None:
+        plots.plot_cameras(scene, fact, plot)
     if table:
         from lcfact.tables import factors_table
 
@@ -159,6 +170,9 @@ class _Steps:
               help="Write the points as a binary PLY file.")
 @click.option("--p3d", type=click.Path(dir_okay=False), default=None,
               help="Write the points as a VGG p3d file.")
+@click.option("--plot", type=click.Path(dir_okay=False), default=None,
+              help="Draw the reprojection errors to FILE (.png, .svg, .pdf; needs "
+              "lcfact[plot]).")
 def triangulate(
     input: str,
     fmt: str | None,
@@ -174,6 +188,7 @@ def triangulate(
     output_type: str | None,
     ply: str | None,
     p3d: str | None,
+    plot: str | None,
 ) -> None:
     """Re-triangulate every track with symmedian points and report reprojection errors.
 
@@ -188,10 +203,15 @@ def triangulate(
       lcfact triangulate model/ --json | jq .reprojection.symmedian.mean
       lcfact triangulate model/ --max-mean-error 1.0       # a CI gate
       lcfact triangulate model/ --refine --output model_refined/ --ply points.ply
+      lcfact triangulate fixtures/vgg-house --refine --plot residuals.png
     """
     from lcfact.report import Gates, build_report, check_gates, report_tables
     from lcfact.triangulate import triangulate as run_triangulation
 
+    if plot is not None:
+        from lcfact import plots
+
+        plots.check(plot)
     with _Steps() as step:
         step("reading")
         scene = read_scene(input, fmt)
@@ -207,6 +227,9 @@ def triangulate(
         step("reporting")
         report = build_report(scene, fact, tri, per_image=per_image, worst=worst)
         _write_points(scene, tri, output_dir, output_type, ply, p3d)
+        if plot is not None:
+            step("plotting")
+            plots.plot_residuals(scene, tri, plot)
     if report_file is not None:
         write_text_atomic(report_file, dumps(report))
     if as_json:

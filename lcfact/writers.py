@@ -227,6 +227,9 @@ def write_colmap(
         raise LcfactError(f"{target}: exists and is not a folder")
     ext = ".bin" if binary else ".txt"
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes 0700
     try:
         (tmp / f"cameras{ext}").write_bytes(_cameras(model, binary))
         (tmp / f"images{ext}").write_bytes(_images(model, binary))
