@@ -41,6 +41,26 @@ def _input_options(func: F) -> F:
     return click.argument("input", metavar="INPUT")(func)
 
 
+def _plot_option(what: str) -> Callable[[F], F]:
+    """``--plot FILE``, shared by the commands that draw."""
+    return click.option("--plot", type=click.Path(dir_okay=False), default=None,
+                        callback=_check_plot,
+                        help=f"Draw {what} to FILE (.png, .svg, .pdf; needs lcfact[plot]).")
+
+
+def _check_plot(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
+    """Fail before any work when the figure cannot be written (extension, matplotlib)."""
+    if value is not None:
+        from lcfact import plots
+
+        try:
+            plots.check(value)
+        except LcfactError as exc:
+            click.echo(f"Error: {exc}", err=True)
+            ctx.exit(2)
+    return value
+
+
 def _console() -> Console:
     """stdout console: the terminal's width, or 160 columns when piped (plain text)."""
     return Console(width=None if sys.stdout.isatty() else 160)
@@ -80,9 +100,7 @@ def cli() -> None:
 @click.option("--krt", is_flag=True, help="Add K, R, t and the centre (pinhole cameras) "
               "and their difference to an RQ decomposition.")
 @click.option("--table", is_flag=True, help="Print a table for people instead of JSON.")
-@click.option("--plot", type=click.Path(dir_okay=False), default=None,
-              help="Draw the cameras' LC geometry to FILE (.png, .svg, .pdf; needs "
-              "lcfact[plot]).")
+@_plot_option("the cameras' LC geometry")
 def factorize(
     input: str,
     fmt: str | None,
@@ -104,13 +122,11 @@ def factorize(
       cat cams.txt | lcfact factorize - | jq '.cameras[].params.f'
       lcfact factorize fixtures/vgg-house --plot cameras.png
     """
-    if plot is not None:
-        from lcfact import plots
-
-        plots.check(plot)
     scene = read_scene(input, fmt)
     fact = lc_factorize(scene.cameras, mirror=mirror, f_sign=f_sign)
     if plot is not None:
+        from lcfact import plots
+
         plots.plot_cameras(scene, fact, plot)
     if table:
         from lcfact.tables import factors_table
@@ -170,9 +186,7 @@ class _Steps:
               help="Write the points as a binary PLY file.")
 @click.option("--p3d", type=click.Path(dir_okay=False), default=None,
               help="Write the points as a VGG p3d file.")
-@click.option("--plot", type=click.Path(dir_okay=False), default=None,
-              help="Draw the reprojection errors to FILE (.png, .svg, .pdf; needs "
-              "lcfact[plot]).")
+@_plot_option("the reprojection errors")
 def triangulate(
     input: str,
     fmt: str | None,
@@ -208,10 +222,6 @@ def triangulate(
     from lcfact.report import Gates, build_report, check_gates, report_tables
     from lcfact.triangulate import triangulate as run_triangulation
 
-    if plot is not None:
-        from lcfact import plots
-
-        plots.check(plot)
     with _Steps() as step:
         step("reading")
         scene = read_scene(input, fmt)
@@ -228,6 +238,8 @@ def triangulate(
         report = build_report(scene, fact, tri, per_image=per_image, worst=worst)
         _write_points(scene, tri, output_dir, output_type, ply, p3d)
         if plot is not None:
+            from lcfact import plots
+
             step("plotting")
             plots.plot_residuals(scene, tri, plot)
     if report_file is not None:
