@@ -116,13 +116,13 @@ def triangulate(
     pred, depth = reproject(scene, sym.xyz, track, view)
     err = errors(pred, observed)
     front = _front_sign(scene, depth, view, geom.pinhole)
-    # at or behind: depth <= 1e-12 of the point's distance from the centre (or of 1)
-    dist = np.linalg.norm(sym.xyz[track] - geom.centre[view], axis=1)
+    # at or behind: depth <= 1e-12 of (1 + |S| + |X|), a bound on the point's distance
+    size = 1.0 + np.nan_to_num(np.linalg.norm(geom.centre, axis=1))[view] + \
+        np.nan_to_num(np.linalg.norm(sym.xyz, axis=1))[track]
     with np.errstate(invalid="ignore"):
-        behind_obs = geom.pinhole[view] & np.isfinite(depth) & (
-            depth * front <= 1e-12 * np.maximum(1.0, dist))
+        behind_obs = geom.pinhole[view] & np.isfinite(depth) & (depth * front <= 1e-12 * size)
     behind = np.bincount(track[behind_obs], minlength=scene.num_tracks) > 0
-    zero = _zero_baseline(track, geom.centre[view], scene.num_tracks) & (sym.views >= 2)
+    zero = _zero_baseline(track, view, geom.centre, scene.num_tracks) & (sym.views >= 2)
     sym.xyz[zero] = np.nan
     status = np.full(scene.num_tracks, STATUSES[0], dtype="<U13")
     status[behind] = "behind_camera"
@@ -143,17 +143,27 @@ def triangulate(
                          refined_error, rayless, behind_obs, zero)
 
 
-def _zero_baseline(track: NDArray[np.int64], centre: F64, num_tracks: int,
-                   ) -> NDArray[np.bool_]:
-    """Tracks whose lines all start from one centre (within 1e-9 of its distance from 0)."""
-    count = np.bincount(track, minlength=num_tracks)
+def _zero_baseline(track: NDArray[np.int64], view: NDArray[np.int64], centre: F64,
+                   num_tracks: int) -> NDArray[np.bool_]:
+    """Tracks whose lines all start from one centre (centres equal after rounding to 1e-9
+    of the largest centre's norm).
+
+    Views are grouped by centre first (few views), so the per-observation work is one
+    min/max of an integer label per track. Tracks with a parallel view never qualify.
+    """
     finite = np.isfinite(centre).all(axis=1)
-    parallel = np.bincount(track[~finite], minlength=num_tracks) > 0
     c = np.where(finite[:, None], centre, 0.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = np.stack([np.bincount(track, c[:, i], num_tracks) for i in range(3)], 1) / \
-            count[:, None]
-        spread = np.sqrt(np.bincount(track, ((c - mean[track]) ** 2).sum(1), num_tracks))
-    scale = np.maximum(1.0, np.linalg.norm(mean, axis=1))
-    out: NDArray[np.bool_] = ~parallel & (count > 0) & (spread <= 1e-9 * scale)
+    unit = 1e-9 * max(1.0, float(np.linalg.norm(c, axis=1).max(initial=0.0)))
+    _, label = np.unique(np.round(c / unit), axis=0, return_inverse=True)
+    label = np.where(finite, label.ravel(), -1 - np.arange(len(centre)))
+    lab = label[view]
+    if len(track) and not (np.diff(track) >= 0).all():
+        order = np.argsort(track, kind="stable")
+        track, lab = track[order], lab[order]
+    out = np.zeros(num_tracks, dtype=bool)
+    if not len(track):
+        return out
+    starts = np.flatnonzero(np.concatenate([[True], track[1:] != track[:-1]]))
+    lo, hi = np.minimum.reduceat(lab, starts), np.maximum.reduceat(lab, starts)
+    out[track[starts]] = (lo == hi) & (lo >= 0)
     return out

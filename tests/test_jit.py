@@ -56,3 +56,25 @@ def test_default_uses_numpy_for_small_batches(monkeypatch, rng):
     p, *_ = pinhole_cameras(rng, _jit.MIN_CAMERAS)
     factorize(p)
     assert calls == []
+
+
+def test_symmedian_kernel_equals_numpy(rng):
+    import sys
+
+    sys.path.insert(0, str(__import__("conftest").ROOT / "tests"))
+    from test_triangulate import SETUPS, synthetic
+
+    from lcfact.rays import view_geometry
+    from lcfact.symmedian import triangulate_observations
+
+    scene = synthetic(rng, SETUPS["mixed"], tracks=3000)
+    xy = scene.obs_xy + rng.normal(0, 0.5, scene.obs_xy.shape)
+    xy[5] = np.nan  # an observation without a ray
+    geom = view_geometry(factorize(scene.cameras))
+    args = (geom, scene.obs_track, scene.obs_view, xy, scene.num_tracks + 1)  # + empty track
+    a = triangulate_observations(*args, jit=True)
+    b = triangulate_observations(*args, jit=False)
+    np.testing.assert_array_equal(a.views, b.views)
+    np.testing.assert_allclose(a.xyz, b.xyz, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(a.cond, b.cond, rtol=1e-9)
+    assert np.isnan(a.xyz[-1]).all()

@@ -1,0 +1,166 @@
+"""The scale benchmark: synthetic COLMAP models of several sizes, lcfact vs anchors, one run.
+
+    python tests/benchmarks/run.py [--sizes 1e5,1e6,1e7] [--cache DIR] [--subset 20000]
+
+For each size (observations) a SIMPLE_RADIAL model is generated once into ``--cache``, then,
+in this same process run:
+
+* ``pycolmap.Reconstruction(path)`` read alone (in-process, and as a whole process);
+* ``lcfact triangulate PATH --json`` end to end as a process (read, factorize, undistort,
+  triangulate, reproject, report), with its peak RSS;
+* lcfact's symmedian kernel and 3 refinement iterations, in-process, on the loaded model;
+* anchors: ``pycolmap.triangulate_multi_view_point`` per track and a per-track numpy loop
+  (both on the first ``--subset`` tracks; rates are per observation), and
+  ``cv2.triangulatePoints`` on every track's first two views (batched per view pair).
+
+It prints observations/s, seconds, peak RSS (and its multiple of the observation arrays,
+32 bytes per observation: track, view, x, y), the ratio to each anchor, and the exponent of
+time vs observations fitted over the sizes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pycolmap
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import best_of  # noqa: E402
+from synth import write_model  # noqa: E402
+
+from lcfact import factorize, read_scene  # noqa: E402
+from lcfact.observations import reproject, undistorted  # noqa: E402
+from lcfact.rays import rays, view_geometry  # noqa: E402
+from lcfact.refine import refine_points  # noqa: E402
+from lcfact.symmedian import triangulate_observations  # noqa: E402
+
+OBS_BYTES = 32
+
+
+def timed_process(cmd: list[str]) -> tuple[float, float]:
+    """Wall seconds and peak RSS (MiB) of a command, via GNU time when present."""
+    gnu_time = shutil.which("time") or "/usr/bin/time"
+    if Path(gnu_time).exists():
+        with tempfile.NamedTemporaryFile("r") as f:
+            t0 = time.perf_counter()
+            subprocess.run([gnu_time, "-f", "%M", "-o", f.name, *cmd], check=True,
+                           stdout=subprocess.DEVNULL)
+            wall = time.perf_counter() - t0
+            return wall, int(f.read().split()[-1]) / 1024
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0, float("nan")
+
+
+def measure(path: Path, subset: int, repeat: int) -> dict[str, float]:
+    out: dict[str, float] = {}
+    out["read_pycolmap"] = best_of(lambda: pycolmap.Reconstruction(str(path)), repeat)
+    read_cmd = [sys.executable, "-c", f"import pycolmap; pycolmap.Reconstruction({str(path)!r})"]
+    out["read_pycolmap_process"] = min(timed_process(read_cmd)[0] for _ in range(repeat))
+    cli = [sys.executable, "-m", "lcfact", "triangulate", str(path), "--json"]
+    runs = [timed_process(cli) for _ in range(repeat)]
+    out["e2e"] = min(r[0] for r in runs)
+    out["rss_mib"] = max(r[1] for r in runs)
+    scene = read_scene(str(path))
+    m = scene.num_observations
+    out["observations"] = m
+    fact = factorize(scene.cameras)
+    geom = view_geometry(fact)
+    xy = undistorted(scene, scene.obs_view, scene.obs_xy)
+    track, view = scene.obs_track, scene.obs_view
+    triangulate_observations(geom, track, view, xy, scene.num_tracks)  # warm the kernel
+    out["kernel"] = best_of(lambda: triangulate_observations(geom, track, view, xy,
+                                                             scene.num_tracks), repeat)
+    start = triangulate_observations(geom, track, view, xy, scene.num_tracks).xyz
+    out["refine3"] = best_of(lambda: refine_points(
+        lambda x: reproject(scene, x, track, view)[0], scene.obs_xy, track, start,
+        max_iterations=3, rtol=0.0), 1)
+    # anchors on a subset of tracks (per observation rates)
+    order = np.argsort(track, kind="stable")
+    bounds = np.searchsorted(track[order], np.arange(scene.num_tracks + 1))
+    sub = min(subset, scene.num_tracks)
+    tracks = [order[bounds[t]:bounds[t + 1]] for t in range(sub)]
+    sub_obs = sum(len(t) for t in tracks)
+    rt = scene.cam_from_world
+    k_inv = np.linalg.inv(scene.cameras[:, :, :3] @ np.linalg.inv(rt[:, :, :3]))
+    first_sub = order[:bounds[sub]]
+    bearing = np.einsum("mij,mj->mi", k_inv[view[first_sub]],
+                        np.hstack([xy[first_sub], np.ones((len(first_sub), 1))]))
+    cams_list = [rt[v] for v in range(len(rt))]
+    pos = {int(o): i for i, o in enumerate(first_sub)}
+
+    def colmap_loop() -> None:
+        for obs in tracks:
+            pycolmap.triangulate_multi_view_point([cams_list[v] for v in view[obs]],
+                                                  bearing[[pos[int(o)] for o in obs]])
+
+    out["colmap_rate"] = sub_obs / best_of(colmap_loop, 1)
+    x_all, w_all = rays(geom, view[first_sub], xy[first_sub])
+
+    def numpy_loop() -> None:
+        for obs in tracks:
+            idx = [pos[int(o)] for o in obs]
+            w = w_all[idx]
+            a = len(obs) * np.eye(3) - w.T @ w
+            b = x_all[idx].sum(0) - w.T @ np.einsum("ij,ij->i", w, x_all[idx])
+            np.linalg.solve(a, b)
+
+    out["numpy_rate"] = sub_obs / best_of(numpy_loop, 1)
+    first, second = order[bounds[:-1]], order[bounds[:-1] + 1]
+    pair = view[first] * len(rt) + view[second]
+    groups = [(p, np.flatnonzero(pair == p)) for p in np.unique(pair)]
+
+    def cv_pairs() -> None:
+        for p, tr in groups:
+            v1, v2 = divmod(int(p), len(rt))
+            cv2.triangulatePoints(scene.cameras[v1], scene.cameras[v2],
+                                  xy[first[tr]].T.copy(), xy[second[tr]].T.copy())
+
+    out["cv_rate"] = 2 * scene.num_tracks / best_of(cv_pairs, 1)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default="1e5,1e6,1e7")
+    ap.add_argument("--cache", default=str(Path(tempfile.gettempdir()) / "lcfact-bench"))
+    ap.add_argument("--subset", type=int, default=20_000)
+    ap.add_argument("--repeat", type=int, default=2)
+    args = ap.parse_args()
+    sizes = [int(float(s)) for s in args.sizes.split(",")]
+    results = []
+    for n in sizes:
+        path = Path(args.cache) / f"obs_{n}"
+        if not (path / "points3D.bin").exists():
+            print(f"generating {path} ...", flush=True)
+            write_model(path, n)
+        results.append(measure(path, args.subset, args.repeat))
+    print(f"{'observations':>12s} {'pycolmap read':>13s} {'lcfact e2e':>10s} {'ratio':>6s} "
+          f"{'(process)':>9s} {'kernel obs/s':>12s} {'x colmap':>8s} {'x cv2':>6s} "
+          f"{'x numpy':>7s} {'refine3 obs/s':>13s} {'peak RSS':>9s} {'x arrays':>8s}")
+    for r in results:
+        m = r["observations"]
+        k = m / r["kernel"]
+        print(f"{int(m):12d} {r['read_pycolmap']:12.3f}s {r['e2e']:9.3f}s "
+              f"{r['e2e'] / r['read_pycolmap']:6.2f} {r['e2e'] / r['read_pycolmap_process']:9.2f} "
+              f"{k:12.3e} {k / r['colmap_rate']:8.1f} {k / r['cv_rate']:6.1f} "
+              f"{k / r['numpy_rate']:7.1f} {m / r['refine3']:13.3e} "
+              f"{r['rss_mib']:7.0f}Mi {r['rss_mib'] * 2**20 / (m * OBS_BYTES):8.2f}")
+    if len(results) > 1:
+        logm = np.log([r["observations"] for r in results])
+        for key, name in (("e2e", "lcfact end to end"), ("kernel", "symmedian kernel"),
+                          ("read_pycolmap", "pycolmap read")):
+            slope = np.polyfit(logm, np.log([r[key] for r in results]), 1)[0]
+            print(f"time ~ observations^{slope:.3f}  ({name})")
+
+
+if __name__ == "__main__":
+    main()
