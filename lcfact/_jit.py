@@ -32,6 +32,20 @@ def enabled() -> bool:
     return AVAILABLE and os.environ.get("LCFACT_NO_JIT", "") != "1"
 
 
+COLD_FACTOR = 50
+"""Importing numba and loading a cached kernel costs about 0.5 s: until numba is loaded in
+this process, a kernel is only worth it for batches ``COLD_FACTOR`` times larger."""
+
+
+def worth(n: int, minimum: int) -> bool:
+    """Whether a batch of ``n`` items should go to a compiled kernel with this ``minimum``."""
+    import sys
+
+    if not enabled():
+        return False
+    return n >= (minimum if "numba" in sys.modules else COLD_FACTOR * minimum)
+
+
 def _hyp(a: float, b: float) -> float:
     m = max(abs(a), abs(b))
     if m == 0.0:

@@ -746,9 +746,9 @@ def factorize(
     f_sign : FSign or {"negative", "positive"}
         Sign of the oriented focal length of pinhole cameras.
     jit : bool, optional
-        Use the compiled pinhole kernel (``lcfact[fast]``, numba). Default: for batches of at
-        least ``lcfact._jit.MIN_CAMERAS`` cameras when numba is installed and
-        ``LCFACT_NO_JIT`` is not 1. The numpy path gives the same numbers.
+        Use the compiled pinhole kernel (``lcfact[fast]``, numba). Default: when numba is
+        installed, ``LCFACT_NO_JIT`` is not 1 and the batch pays for the kernel (see
+        :func:`lcfact._jit.worth`). The numpy path gives the same numbers.
 
     Returns
     -------
@@ -768,8 +768,7 @@ def factorize(
 def _factorize_dispatch(p: F64, mirror: Mirror, f_sign: FSign, jit: bool | None,
                         ) -> Factorization:
     """The compiled kernel for pinhole cameras where it pays, the numpy path otherwise."""
-    use_jit = (_jit.enabled() and len(p) >= _jit.MIN_CAMERAS) if jit is None else (
-        jit and _jit.AVAILABLE)
+    use_jit = _jit.worth(len(p), _jit.MIN_CAMERAS) if jit is None else (jit and _jit.AVAILABLE)
     if not use_jit:
         return _factorize_numpy(p, mirror, f_sign)
     out = _jit.pinhole_factors(p, mirror is Mirror.PLUS, f_sign is FSign.NEGATIVE, RANK_TOL)

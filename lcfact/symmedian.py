@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact import _jit_tri
+from lcfact import _jit, _jit_tri
 from lcfact._batched import F64, workers
 from lcfact.rays import ViewGeometry, line_components
 
@@ -176,17 +176,16 @@ def triangulate_observations(
         Pixels of the views' linear cameras (undistorted).
     num_tracks : int
     jit : bool, optional
-        Use the compiled kernel (numba, ``lcfact[fast]``); default: for at least
-        ``lcfact._jit_tri.MIN_OBSERVATIONS`` observations when numba is installed and
-        ``LCFACT_NO_JIT`` is not 1. Both give the same points.
+        Use the compiled kernel (numba, ``lcfact[fast]``); default: where it pays (see
+        :func:`lcfact._jit.worth`). Both give the same points.
     """
     if len(track) and not (np.diff(track) >= 0).all():
         order = np.argsort(track, kind="stable")
         track, view, xy = track[order], view[order], xy[order]
     x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
     first_obs = np.searchsorted(track, np.arange(num_tracks + 1))
-    use_jit = (_jit_tri.enabled() and len(track) >= _jit_tri.MIN_OBSERVATIONS) \
-        if jit is None else (jit and _jit_tri.AVAILABLE)
+    use_jit = _jit.worth(len(track), _jit_tri.MIN_OBSERVATIONS) if jit is None else (
+        jit and _jit_tri.AVAILABLE)
     if use_jit:
         pts, counts, conds = _jit_tri.symmedian_tracks(
             first_obs, np.ascontiguousarray(view), x, y, geom.two2three, geom.centre,

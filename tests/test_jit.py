@@ -56,6 +56,10 @@ def test_default_uses_numpy_for_small_batches(monkeypatch, rng):
     p, *_ = pinhole_cameras(rng, _jit.MIN_CAMERAS)
     factorize(p)
     assert calls == []
+    monkeypatch.delenv("LCFACT_NO_JIT")
+    monkeypatch.delitem(__import__("sys").modules, "numba", raising=False)
+    assert not _jit.worth(_jit.MIN_CAMERAS, _jit.MIN_CAMERAS)  # cold: not worth loading
+    assert _jit.worth(_jit.COLD_FACTOR * _jit.MIN_CAMERAS, _jit.MIN_CAMERAS)
 
 
 def test_symmedian_kernel_equals_numpy(rng):
