@@ -46,11 +46,11 @@ def _kernel(first_obs: np.ndarray, view: np.ndarray, x: F64, y: F64, two: F64,
         s1 = s2 = s3 = s4 = s5 = s6 = b0 = b1 = b2 = 0.0
         for o in range(first_obs[t], first_obs[t + 1]):
             v = view[o]
-            tt = two[v]
-            h0 = tt[0] * x[o] + tt[1] * y[o] + tt[2]
-            h1 = tt[3] * x[o] + tt[4] * y[o] + tt[5]
-            h2 = tt[6] * x[o] + tt[7] * y[o] + tt[8]
-            h3 = tt[9] * x[o] + tt[10] * y[o] + tt[11]
+            xo, yo = x[o], y[o]
+            h0 = two[v, 0] * xo + two[v, 1] * yo + two[v, 2]
+            h1 = two[v, 3] * xo + two[v, 4] * yo + two[v, 5]
+            h2 = two[v, 6] * xo + two[v, 7] * yo + two[v, 8]
+            h3 = two[v, 9] * xo + two[v, 10] * yo + two[v, 11]
             inv = 1.0 / h3
             px, py, pz = h0 * inv, h1 * inv, h2 * inv
             if pinhole[v]:
@@ -76,14 +76,18 @@ def _kernel(first_obs: np.ndarray, view: np.ndarray, x: F64, y: F64, two: F64,
         views[t] = n
         fn = float(n)
         a11, a12, a13, a22, a23, a33 = fn - s1, -s2, -s3, fn - s4, -s5, fn - s6
-        big, small = _eig_extremes(a11, a12, a13, a22, a23, a33)
-        c = big / small if small > 0 else math.inf
+        c11, c12, c13 = a22 * a33 - a23 * a23, a13 * a23 - a12 * a33, a12 * a23 - a13 * a22
+        c22, c23, c33 = a11 * a33 - a13 * a13, a12 * a13 - a11 * a23, a11 * a22 - a12 * a12
+        det = a11 * c11 + a12 * c12 + a13 * c13
+        # cond <= trace * (sum of principal 2x2 minors) / det for a PSD matrix
+        c = (a11 + a22 + a33) * (c11 + c22 + c33) / det if det > 0 else math.inf
+        if not c <= max_cond:
+            big, small = _eig_extremes(a11, a12, a13, a22, a23, a33)
+            c = big / small if small > 0 else math.inf
         cond[t] = c
         if n < 2 or not c <= max_cond:
             continue
-        c11, c12, c13 = a22 * a33 - a23 * a23, a13 * a23 - a12 * a33, a12 * a23 - a13 * a22
-        c22, c23, c33 = a11 * a33 - a13 * a13, a12 * a13 - a11 * a23, a11 * a22 - a12 * a12
-        inv_det = 1.0 / (a11 * c11 + a12 * c12 + a13 * c13)
+        inv_det = 1.0 / det
         x0 = (c11 * b0 + c12 * b1 + c13 * b2) * inv_det
         x1 = (c12 * b0 + c22 * b1 + c23 * b2) * inv_det
         x2 = (c13 * b0 + c23 * b1 + c33 * b2) * inv_det

@@ -42,7 +42,8 @@ class Symmedian:
     views : ndarray of int, shape (T,)
         Number of projection lines used.
     cond : ndarray, shape (T,)
-        Condition number of ``sum P_i`` (inf where singular).
+        Condition number of ``sum P_i`` (inf where singular): exact where it exceeds
+        :data:`DEGENERATE_COND`, else the upper bound ``tr(A) tr(adj A) / det A``.
     """
 
     xyz: F64
@@ -94,13 +95,18 @@ def _solve(s: list[F64]) -> tuple[F64, F64]:
     n = s[0]
     a = [n - s[1], -s[2], -s[3], n - s[4], -s[5], n - s[6]]  # sum (I - w w^T)
     b = s[7:10]                                               # sum (I - w w^T) x
-    big, small = _sym_eig_extremes(a)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cond = np.where(small > 0, big / small, np.inf)
     a11, a12, a13, a22, a23, a33 = a
     c11, c12, c13 = a22 * a33 - a23 * a23, a13 * a23 - a12 * a33, a12 * a23 - a13 * a22
     c22, c23, c33 = a11 * a33 - a13 * a13, a12 * a13 - a11 * a23, a11 * a22 - a12 * a12
     det = a11 * c11 + a12 * c12 + a13 * c13
+    # cond <= trace * (sum of principal 2x2 minors) / det for a PSD matrix; the closed-form
+    # eigenvalues only where that bound does not already settle the test
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cond = np.where(det > 0, (a11 + a22 + a33) * (c11 + c22 + c33) / det, np.inf)
+        check = ~(cond <= DEGENERATE_COND)
+        if check.any():
+            big, small = _sym_eig_extremes([e[check] for e in a])
+            cond[check] = np.where(small > 0, big / small, np.inf)
     good = (n >= 2) & (cond <= DEGENERATE_COND)
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / np.where(good, det, 1.0)

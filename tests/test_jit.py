@@ -80,5 +80,5 @@ def test_symmedian_kernel_equals_numpy(rng):
     b = triangulate_observations(*args, jit=False)
     np.testing.assert_array_equal(a.views, b.views)
     np.testing.assert_allclose(a.xyz, b.xyz, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(a.cond, b.cond, rtol=1e-9)
+    np.testing.assert_allclose(a.cond, b.cond, rtol=1e-12)
     assert np.isnan(a.xyz[-1]).all()
