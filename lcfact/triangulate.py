@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from lcfact import _jit, _jit_refine
 from lcfact._batched import F64
 from lcfact.factorize import Factorization
 from lcfact.observations import errors, reproject, undistorted
@@ -91,6 +92,7 @@ def triangulate(
     *,
     refine: bool = False,
     step: Step | None = None,
+    jit: bool | None = None,
 ) -> Triangulation:
     """Re-triangulate every track of ``scene`` with the LC factors ``fact`` of its cameras.
 
@@ -103,6 +105,8 @@ def triangulate(
         Also run the L2 refinement (:func:`lcfact.refine.refine_points`).
     step : callable, optional
         Called with the name of each step as it starts (for progress display).
+    jit : bool, optional
+        Use the compiled kernels (numba) where they apply; default: where they pay.
     """
     say = step or (lambda _name: None)
     track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
@@ -136,11 +140,45 @@ def triangulate(
     refined = refined_error = None
     if refine:
         say("refining (L2)")
-        refined = refine_points(lambda x: reproject(scene, x, track, view)[0], observed,
-                                track, sym.xyz)
+        refined = refine_scene(scene, sym.xyz, jit=jit)
         refined_error = errors(reproject(scene, refined.xyz, track, view)[0], observed)
     return Triangulation(sym.xyz, status, sym.views, sym.cond, err, original_error, refined,
                          refined_error, rayless, behind_obs, zero)
+
+
+REFINE_ITERATIONS = 50
+REFINE_RTOL = 1e-12
+
+
+def refine_scene(scene: Scene, start: F64, *, max_iterations: int = REFINE_ITERATIONS,
+                 rtol: float = REFINE_RTOL, jit: bool | None = None) -> Refinement:
+    """L2 refinement of every track's point (T, 3), cameras fixed.
+
+    The compiled analytic-Jacobian kernel for the camera models it knows
+    (:mod:`lcfact._jit_refine`), else :func:`lcfact.refine.refine_points` (numeric Jacobians
+    through pycolmap); both use the same per-point step control.
+    """
+    track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
+    models = _jit_refine.view_models(scene)
+    use_jit = models is not None and (
+        _jit.worth(len(track), MIN_REFINE_OBSERVATIONS) if jit is None else
+        (jit and _jit.AVAILABLE))
+    if not use_jit:
+        return refine_points(lambda x: reproject(scene, x, track, view)[0], observed, track,
+                             start, max_iterations=max_iterations, rtol=rtol)
+    assert models is not None
+    if len(track) and not (np.diff(track) >= 0).all():
+        order = np.argsort(track, kind="stable")
+        track, view, observed = track[order], view[order], observed[order]
+    first = np.searchsorted(track, np.arange(scene.num_tracks + 1))
+    xyz, c0, c1, conv, its = _jit_refine.refine_tracks(first, view, observed, start, models,
+                                                      max_iterations, rtol)
+    return Refinement(xyz, c0, c1, conv & np.isfinite(start).all(axis=1), its)
+
+
+MIN_REFINE_OBSERVATIONS = 20_000
+"""Refinement with numeric Jacobians costs ~7 projections per iteration: the compiled
+kernel pays from small models on."""
 
 
 def _zero_baseline(track: NDArray[np.int64], view: NDArray[np.int64], centre: F64,

@@ -82,3 +82,41 @@ def test_symmedian_kernel_equals_numpy(rng):
     np.testing.assert_allclose(a.xyz, b.xyz, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(a.cond, b.cond, rtol=1e-12)
     assert np.isnan(a.xyz[-1]).all()
+
+
+@pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "RADIAL", "OPENCV", "PINHOLE"])
+def test_refine_kernel_equals_numeric_path(model):
+    import sys
+    import tempfile
+
+    from conftest import ROOT
+
+    sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
+    from synth import write_model
+
+    from lcfact import read_scene
+    from lcfact.triangulate import triangulate
+
+    with tempfile.TemporaryDirectory() as tmp:
+        scene = read_scene(str(write_model(f"{tmp}/m", 3000, model)))
+    fact = factorize(scene.cameras)
+    a = triangulate(scene, fact, refine=True, jit=True).refined
+    b = triangulate(scene, fact, refine=True, jit=False).refined
+    np.testing.assert_allclose(a.cost, b.cost, rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(a.xyz, b.xyz, rtol=1e-6, atol=1e-8)
+    assert (a.cost <= a.cost_start).all() and a.converged.all()
+
+
+@pytest.mark.parametrize("path", ["vgg-house", "colmap-bartoszek"])
+def test_refine_kernel_on_fixtures(path):
+    from conftest import FIXTURES
+
+    from lcfact import read_scene
+    from lcfact.triangulate import triangulate
+
+    scene = read_scene(str(FIXTURES / path))
+    fact = factorize(scene.cameras)
+    a = triangulate(scene, fact, refine=True, jit=True).refined
+    b = triangulate(scene, fact, refine=True, jit=False).refined
+    np.testing.assert_allclose(a.cost, b.cost, rtol=1e-7, atol=1e-12)
+    assert (a.cost <= a.cost_start).all()

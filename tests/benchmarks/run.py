@@ -37,10 +37,10 @@ from common import best_of  # noqa: E402
 from synth import write_model  # noqa: E402
 
 from lcfact import factorize, read_scene  # noqa: E402
-from lcfact.observations import reproject, undistorted  # noqa: E402
+from lcfact.observations import undistorted  # noqa: E402
 from lcfact.rays import rays, view_geometry  # noqa: E402
-from lcfact.refine import refine_points  # noqa: E402
 from lcfact.symmedian import triangulate_observations  # noqa: E402
+from lcfact.triangulate import refine_scene  # noqa: E402
 
 OBS_BYTES = 32
 
@@ -80,9 +80,9 @@ def measure(path: Path, subset: int, repeat: int) -> dict[str, float]:
     out["kernel"] = best_of(lambda: triangulate_observations(geom, track, view, xy,
                                                              scene.num_tracks), repeat)
     start = triangulate_observations(geom, track, view, xy, scene.num_tracks).xyz
-    out["refine3"] = best_of(lambda: refine_points(
-        lambda x: reproject(scene, x, track, view)[0], scene.obs_xy, track, start,
-        max_iterations=3, rtol=0.0), 1)
+    refine_scene(scene, start, max_iterations=1)  # warm the kernel
+    out["refine3"] = best_of(lambda: refine_scene(scene, start, max_iterations=3, rtol=0.0),
+                             1)
     # anchors on a subset of tracks (per observation rates)
     order = np.argsort(track, kind="stable")
     bounds = np.searchsorted(track[order], np.arange(scene.num_tracks + 1))

@@ -50,6 +50,7 @@ def make_model(observations: int, model: str = "SIMPLE_RADIAL", seed: int = 0) -
     assert info is not None
     params = {"SIMPLE_PINHOLE": [1200.0, 960, 540], "PINHOLE": [1200.0, 1190, 960, 540],
               "SIMPLE_RADIAL": [1200.0, 960, 540, -0.05],
+              "RADIAL": [1200.0, 960, 540, -0.05, 0.01],
               "OPENCV": [1200.0, 1190, 960, 540, -0.05, 0.01, 1e-4, -1e-4]}[model]
     from lcfact.scene import CameraModel
 

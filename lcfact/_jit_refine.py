@@ -1,0 +1,186 @@
+"""Optional compiled refinement (numba): per-track Levenberg-Marquardt, analytic Jacobians.
+
+The same algorithm and step control as :func:`lcfact.refine.refine_points` (which is the
+general path, with numeric Jacobians through pycolmap, and the reference in the tests), for
+the camera models whose projection is written out here: a linear camera ``x ~ P X`` (VGG,
+camera lists), and COLMAP's SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL and OPENCV.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from functools import cache
+
+import numpy as np
+
+from lcfact._batched import F64
+from lcfact.scene import Scene
+
+LINEAR, PINHOLE, RADIAL, OPENCV = 0, 1, 2, 3
+MODELS = {"SIMPLE_PINHOLE": PINHOLE, "PINHOLE": PINHOLE, "SIMPLE_RADIAL": RADIAL,
+          "RADIAL": RADIAL, "OPENCV": OPENCV}
+
+
+def view_models(scene: Scene) -> tuple[np.ndarray, F64, F64] | None:
+    """(model code, intrinsics [fx fy cx cy k1 k2 p1 p2], 3x4 transform) per view, or None
+    if some view's camera model is not written out here."""
+    n = len(scene.cameras)
+    if scene.camera_models is None or scene.cam_from_world is None:
+        return np.zeros(n, dtype=np.int64), np.zeros((n, 8)), scene.cameras.reshape(n, 12)
+    code = np.zeros(n, dtype=np.int64)
+    intr = np.zeros((n, 8))
+    for v, cm in enumerate(scene.camera_models):
+        if cm.model not in MODELS:
+            return None
+        code[v] = MODELS[cm.model]
+        p = cm.params
+        if cm.model == "SIMPLE_PINHOLE":
+            intr[v, :4] = p[0], p[0], p[1], p[2]
+        elif cm.model == "PINHOLE":
+            intr[v, :4] = p[:4]
+        elif cm.model == "SIMPLE_RADIAL":
+            intr[v, :5] = p[0], p[0], p[1], p[2], p[3]
+        elif cm.model == "RADIAL":
+            intr[v, :6] = p[0], p[0], p[1], p[2], p[3], p[4]
+        else:
+            intr[v, :8] = p[:8]
+    return code, intr, scene.cam_from_world.reshape(n, 12)
+
+
+def _project(code: int, q: F64, m: F64, x0: float, x1: float, x2: float,
+             ) -> tuple[float, float, float, float, float, float, float, float]:
+    """Pixel (px, py) of a world point and its 2x3 Jacobian (row-major)."""
+    c0 = m[0] * x0 + m[1] * x1 + m[2] * x2 + m[3]
+    c1 = m[4] * x0 + m[5] * x1 + m[6] * x2 + m[7]
+    c2 = m[8] * x0 + m[9] * x1 + m[10] * x2 + m[11]
+    iz = 1.0 / c2
+    u, v = c0 * iz, c1 * iz
+    # d(u, v)/d(c): [[iz, 0, -u iz], [0, iz, -v iz]]
+    if code == LINEAR:
+        du_u, du_v, dv_u, dv_v = 1.0, 0.0, 0.0, 1.0
+        px, py = u, v
+    else:
+        fx, fy, cx, cy, k1, k2, p1, p2 = q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7]
+        r2 = u * u + v * v
+        rad = 1.0 + k1 * r2 + k2 * r2 * r2
+        drad = 2.0 * k1 + 4.0 * k2 * r2  # d rad / d u = drad * u
+        ud = u * rad + 2.0 * p1 * u * v + p2 * (r2 + 2.0 * u * u)
+        vd = v * rad + p1 * (r2 + 2.0 * v * v) + 2.0 * p2 * u * v
+        du_u = rad + u * drad * u + 2.0 * p1 * v + 6.0 * p2 * u
+        du_v = u * drad * v + 2.0 * p1 * u + 2.0 * p2 * v
+        dv_u = v * drad * u + 2.0 * p1 * u + 2.0 * p2 * v
+        dv_v = rad + v * drad * v + 6.0 * p1 * v + 2.0 * p2 * u
+        px, py = fx * ud + cx, fy * vd + cy
+        du_u, du_v, dv_u, dv_v = fx * du_u, fx * du_v, fy * dv_u, fy * dv_v
+    # chain: d(px,py)/d(u,v) @ d(u,v)/d(c) @ d(c)/d(X) with d(c)/d(X) = m[:, :3]
+    a0, a1, a2 = du_u * iz, du_v * iz, -(du_u * u + du_v * v) * iz
+    b0, b1, b2 = dv_u * iz, dv_v * iz, -(dv_u * u + dv_v * v) * iz
+    j0 = a0 * m[0] + a1 * m[4] + a2 * m[8]
+    j1 = a0 * m[1] + a1 * m[5] + a2 * m[9]
+    j2 = a0 * m[2] + a1 * m[6] + a2 * m[10]
+    j3 = b0 * m[0] + b1 * m[4] + b2 * m[8]
+    j4 = b0 * m[1] + b1 * m[5] + b2 * m[9]
+    j5 = b0 * m[2] + b1 * m[6] + b2 * m[10]
+    return px, py, j0, j1, j2, j3, j4, j5
+
+
+def _cost(first: int, last: int, view: np.ndarray, ox: F64, oy: F64, code: np.ndarray,
+          intr: F64, mats: F64, x0: float, x1: float, x2: float) -> float:
+    s = 0.0
+    for o in range(first, last):
+        v = view[o]
+        px, py, _, _, _, _, _, _ = _project(code[v], intr[v], mats[v], x0, x1, x2)
+        s += (px - ox[o]) ** 2 + (py - oy[o]) ** 2
+    return s
+
+
+def _kernel(first_obs: np.ndarray, view: np.ndarray, ox: F64, oy: F64, code: np.ndarray,
+            intr: F64, mats: F64, start: F64, max_iterations: int, rtol: float, xyz: F64,
+            cost_start: F64, cost_out: F64, converged: np.ndarray, used: np.ndarray) -> None:
+    for t in prange(len(first_obs) - 1):  # noqa: F821 - bound by _compiled()
+        a, b = first_obs[t], first_obs[t + 1]
+        x0, x1, x2 = start[t, 0], start[t, 1], start[t, 2]
+        xyz[t, 0], xyz[t, 1], xyz[t, 2] = x0, x1, x2
+        if not (math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x2)):
+            continue
+        cost = _cost(a, b, view, ox, oy, code, intr, mats, x0, x1, x2)
+        cost_start[t] = cost
+        lam = 1e-3
+        done = False
+        it = 0
+        while it < max_iterations and not done:
+            it += 1
+            h00 = h01 = h02 = h11 = h12 = h22 = g0 = g1 = g2 = 0.0
+            for o in range(a, b):
+                v = view[o]
+                px, py, j0, j1, j2, j3, j4, j5 = _project(code[v], intr[v], mats[v], x0, x1,
+                                                           x2)
+                r0, r1 = px - ox[o], py - oy[o]
+                h00 += j0 * j0 + j3 * j3
+                h01 += j0 * j1 + j3 * j4
+                h02 += j0 * j2 + j3 * j5
+                h11 += j1 * j1 + j4 * j4
+                h12 += j1 * j2 + j4 * j5
+                h22 += j2 * j2 + j5 * j5
+                g0 += j0 * r0 + j3 * r1
+                g1 += j1 * r0 + j4 * r1
+                g2 += j2 * r0 + j5 * r1
+            floor = 1e-12 * max(h00, h11, h22)
+            d00 = h00 + lam * max(h00, floor)
+            d11 = h11 + lam * max(h11, floor)
+            d22 = h22 + lam * max(h22, floor)
+            c00, c01, c02 = d11 * d22 - h12 * h12, h02 * h12 - h01 * d22, h01 * h12 - h02 * d11
+            c11, c12, c22 = d00 * d22 - h02 * h02, h01 * h02 - d00 * h12, d00 * d11 - h01 * h01
+            det = d00 * c00 + h01 * c01 + h02 * c02
+            if not (det != 0 and math.isfinite(det)):
+                break
+            e0 = -(c00 * g0 + c01 * g1 + c02 * g2) / det
+            e1 = -(c01 * g0 + c11 * g1 + c12 * g2) / det
+            e2 = -(c02 * g0 + c12 * g1 + c22 * g2) / det
+            n0, n1, n2 = x0 + e0, x1 + e1, x2 + e2
+            new = _cost(a, b, view, ox, oy, code, intr, mats, n0, n1, n2)
+            small = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) <= rtol * (
+                math.sqrt(x0 * x0 + x1 * x1 + x2 * x2) + 1e-300)
+            flat = abs(cost - new) <= rtol * max(cost, 1e-300)
+            if new < cost:
+                x0, x1, x2, cost = n0, n1, n2, new
+                lam *= 0.1
+                done = small or flat
+            else:
+                lam *= 10.0
+                done = small or lam > 1e12
+        xyz[t, 0], xyz[t, 1], xyz[t, 2] = x0, x1, x2
+        cost_out[t] = cost
+        converged[t] = done
+        used[t] = it
+
+
+@cache
+def _compiled() -> Callable[..., None]:
+    import numba
+
+    g = globals()
+    g["prange"] = numba.prange
+    g["_project"] = numba.njit(cache=True, inline="always")(_project)
+    g["_cost"] = numba.njit(cache=True)(_cost)
+    kernel: Callable[..., None] = numba.njit(parallel=True, cache=True)(_kernel)
+    return kernel
+
+
+def refine_tracks(first_obs: np.ndarray, view: np.ndarray, observed: F64, start: F64,
+                  models: tuple[np.ndarray, F64, F64], max_iterations: int, rtol: float,
+                  ) -> tuple[F64, F64, F64, np.ndarray, int]:
+    """Refined points, start and final costs, converged flags, and iterations run."""
+    t = len(first_obs) - 1
+    xyz = np.empty((t, 3))
+    cost_start = np.zeros(t)
+    cost = np.zeros(t)
+    converged = np.zeros(t, dtype=np.bool_)
+    used = np.zeros(t, dtype=np.int64)
+    code, intr, mats = models
+    _compiled()(first_obs, np.ascontiguousarray(view), np.ascontiguousarray(observed[:, 0]),
+                np.ascontiguousarray(observed[:, 1]), code, intr, np.ascontiguousarray(mats),
+                np.ascontiguousarray(start), max_iterations, rtol, xyz, cost_start, cost,
+                converged, used)
+    return xyz, cost_start, cost, converged, int(used.max(initial=0))
