@@ -41,7 +41,7 @@ def dumps(doc: Any) -> str:
     return json.dumps(plain(doc), indent=2, sort_keys=True, allow_nan=False) + "\n"
 
 
-def write_atomic(path: str | Path, write: Callable[[Path], None]) -> None:
+def write_atomic(path: str | Path, write: Callable[[Path], object]) -> None:
     """Write a file through ``write(tmp_path)`` into a temp file, then rename it over ``path``.
 
     A failure at any point leaves an existing ``path`` untouched and no temp file behind.

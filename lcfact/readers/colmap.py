@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Callable
+from typing import Any
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -449,13 +450,13 @@ def _read_points_txt(path: Path) -> tuple[np.ndarray, np.ndarray, I64]:
 # ------------------------------------------------------------------------------ assembling
 
 
-def _pos(path: Path, where: str) -> dict[str, object]:
+def _pos(path: Path, where: str) -> dict[str, Any]:
     if where.startswith("line "):
         return {"line": int(where[5:])}
     return {"record": where}
 
 
-def _unique(path: Path, ids: I64, pos: Callable[[int], dict[str, object]], what: str,
+def _unique(path: Path, ids: I64, pos: Callable[[int], dict[str, Any]], what: str,
             ) -> None:
     order = np.argsort(ids, kind="stable")
     dup = np.flatnonzero(np.diff(ids[order]) == 0)
@@ -533,7 +534,7 @@ def read_model(path: str | Path) -> ColmapModel:
                          **_pos(files["images"], imgs[k][5]))
     pt_ids = pts["id"].astype(np.int64)
 
-    def pt_pos(k: int) -> dict[str, object]:
+    def pt_pos(k: int) -> dict[str, Any]:
         return {"record": f"byte {where[k]}"} if binary else {"line": int(where[k])}
 
     _unique(files["points3D"], pt_ids, pt_pos, "point3D")
@@ -591,7 +592,7 @@ def read_model(path: str | Path) -> ColmapModel:
 def _check_references(
     m: ColmapModel,
     files: dict[str, Path],
-    pt_pos: Callable[[int], dict[str, object]],
+    pt_pos: Callable[[int], dict[str, Any]],
     img_where: list[str],
 ) -> None:
     """Tracks point at existing keypoints that point back, and vice versa."""
