@@ -26,3 +26,9 @@ def test_bench_triangulate_runs():
     out = run("bench_triangulate.py", "--observations", "3000", "--subset", "50",
               "--repeat", "1")
     assert "pycolmap.triangulate_multi_view_point" in out and "end to end" in out
+
+
+def test_scale_runner_runs(tmp_path):
+    out = run("run.py", "--sizes", "2000,4000", "--cache", str(tmp_path), "--subset", "20",
+              "--repeat", "1")
+    assert "time ~ observations^" in out and "peak RSS" in out
