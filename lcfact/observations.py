@@ -63,9 +63,16 @@ def undistorted(scene: Scene, view: NDArray[np.int64], xy: F64) -> F64:
 
     assert scene.camera_models is not None
     out = np.empty_like(xy)
-    for first, mask in _model_groups(scene, view):
-        out[mask] = camera_models.undistort(scene.camera_models[first], xy[mask])
+    for a in range(0, len(view), BLOCK):
+        b = min(a + BLOCK, len(view))
+        part = out[a:b]
+        for first, mask in _model_groups(scene, view[a:b]):
+            part[mask] = camera_models.undistort(scene.camera_models[first], xy[a:b][mask])
     return out
+
+
+BLOCK = 1 << 20
+"""Observations per block of :func:`reproject`: bounds its temporaries."""
 
 
 def reproject(
@@ -91,6 +98,17 @@ def reproject(
         ``w sign(det M) / ||m3||`` for other views (H&Z 6.2.3; 0 for parallel projections,
         where it is undefined).
     """
+    pred = np.empty((len(track), 2))
+    depth = np.empty(len(track))
+    for a in range(0, len(track), BLOCK):
+        b = min(a + BLOCK, len(track))
+        pred[a:b], depth[a:b] = _reproject_block(scene, xyz, track[a:b], view[a:b])
+    return pred, depth
+
+
+def _reproject_block(
+    scene: Scene, xyz: F64, track: NDArray[np.int64], view: NDArray[np.int64]
+) -> tuple[F64, F64]:
     x = xyz[track]
     if scene.cam_from_world is not None and scene.camera_models is not None:
         from lcfact import camera_models
