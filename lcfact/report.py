@@ -95,7 +95,7 @@ def build_report(
     worst: int = 0,
 ) -> dict[str, Any]:
     """The triangulation report as a JSON-ready dict (schema in the README)."""
-    track, view = scene.obs_track, scene.obs_view
+    track = scene.obs_track
     triangulated = np.isin(tri.status, ("ok", "behind_camera"))
     obs_in = triangulated[track]
     sets = _error_sets(tri)

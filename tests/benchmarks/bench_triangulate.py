@@ -23,17 +23,15 @@ import sys
 import tempfile
 from pathlib import Path
 
-import cv2
-import numpy as np
 import pycolmap
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import best_of  # noqa: E402
+from common import anchor_rates, best_of  # noqa: E402
 from synth import write_model  # noqa: E402
 
 from lcfact import factorize, read_scene  # noqa: E402
 from lcfact.observations import undistorted  # noqa: E402
-from lcfact.rays import rays, view_geometry  # noqa: E402
+from lcfact.rays import view_geometry  # noqa: E402
 from lcfact.symmedian import triangulate_observations  # noqa: E402
 
 
@@ -59,49 +57,9 @@ def main() -> None:
     rows: list[tuple[str, int, float]] = [("lcfact symmedian kernel (all tracks)", m,
                                            best_of(kernel, args.repeat))]
 
-    # per-track inputs for the anchors
-    order = np.argsort(scene.obs_track, kind="stable")
-    bounds = np.searchsorted(scene.obs_track[order], np.arange(scene.num_tracks + 1))
     sub = min(args.subset, scene.num_tracks)
-    rt = scene.cam_from_world
-    k_inv = np.linalg.inv(scene.cameras[:, :, :3] @ np.linalg.inv(rt[:, :, :3]))
-    bearing = np.einsum("mij,mj->mi", k_inv[scene.obs_view], np.hstack([xy, np.ones((m, 1))]))
-    cams_list = [rt[v] for v in range(len(rt))]
-    tracks = [order[bounds[t]:bounds[t + 1]] for t in range(sub)]
-    sub_obs = sum(len(t) for t in tracks)
-
-    def colmap_loop() -> None:
-        for obs in tracks:
-            pycolmap.triangulate_multi_view_point([cams_list[v] for v in scene.obs_view[obs]],
-                                                  bearing[obs])
-
-    rows.append(("pycolmap.triangulate_multi_view_point / track", sub_obs,
-                 best_of(colmap_loop, 1)))
-
-    x_all, w_all = rays(geom, scene.obs_view, xy)
-
-    def numpy_loop() -> None:
-        for obs in tracks:
-            w = w_all[obs]
-            a = len(obs) * np.eye(3) - w.T @ w
-            b = x_all[obs].sum(0) - w.T @ np.einsum("ij,ij->i", w, x_all[obs])
-            np.linalg.solve(a, b)
-
-    rows.append(("per-track numpy loop", sub_obs, best_of(numpy_loop, 1)))
-
-    first = order[bounds[:-1]]
-    second = order[bounds[:-1] + 1]
-    pair = scene.obs_view[first] * len(rt) + scene.obs_view[second]
-    groups = [(p, np.flatnonzero(pair == p)) for p in np.unique(pair)]
-
-    def cv_pairs() -> None:
-        for p, tr in groups:
-            v1, v2 = divmod(int(p), len(rt))
-            cv2.triangulatePoints(scene.cameras[v1], scene.cameras[v2],
-                                  xy[first[tr]].T.copy(), xy[second[tr]].T.copy())
-
-    rows.append(("cv2.triangulatePoints, first two views", 2 * scene.num_tracks,
-                 best_of(cv_pairs, args.repeat)))
+    for name, (n, t) in anchor_rates(scene, geom, xy, args.subset, args.repeat).items():
+        rows.append((name, n, t))
 
     print(f"model: {path} ({m} observations, {scene.num_tracks} tracks, "
           f"{len(scene.cameras)} images); per-track loops on {sub} tracks")

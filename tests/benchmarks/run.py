@@ -28,17 +28,16 @@ import tempfile
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pycolmap
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import best_of  # noqa: E402
+from common import anchor_rates, best_of  # noqa: E402
 from synth import write_model  # noqa: E402
 
 from lcfact import factorize, read_scene  # noqa: E402
 from lcfact.observations import undistorted  # noqa: E402
-from lcfact.rays import rays, view_geometry  # noqa: E402
+from lcfact.rays import view_geometry  # noqa: E402
 from lcfact.symmedian import triangulate_observations  # noqa: E402
 from lcfact.triangulate import refine_scene  # noqa: E402
 
@@ -83,48 +82,9 @@ def measure(path: Path, subset: int, repeat: int) -> dict[str, float]:
     refine_scene(scene, start, max_iterations=1)  # warm the kernel
     out["refine3"] = best_of(lambda: refine_scene(scene, start, max_iterations=3, rtol=0.0),
                              1)
-    # anchors on a subset of tracks (per observation rates)
-    order = np.argsort(track, kind="stable")
-    bounds = np.searchsorted(track[order], np.arange(scene.num_tracks + 1))
-    sub = min(subset, scene.num_tracks)
-    tracks = [order[bounds[t]:bounds[t + 1]] for t in range(sub)]
-    sub_obs = sum(len(t) for t in tracks)
-    rt = scene.cam_from_world
-    k_inv = np.linalg.inv(scene.cameras[:, :, :3] @ np.linalg.inv(rt[:, :, :3]))
-    first_sub = order[:bounds[sub]]
-    bearing = np.einsum("mij,mj->mi", k_inv[view[first_sub]],
-                        np.hstack([xy[first_sub], np.ones((len(first_sub), 1))]))
-    cams_list = [rt[v] for v in range(len(rt))]
-    pos = {int(o): i for i, o in enumerate(first_sub)}
-
-    def colmap_loop() -> None:
-        for obs in tracks:
-            pycolmap.triangulate_multi_view_point([cams_list[v] for v in view[obs]],
-                                                  bearing[[pos[int(o)] for o in obs]])
-
-    out["colmap_rate"] = sub_obs / best_of(colmap_loop, 1)
-    x_all, w_all = rays(geom, view[first_sub], xy[first_sub])
-
-    def numpy_loop() -> None:
-        for obs in tracks:
-            idx = [pos[int(o)] for o in obs]
-            w = w_all[idx]
-            a = len(obs) * np.eye(3) - w.T @ w
-            b = x_all[idx].sum(0) - w.T @ np.einsum("ij,ij->i", w, x_all[idx])
-            np.linalg.solve(a, b)
-
-    out["numpy_rate"] = sub_obs / best_of(numpy_loop, 1)
-    first, second = order[bounds[:-1]], order[bounds[:-1] + 1]
-    pair = view[first] * len(rt) + view[second]
-    groups = [(p, np.flatnonzero(pair == p)) for p in np.unique(pair)]
-
-    def cv_pairs() -> None:
-        for p, tr in groups:
-            v1, v2 = divmod(int(p), len(rt))
-            cv2.triangulatePoints(scene.cameras[v1], scene.cameras[v2],
-                                  xy[first[tr]].T.copy(), xy[second[tr]].T.copy())
-
-    out["cv_rate"] = 2 * scene.num_tracks / best_of(cv_pairs, 1)
+    for name, (n, t) in anchor_rates(scene, geom, xy, subset, repeat).items():
+        out[{"per-track numpy loop": "numpy_rate",
+             "cv2.triangulatePoints, first two views": "cv_rate"}.get(name, "colmap_rate")] = n / t
     return out
 
 
