@@ -156,6 +156,39 @@ def _kernel(first_obs: np.ndarray, view: np.ndarray, ox: F64, oy: F64, code: np.
         used[t] = it
 
 
+def _project_kernel(track: np.ndarray, view: np.ndarray, code: np.ndarray, intr: F64,
+                    mats: F64, xyz: F64, pred: F64, depth: F64) -> None:
+    for o in prange(len(track)):  # noqa: F821 - bound by _compiled()
+        v = view[o]
+        t = track[o]
+        x0, x1, x2 = xyz[t, 0], xyz[t, 1], xyz[t, 2]
+        m = mats[v]
+        px, py, _, _, _, _, _, _ = _project(code[v], intr[v], m, x0, x1, x2)
+        pred[o, 0], pred[o, 1] = px, py
+        depth[o] = m[8] * x0 + m[9] * x1 + m[10] * x2 + m[11]
+
+
+@cache
+def _compiled_projection() -> Callable[..., None]:
+    import numba
+
+    _compiled()
+    kernel: Callable[..., None] = numba.njit(parallel=True, cache=True)(_project_kernel)
+    return kernel
+
+
+def project_observations(track: np.ndarray, view: np.ndarray, xyz: F64,
+                         models: tuple[np.ndarray, F64, F64]) -> tuple[F64, F64]:
+    """Predicted pixels (M, 2) and the camera-frame z (M,) (for linear cameras the raw w)."""
+    pred = np.empty((len(track), 2))
+    depth = np.empty(len(track))
+    code, intr, mats = models
+    _compiled_projection()(np.ascontiguousarray(track), np.ascontiguousarray(view), code,
+                           intr, np.ascontiguousarray(mats), np.ascontiguousarray(xyz), pred,
+                           depth)
+    return pred, depth
+
+
 @cache
 def _compiled() -> Callable[..., None]:
     import numba

@@ -98,12 +98,28 @@ def reproject(
         ``w sign(det M) / ||m3||`` for other views (H&Z 6.2.3; 0 for parallel projections,
         where it is undefined).
     """
+    if scene.cam_from_world is not None and _compiled_projection_pays(scene, len(track)):
+        from lcfact import _jit_refine
+
+        models = _jit_refine.view_models(scene)
+        assert models is not None
+        return _jit_refine.project_observations(track, view, xyz, models)
     pred = np.empty((len(track), 2))
     depth = np.empty(len(track))
     for a in range(0, len(track), BLOCK):
         b = min(a + BLOCK, len(track))
         pred[a:b], depth[a:b] = _reproject_block(scene, xyz, track[a:b], view[a:b])
     return pred, depth
+
+
+JIT_MIN_OBSERVATIONS = 200_000
+
+
+def _compiled_projection_pays(scene: Scene, m: int) -> bool:
+    """COLMAP views whose models :mod:`lcfact._jit_refine` writes out, in a large batch."""
+    from lcfact import _jit, _jit_refine
+
+    return _jit.worth(m, JIT_MIN_OBSERVATIONS) and _jit_refine.view_models(scene) is not None
 
 
 def _reproject_block(

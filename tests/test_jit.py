@@ -120,3 +120,27 @@ def test_refine_kernel_on_fixtures(path):
     b = triangulate(scene, fact, refine=True, jit=False).refined
     np.testing.assert_allclose(a.cost, b.cost, rtol=1e-7, atol=1e-12)
     assert (a.cost <= a.cost_start).all()
+
+
+@pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "OPENCV"])
+def test_compiled_projection_equals_pycolmap(model, monkeypatch):
+    import sys
+    import tempfile
+
+    from conftest import ROOT
+
+    sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
+    from synth import write_model
+
+    import lcfact.observations as obs
+    from lcfact import read_scene
+
+    with tempfile.TemporaryDirectory() as tmp:
+        scene = read_scene(str(write_model(f"{tmp}/m", 5000, model)))
+    args = (scene, scene.points, scene.obs_track, scene.obs_view)
+    monkeypatch.setattr(obs, "_compiled_projection_pays", lambda s, m: False)
+    ref_pred, ref_depth = obs.reproject(*args)
+    monkeypatch.setattr(obs, "_compiled_projection_pays", lambda s, m: True)
+    pred, depth = obs.reproject(*args)
+    np.testing.assert_allclose(pred, ref_pred, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(depth, ref_depth, rtol=1e-14)
