@@ -48,6 +48,53 @@ def view_models(scene: Scene) -> tuple[np.ndarray, F64, F64] | None:
     return code, intr, scene.cam_from_world.reshape(n, 12)
 
 
+def _distort(q: F64, u: float, v: float) -> tuple[float, float, float, float, float, float]:
+    """Distorted normalized coordinates and their Jacobian (radial k1, k2; tangential p1, p2;
+    COLMAP's formulas): ``(ud, vd, dud/du, dud/dv, dvd/du, dvd/dv)``."""
+    k1, k2, p1, p2 = q[4], q[5], q[6], q[7]
+    r2 = u * u + v * v
+    rad = 1.0 + k1 * r2 + k2 * r2 * r2
+    drad = 2.0 * k1 + 4.0 * k2 * r2  # d rad / d u = drad * u
+    ud = u * rad + 2.0 * p1 * u * v + p2 * (r2 + 2.0 * u * u)
+    vd = v * rad + p1 * (r2 + 2.0 * v * v) + 2.0 * p2 * u * v
+    du_u = rad + u * drad * u + 2.0 * p1 * v + 6.0 * p2 * u
+    du_v = u * drad * v + 2.0 * p1 * u + 2.0 * p2 * v
+    dv_u = v * drad * u + 2.0 * p1 * u + 2.0 * p2 * v
+    dv_v = rad + v * drad * v + 6.0 * p1 * v + 2.0 * p2 * u
+    return ud, vd, du_u, du_v, dv_u, dv_v
+
+
+def _undistort_kernel(view: np.ndarray, code: np.ndarray, intr: F64, xy: F64,
+                      out: F64) -> None:
+    """Observed pixels -> pixels of K alone, inverting the distortion as COLMAP does
+    (Newton, exact Jacobian, trust region max(0.1 |x|, 0.1), stop at |step|^2 < 1e-10)."""
+    for o in prange(len(view)):  # noqa: F821 - bound by _compiled()
+        v = view[o]
+        q = intr[v]
+        u0 = (xy[o, 0] - q[2]) / q[0]
+        v0 = (xy[o, 1] - q[3]) / q[1]
+        u, w = u0, v0
+        if code[v] != PINHOLE:
+            for _ in range(100):
+                ud, vd, j00, j01, j10, j11 = _distort(q, u, w)
+                f0, f1 = ud - u0, vd - v0
+                det = j00 * j11 - j01 * j10
+                if det == 0 or not math.isfinite(det):
+                    u = w = math.nan
+                    break
+                s0 = (j11 * f0 - j01 * f1) / det
+                s1 = (j00 * f1 - j10 * f0) / det
+                norm = math.sqrt(s0 * s0 + s1 * s1)
+                radius = max(0.1 * math.sqrt(u * u + w * w), 0.1)
+                if norm > radius:
+                    s0, s1 = s0 * radius / norm, s1 * radius / norm
+                u, w = u - s0, w - s1
+                if s0 * s0 + s1 * s1 < 1e-10:
+                    break
+        out[o, 0] = q[0] * u + q[2]
+        out[o, 1] = q[1] * w + q[3]
+
+
 def _project(code: int, q: F64, m: F64, x0: float, x1: float, x2: float,
              ) -> tuple[float, float, float, float, float, float, float, float]:
     """Pixel (px, py) of a world point and its 2x3 Jacobian (row-major)."""
@@ -61,18 +108,9 @@ def _project(code: int, q: F64, m: F64, x0: float, x1: float, x2: float,
         du_u, du_v, dv_u, dv_v = 1.0, 0.0, 0.0, 1.0
         px, py = u, v
     else:
-        fx, fy, cx, cy, k1, k2, p1, p2 = q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7]
-        r2 = u * u + v * v
-        rad = 1.0 + k1 * r2 + k2 * r2 * r2
-        drad = 2.0 * k1 + 4.0 * k2 * r2  # d rad / d u = drad * u
-        ud = u * rad + 2.0 * p1 * u * v + p2 * (r2 + 2.0 * u * u)
-        vd = v * rad + p1 * (r2 + 2.0 * v * v) + 2.0 * p2 * u * v
-        du_u = rad + u * drad * u + 2.0 * p1 * v + 6.0 * p2 * u
-        du_v = u * drad * v + 2.0 * p1 * u + 2.0 * p2 * v
-        dv_u = v * drad * u + 2.0 * p1 * u + 2.0 * p2 * v
-        dv_v = rad + v * drad * v + 6.0 * p1 * v + 2.0 * p2 * u
-        px, py = fx * ud + cx, fy * vd + cy
-        du_u, du_v, dv_u, dv_v = fx * du_u, fx * du_v, fy * dv_u, fy * dv_v
+        ud, vd, du_u, du_v, dv_u, dv_v = _distort(q, u, v)
+        px, py = q[0] * ud + q[2], q[1] * vd + q[3]
+        du_u, du_v, dv_u, dv_v = q[0] * du_u, q[0] * du_v, q[1] * dv_u, q[1] * dv_v
     # chain: d(px,py)/d(u,v) @ d(u,v)/d(c) @ d(c)/d(X) with d(c)/d(X) = m[:, :3]
     a0, a1, a2 = du_u * iz, du_v * iz, -(du_u * u + du_v * v) * iz
     b0, b1, b2 = dv_u * iz, dv_v * iz, -(dv_u * u + dv_v * v) * iz
@@ -177,6 +215,25 @@ def _compiled_projection() -> Callable[..., None]:
     return kernel
 
 
+@cache
+def _compiled_undistortion() -> Callable[..., None]:
+    import numba
+
+    _compiled()
+    kernel: Callable[..., None] = numba.njit(parallel=True, cache=True)(_undistort_kernel)
+    return kernel
+
+
+def undistort_observations(view: np.ndarray, xy: F64, models: tuple[np.ndarray, F64, F64],
+                           ) -> F64:
+    """Pixels of each view's K (distortion removed), shape (M, 2)."""
+    out = np.empty_like(xy)
+    code, intr, _ = models
+    _compiled_undistortion()(np.ascontiguousarray(view), code, intr,
+                             np.ascontiguousarray(xy), out)
+    return out
+
+
 def project_observations(track: np.ndarray, view: np.ndarray, xyz: F64,
                          models: tuple[np.ndarray, F64, F64]) -> tuple[F64, F64]:
     """Predicted pixels (M, 2) and the camera-frame z (M,) (for linear cameras the raw w)."""
@@ -195,6 +252,7 @@ def _compiled() -> Callable[..., None]:
 
     g = globals()
     g["prange"] = numba.prange
+    g["_distort"] = numba.njit(cache=True, inline="always")(_distort)
     g["_project"] = numba.njit(cache=True, inline="always")(_project)
     g["_cost"] = numba.njit(cache=True)(_cost)
     kernel: Callable[..., None] = numba.njit(parallel=True, cache=True)(_kernel)

@@ -59,6 +59,12 @@ def undistorted(scene: Scene, view: NDArray[np.int64], xy: F64) -> F64:
     """
     if not has_distortion(scene):
         return xy
+    if _compiled_projection_pays(scene, len(view)):
+        from lcfact import _jit_refine
+
+        models = _jit_refine.view_models(scene)
+        assert models is not None
+        return _jit_refine.undistort_observations(view, xy, models)
     from lcfact import camera_models
 
     assert scene.camera_models is not None

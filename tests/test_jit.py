@@ -144,3 +144,25 @@ def test_compiled_projection_equals_pycolmap(model, monkeypatch):
     pred, depth = obs.reproject(*args)
     np.testing.assert_allclose(pred, ref_pred, rtol=0, atol=1e-9)
     np.testing.assert_allclose(depth, ref_depth, rtol=1e-14)
+
+
+@pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "RADIAL", "OPENCV"])
+def test_compiled_undistortion_equals_pycolmap(model, monkeypatch):
+    import sys
+    import tempfile
+
+    from conftest import ROOT
+
+    sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
+    from synth import write_model
+
+    import lcfact.observations as obs
+    from lcfact import read_scene
+
+    with tempfile.TemporaryDirectory() as tmp:
+        scene = read_scene(str(write_model(f"{tmp}/m", 5000, model)))
+    monkeypatch.setattr(obs, "_compiled_projection_pays", lambda s, m: False)
+    ref = obs.undistorted(scene, scene.obs_view, scene.obs_xy)
+    monkeypatch.setattr(obs, "_compiled_projection_pays", lambda s, m: True)
+    got = obs.undistorted(scene, scene.obs_view, scene.obs_xy)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-8)
