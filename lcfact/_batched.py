@@ -28,28 +28,6 @@ def det3(m: F64) -> F64:
     )
 
 
-def adj3(m: F64) -> F64:
-    """Adjugate (transposed cofactor matrix) of a stack of 3x3 matrices.
-
-    ``adj3(m) @ m == det3(m) * I``; its rows are cross products of the columns of ``m``.
-
-    Parameters
-    ----------
-    m : ndarray, shape (..., 3, 3)
-
-    Returns
-    -------
-    ndarray, shape (..., 3, 3)
-    """
-    c0, c1, c2 = m[..., :, 0], m[..., :, 1], m[..., :, 2]
-    return np.stack([np.cross(c1, c2), np.cross(c2, c0), np.cross(c0, c1)], axis=-2)
-
-
-def unit(v: F64) -> F64:
-    """Rows of ``v`` scaled to unit length; shape (..., k) -> (..., k)."""
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-
 def workers() -> int:
     """Threads for chunked kernels: the usable cores (numpy releases the GIL in its loops)."""
     try:

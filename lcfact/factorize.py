@@ -195,15 +195,6 @@ def _aos(x: Sequence[F64], rows: int, cols: int) -> F64:
     return np.stack(x, axis=1).reshape(-1, rows, cols)
 
 
-def _det(a: Sequence[F64], b: Sequence[F64], c: Sequence[F64]) -> F64:
-    """det[a b c] of three column 3-vectors given as component triples."""
-    return (
-        a[0] * (b[1] * c[2] - b[2] * c[1])
-        - a[1] * (b[0] * c[2] - b[2] * c[0])
-        + a[2] * (b[0] * c[1] - b[1] * c[0])
-    )
-
-
 def _cross(a: Sequence[F64], b: Sequence[F64]) -> tuple[F64, F64, F64]:
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 

@@ -8,7 +8,7 @@ import numpy as np
 import pycolmap
 import pytest
 from click.testing import CliRunner
-from conftest import BARTOSZEK, COLMAP_MODELS, DINO, FIXTURES, HOUSE, random_rotations
+from conftest import BARTOSZEK, COLMAP_MODELS, DINO, FIXTURES, HOUSE
 
 from lcfact import factorize, read_scene
 from lcfact.cli import cli

@@ -12,11 +12,6 @@ from lcfact.errors import InputError
 STDIN = "-"
 
 
-def display(path: str | Path) -> str:
-    """How a path appears in messages (``-`` for standard input)."""
-    return str(path)
-
-
 def read_bytes(path: str | Path) -> bytes:
     """All bytes of a file or of standard input (``-``), with one-line errors."""
     if str(path) == STDIN:
