@@ -130,10 +130,10 @@ def factors_document(
         if not len(idx):
             continue
         if matrices:
-            for j, mats in zip(idx, _matrices(fact, idx, kind)):
+            for j, mats in zip(idx, _matrices(fact, idx, kind), strict=False):
                 cams[j]["matrices"] = mats
         if krt and kind == "pinhole":
-            for j, k in zip(idx, _krt(fact, scene, idx)):
+            for j, k in zip(idx, _krt(fact, scene, idx), strict=False):
                 cams[j]["krt"] = k
     counts = {k: int(np.sum(fact.kind == k)) for k in ("pinhole", "affine", "general",
                                                        "invalid")}

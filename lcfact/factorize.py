@@ -318,7 +318,7 @@ def _classify_soa(x: Soa) -> tuple[NDArray[np.str_], list[str | None], _Aux]:
     if not finite.all():
         x = [np.where(finite, e, 0.0) for e in x]
     rows = [x[0:4], x[4:8], x[8:12]]
-    g = {(i, j): sum(a * b for a, b in zip(rows[i], rows[j])) for i in range(3)
+    g = {(i, j): sum(a * b for a, b in zip(rows[i], rows[j], strict=False)) for i in range(3)
          for j in range(i, 3)}
     norm_p = np.sqrt(g[0, 0] + g[1, 1] + g[2, 2])
     norm_m = np.sqrt(sum(x[i] * x[i] for i in (0, 1, 2, 4, 5, 6, 8, 9, 10)))
@@ -706,7 +706,7 @@ def rebuild(
 
 
 def _residual(x: Soa, cam: Soa, scale: F64) -> F64:
-    num = sum((a - scale * b) ** 2 for a, b in zip(x, cam))
+    num = sum((a - scale * b) ** 2 for a, b in zip(x, cam, strict=False))
     den = sum(a * a for a in x)
     out: F64 = np.sqrt(num / den)
     return out
@@ -763,7 +763,7 @@ def _factorize_dispatch(p: F64, mirror: Mirror, f_sign: FSign, jit: bool | None,
     if not use_jit:
         return _factorize_numpy(p, mirror, f_sign)
     out = _jit.pinhole_factors(p, mirror is Mirror.PLUS, f_sign is FSign.NEGATIVE, RANK_TOL)
-    cols = dict(zip(_jit.OUT_NAMES, out))
+    cols = dict(zip(_jit.OUT_NAMES, out, strict=False))
     status = cols["status"]
     n = len(p)
     ok = status == 0

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from lcfact._batched import F64
 from lcfact.conventions import Mirror
 
+
 def _stack33(rows: list[list[F64 | float]], n: int) -> F64:
     """Build an (n, 3, 3) or (n, 4, 4) stack from nested rows of scalars or (n,) arrays."""
     return np.stack(
@@ -94,10 +95,7 @@ def _reflection_parts(
     r, theta, c = v["r"], v["theta"], v["c"]
     nrm = _normal(r, theta, c)
     n = len(c)
-    if mirror is Mirror.PLUS:
-        q = _q_plus(nrm)
-    else:
-        q = _q_minus(r, theta, c)
+    q = _q_plus(nrm) if mirror is Mirror.PLUS else _q_minus(r, theta, c)
     if d is None:
         return nrm, q, np.zeros((n, 3))
     if mirror is Mirror.PLUS:

@@ -210,7 +210,10 @@ def _displacement(scene: Scene, tri: Triangulation, triangulated: NDArray[np.boo
             out[name] = None
             continue
         med, p90 = np.percentile(d, [50, 90])
-        rel = (lambda v: float(v / extent) if extent > 0 else None)
+
+        def rel(v: float) -> float | None:
+            return float(v / extent) if extent > 0 else None
+
         out[name] = {"median": float(med), "p90": float(p90), "max": float(d.max()),
                      "relative": {"median": rel(med), "p90": rel(p90), "max": rel(d.max())}}
     return out

@@ -174,7 +174,7 @@ def _images(m: ColmapModel, binary: bool) -> bytes:
                                *map(_r, m.image_tvec[i]), str(m.image_camera_id[i]),
                                m.image_name[i]]))
         lines.append(" ".join(f"{_r(x)} {_r(y)} {p}" for (x, y), p in
-                              zip(m.p2d_xy[a:b], m.p2d_point_id[a:b])))
+                              zip(m.p2d_xy[a:b], m.p2d_point_id[a:b], strict=False)))
     return ("\n".join(lines) + "\n").encode()
 
 
@@ -196,7 +196,7 @@ def _points(m: ColmapModel, xyz: F64, err: F64, binary: bool) -> bytes:
     for i in range(n):
         a, b = m.track_offsets[i], m.track_offsets[i + 1]
         track = " ".join(f"{im} {ix}" for im, ix in zip(m.track_image_id[a:b],
-                                                         m.track_p2d_idx[a:b]))
+                                                         m.track_p2d_idx[a:b], strict=False))
         lines.append(" ".join([str(m.point_id[i]), *map(_r, xyz[i]),
                                *map(str, m.point_rgb[i]), _r(err[i]), track]))
     return ("\n".join(lines) + "\n").encode()

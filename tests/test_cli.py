@@ -61,7 +61,7 @@ def _compare(a, b, path="$"):
             _compare(a[k], b[k], f"{path}.{k}")
     elif isinstance(a, list):
         assert isinstance(b, list) and len(a) == len(b), f"{path}: lengths differ"
-        for i, (x, y) in enumerate(zip(a, b)):
+        for i, (x, y) in enumerate(zip(a, b, strict=False)):
             _compare(x, y, f"{path}[{i}]")
     elif isinstance(a, float) and not isinstance(b, bool):
         assert isinstance(b, (int, float)), path

@@ -22,7 +22,8 @@ from lcfact.triangulate import triangulate
 K = np.array([[1000.0, 0, 320], [0, 1000, 240], [0, 0, 1]])
 
 
-def cam(centre, rot=np.eye(3)) -> np.ndarray:
+def cam(centre, rot=None) -> np.ndarray:
+    rot = np.eye(3) if rot is None else rot
     return K @ np.hstack([rot, -(rot @ np.asarray(centre, float))[:, None]])
 
 

@@ -142,7 +142,8 @@ def test_camlist_blocks_names_and_blank_lines(rng):
     p, *_ = pinhole_cameras(rng, 3)
     text = "# front\n" + "\n".join(" ".join(repr(float(x)) for x in row) for row in p[0]) + "\n\n\n"
     text += "\n".join(" ".join(repr(float(x)) for x in row) for row in p[1]) + "\n"
-    text += "# a comment\n# back\n" + "\n".join(" ".join(repr(float(x)) for x in row) for row in p[2])
+    text += "# a comment\n# back\n" + "\n".join(" ".join(repr(float(x)) for x in row)
+                                                 for row in p[2])
     scene = parse_camlist("cams.txt", text)
     np.testing.assert_array_equal(scene.cameras, p)
     assert scene.names == ("front", "1", "back")
@@ -208,7 +209,8 @@ def test_colmap_matches_pycolmap(path):
         for el in rec.points3D[pid].track.elements:
             xy = rec.images[el.image_id].points2D[el.point2D_idx].xy
             expected.append((t, ids.index(el.image_id), xy[0], xy[1]))
-    got = sorted(zip(scene.obs_track, scene.obs_view, scene.obs_xy[:, 0], scene.obs_xy[:, 1]))
+    got = sorted(zip(scene.obs_track, scene.obs_view, scene.obs_xy[:, 0], scene.obs_xy[:, 1],
+                     strict=True))
     assert got == sorted(expected)
     assert scene.num_observations == rec.compute_num_observations()
 

@@ -34,7 +34,7 @@ def synthetic(rng, kinds: list[str], tracks: int = 300) -> Scene:
     """A noise-free scene: points in [-1, 1]^3, one camera per entry of ``kinds``."""
     rot, centre = look_at(rng, len(kinds))
     cams = []
-    for kind, r, c in zip(kinds, rot, centre):
+    for kind, r, c in zip(kinds, rot, centre, strict=False):
         if kind == "pinhole":
             k = np.array([[1000.0, 0, 320], [0, 1000, 240], [0, 0, 1]])
             cams.append(k @ np.hstack([r, -(r @ c)[:, None]]))

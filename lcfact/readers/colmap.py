@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Callable
-from typing import Any
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -261,7 +261,7 @@ def _read_images_bin(path: Path) -> tuple[list[tuple], list[np.ndarray]]:
     b.end()
     assert head.size == 64
     buf = np.frombuffer(data, dtype=np.uint8)
-    blocks = [buf[s:s + 24 * n].view(_P2D) for s, n in zip(kp_starts, kp_counts)]
+    blocks = [buf[s:s + 24 * n].view(_P2D) for s, n in zip(kp_starts, kp_counts, strict=False)]
     return records, blocks
 
 
@@ -481,7 +481,7 @@ def _track_lengths(blocks: list[np.ndarray]) -> I64 | None:
 def index_of(sorted_ids: I64, query: I64) -> I64:
     """Position of each ``query`` id in ``sorted_ids`` (len(sorted_ids) where absent)."""
     n = len(sorted_ids)
-    if n and 0 <= sorted_ids[0] and sorted_ids[-1] < 8 * n + 1024 and (
+    if n and sorted_ids[0] >= 0 and sorted_ids[-1] < 8 * n + 1024 and (
             not len(query) or (query.min() >= 0 and query.max() <= sorted_ids[-1])):
         table = np.full(int(sorted_ids[-1]) + 1, n, dtype=np.int64)
         table[sorted_ids] = np.arange(n)
