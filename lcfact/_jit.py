@@ -27,6 +27,9 @@ OUT_NAMES = ("f", "sigma", "tau", "u", "v", "alpha", "x_s", "y_s", "z_s", "r", "
 2 not a pinhole camera (left to the numpy path)."""
 
 
+prange = range  # numba.prange once compiled (see _compiled)
+
+
 def enabled() -> bool:
     """Whether the compiled kernel is available and not disabled by ``LCFACT_NO_JIT=1``."""
     return AVAILABLE and os.environ.get("LCFACT_NO_JIT", "") != "1"
@@ -56,7 +59,7 @@ def _hyp(a: float, b: float) -> float:
 def _kernel(p: F64, plus: bool, negative: bool, tol: float, out: F64) -> None:  # noqa: C901
     """Factor every pinhole camera of ``p`` (N, 12) into ``out`` (columns OUT_NAMES, N)."""
     scaled = np.empty_like(p)
-    for i in prange(p.shape[0]):  # noqa: F821 - bound by _compiled()
+    for i in prange(p.shape[0]):
         out[18, i] = 2.0
         finite = True
         big = 0.0

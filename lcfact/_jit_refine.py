@@ -22,6 +22,9 @@ MODELS = {"SIMPLE_PINHOLE": PINHOLE, "PINHOLE": PINHOLE, "SIMPLE_RADIAL": RADIAL
           "RADIAL": RADIAL, "OPENCV": OPENCV}
 
 
+prange = range  # numba.prange once compiled (see _compiled)
+
+
 def view_models(scene: Scene) -> tuple[np.ndarray, F64, F64] | None:
     """(model code, intrinsics [fx fy cx cy k1 k2 p1 p2], 3x4 transform) per view, or None
     if some view's camera model is not written out here."""
@@ -68,7 +71,7 @@ def _undistort_kernel(view: np.ndarray, code: np.ndarray, intr: F64, xy: F64,
                       out: F64) -> None:
     """Observed pixels -> pixels of K alone, inverting the distortion as COLMAP does
     (Newton, exact Jacobian, trust region max(0.1 |x|, 0.1), stop at |step|^2 < 1e-10)."""
-    for o in prange(len(view)):  # noqa: F821 - bound by _compiled()
+    for o in prange(len(view)):
         v = view[o]
         q = intr[v]
         u0 = (xy[o, 0] - q[2]) / q[0]
@@ -136,7 +139,7 @@ def _cost(first: int, last: int, view: np.ndarray, ox: F64, oy: F64, code: np.nd
 def _kernel(first_obs: np.ndarray, view: np.ndarray, ox: F64, oy: F64, code: np.ndarray,
             intr: F64, mats: F64, start: F64, max_iterations: int, rtol: float, xyz: F64,
             cost_start: F64, cost_out: F64, converged: np.ndarray, used: np.ndarray) -> None:
-    for t in prange(len(first_obs) - 1):  # noqa: F821 - bound by _compiled()
+    for t in prange(len(first_obs) - 1):
         a, b = first_obs[t], first_obs[t + 1]
         x0, x1, x2 = start[t, 0], start[t, 1], start[t, 2]
         xyz[t, 0], xyz[t, 1], xyz[t, 2] = x0, x1, x2
@@ -196,7 +199,7 @@ def _kernel(first_obs: np.ndarray, view: np.ndarray, ox: F64, oy: F64, code: np.
 
 def _project_kernel(track: np.ndarray, view: np.ndarray, code: np.ndarray, intr: F64,
                     mats: F64, xyz: F64, pred: F64, depth: F64) -> None:
-    for o in prange(len(track)):  # noqa: F821 - bound by _compiled()
+    for o in prange(len(track)):
         v = view[o]
         t = track[o]
         x0, x1, x2 = xyz[t, 0], xyz[t, 1], xyz[t, 2]

@@ -22,6 +22,9 @@ MIN_OBSERVATIONS = 200_000
 """Below this many observations the numpy path is as fast as loading the kernel."""
 
 
+prange = range  # numba.prange once compiled (see _compiled)
+
+
 def _eig_extremes(a11: float, a12: float, a13: float, a22: float, a23: float,
                   a33: float) -> tuple[float, float]:
     q = (a11 + a22 + a33) / 3.0
@@ -41,7 +44,7 @@ def _eig_extremes(a11: float, a12: float, a13: float, a22: float, a23: float,
 def _kernel(first_obs: np.ndarray, view: np.ndarray, x: F64, y: F64, two: F64,
             centre: F64, direction: F64, pinhole: np.ndarray, max_cond: float,
             xyz: F64, views: np.ndarray, cond: F64) -> None:
-    for t in prange(len(first_obs) - 1):  # noqa: F821 - bound by _compiled()
+    for t in prange(len(first_obs) - 1):
         n = 0
         s1 = s2 = s3 = s4 = s5 = s6 = b0 = b1 = b2 = 0.0
         for o in range(first_obs[t], first_obs[t + 1]):

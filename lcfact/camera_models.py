@@ -95,7 +95,7 @@ def _camera(cm: CameraModel) -> pycolmap.Camera:
     cam = pycolmap.Camera.create_from_model_id(
         cm.camera_id, pycolmap.CameraModelId(info.model_id), 1.0, cm.width, cm.height
     )
-    cam.params = np.asarray(cm.params, dtype=np.float64)
+    cam.params = [float(x) for x in cm.params]
     return cam
 
 

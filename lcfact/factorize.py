@@ -215,7 +215,8 @@ class _Aux:
     """The classification's estimates (see :func:`conditioning`)."""
 
     def take(self, idx: NDArray[np.int64]) -> _Aux:
-        return _Aux(tuple(tuple(e[idx] for e in row) for row in self.adj), self.det[idx])
+        adj = tuple((row[0][idx], row[1][idx], row[2][idx]) for row in self.adj)
+        return _Aux(adj, self.det[idx])
 
 
 def _adjugate(x: Soa) -> _Aux:
@@ -334,7 +335,8 @@ def _classify_soa(x: Soa) -> tuple[NDArray[np.str_], list[str | None], _Aux]:
     sq2 = sum(a - b for a, b in pairs)
     adj_sq = sum(e * e for row in aux.adj for e in row)
     with np.errstate(divide="ignore", invalid="ignore"):
-        sine2 = np.minimum.reduce([(a - b) / a for a, b in pairs])
+        s01, s02, s12 = ((a - b) / a for a, b in pairs)
+        sine2 = np.minimum(np.minimum(s01, s02), s12)
         rcond_p = np.sqrt(c_sq / sq2) / norm_p
         suspect = ~(sine2 > 1e-6) | ~(rcond_p > 1e-6)
         if suspect.any():
@@ -456,7 +458,7 @@ def _pinhole_params(
         for i in (0, 1)
         for j in (0, 1, 2)
     ]
-    n2 = big[0], big[1], big[3], big[4]
+    n2: tuple[F64, ...] = (big[0], big[1], big[3], big[4])
     if mirror is Mirror.MINUS:
         n2 = tuple(-e for e in n2)
     f = _hypot(n2[2], n2[3])

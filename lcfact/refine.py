@@ -75,7 +75,8 @@ def refine_points(
 
     def cost_of(points: F64) -> tuple[F64, F64]:
         r = project(points) - observed
-        c: F64 = np.bincount(track, weights=np.einsum("ij,ij->i", r, r), minlength=t_count)
+        c = np.bincount(track, weights=np.einsum("ij,ij->i", r, r),
+                        minlength=t_count).astype(np.float64)
         return r, c
 
     r, cost = cost_of(x)
@@ -117,4 +118,4 @@ def refine_points(
         lam = np.where(better, lam * 0.1, lam * 10.0)
         converged |= active & ((better & (small | flat)) | (~better & (small | (lam > 1e12))))
         cost = np.where(better, cost_new, cost)
-    return Refinement(x, cost_start, cost, converged & live, iterations)
+    return Refinement(x, cost_start, cost, np.asarray(converged & live), iterations)

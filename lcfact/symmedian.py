@@ -78,8 +78,7 @@ def _sums(t: NDArray[np.int64], comps: tuple[F64, ...], n: int) -> list[F64]:
     wp = wx * px + wy * py + wz * pz
 
     def acc(weights: F64) -> F64:
-        out: F64 = np.bincount(t, weights=weights, minlength=n)
-        return out
+        return np.bincount(t, weights=weights, minlength=n).astype(np.float64)
 
     return [np.bincount(t, minlength=n).astype(np.float64),
             acc(wx * wx), acc(wx * wy), acc(wx * wz), acc(wy * wy), acc(wy * wz), acc(wz * wz),
@@ -207,7 +206,7 @@ def triangulate_observations(
     def chunk(k: int) -> None:
         t0, t1 = int(cuts[k]), int(cuts[k + 1])
         o0, o1 = int(first_obs[t0]), int(first_obs[t1])
-        comps = line_components(geom, view[o0:o1], x[o0:o1], y[o0:o1])
+        comps: tuple[F64, ...] = line_components(geom, view[o0:o1], x[o0:o1], y[o0:o1])
         tl = track[o0:o1] - t0
         ok = np.isfinite(comps[0]) & np.isfinite(comps[3])
         if not ok.all():

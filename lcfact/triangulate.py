@@ -173,7 +173,7 @@ def refine_scene(scene: Scene, start: F64, *, max_iterations: int = REFINE_ITERA
     first = np.searchsorted(track, np.arange(scene.num_tracks + 1))
     xyz, c0, c1, conv, its = _jit_refine.refine_tracks(first, view, observed, start, models,
                                                       max_iterations, rtol)
-    return Refinement(xyz, c0, c1, conv & np.isfinite(start).all(axis=1), its)
+    return Refinement(xyz, c0, c1, np.asarray(conv & np.isfinite(start).all(axis=1)), its)
 
 
 MIN_REFINE_OBSERVATIONS = 20_000
@@ -189,7 +189,7 @@ def _zero_baseline(track: NDArray[np.int64], view: NDArray[np.int64], centre: F6
     Views are grouped by centre first (few views), so the per-observation work is one
     min/max of an integer label per track. Tracks with a parallel view never qualify.
     """
-    finite = np.isfinite(centre).all(axis=1)
+    finite = np.asarray(np.isfinite(centre).all(axis=1))
     c = np.where(finite[:, None], centre, 0.0)
     unit = 1e-9 * max(1.0, float(np.linalg.norm(c, axis=1).max(initial=0.0)))
     _, label = np.unique(np.round(c / unit), axis=0, return_inverse=True)

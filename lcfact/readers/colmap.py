@@ -237,7 +237,7 @@ def _split(data: bytes, starts: I64, sizes: I64) -> tuple[np.ndarray, np.ndarray
     return buf[inside], buf[outside]
 
 
-def _read_images_bin(path: Path) -> tuple[list[tuple], list[np.ndarray]]:
+def _read_images_bin(path: Path) -> tuple[list[tuple[Any, ...]], list[np.ndarray]]:
     data = read_bytes(path)
     b = _Bin(path, data)
     records, kp_starts, kp_counts = [], [], []
@@ -381,7 +381,7 @@ def _read_cameras_txt(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
     return out
 
 
-def _read_images_txt(path: Path) -> tuple[list[tuple], list[np.ndarray]]:
+def _read_images_txt(path: Path) -> tuple[list[tuple[Any, ...]], list[np.ndarray]]:
     raw = decode(path, read_bytes(path)).splitlines()
     records, blocks = [], []
     i = 0

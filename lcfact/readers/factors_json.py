@@ -93,10 +93,11 @@ def parse(path: str | Path, text: str) -> Scene:
         scale = _num(path, where, cam.get("scale"), "scale")
         perm = 0
         if kind == "general":
-            perm = cam.get("perm")
-            if perm not in (0, 1, 2):
-                raise InputError(path, f"perm: expected 0, 1 or 2, found {json.dumps(perm)}",
+            given = cam.get("perm")
+            if given not in (0, 1, 2):
+                raise InputError(path, f"perm: expected 0, 1 or 2, found {json.dumps(given)}",
                                  record=where)
+            perm = int(given)
         groups.setdefault(kind, []).append((i, vals, scale, perm))
     for kind, items in groups.items():
         idx = np.array([it[0] for it in items])
