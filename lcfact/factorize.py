@@ -604,7 +604,8 @@ def _compose_soa(
         k = d / (1.0 + nz)
         t = (-nx * k, -ny * k, -d)
     else:
-        with np.errstate(divide="ignore", invalid="ignore"):
+        # u_s, v_s of the minus mirror grow without bound as r -> 0 (ERRATA §2.5)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             k = np.where(d == 0, 0.0, d * (1.0 + nz) / v["r"])
         t = (-ct * k, -st * k, d)
     extra.update(
