@@ -297,3 +297,17 @@ def test_forced_format(tmp_path):
     with pytest.raises(InputError, match="unknown format 'jpeg'"):
         read_scene(str(HOUSE), "jpeg")
     assert read_scene(str(HOUSE / "3D" / "house.000.P"), "camlist").format == "camlist"
+
+
+def test_points_text_fast_path_equals_line_parser(tmp_path):
+    from lcfact.readers.colmap import _read_points_txt_fast, _read_points_txt_lines
+
+    f = HEXGP_TXT / "points3D.txt"
+    fast = _read_points_txt_fast(f)
+    assert fast is not None
+    slow = _read_points_txt_lines(f)
+    for a, b in zip(fast, slow, strict=True):
+        np.testing.assert_array_equal(a, b)
+    bad = tmp_path / "points3D.txt"
+    bad.write_text(f.read_text().replace(" 71 55 44 ", " 71 55 444 ", 1))
+    assert _read_points_txt_fast(bad) is None  # falls back: the line parser names the line

@@ -415,7 +415,54 @@ def _read_images_txt(path: Path) -> tuple[list[tuple[Any, ...]], list[np.ndarray
 
 
 def _read_points_txt(path: Path) -> tuple[np.ndarray, np.ndarray, I64]:
-    """Point records, track elements and line numbers, as :func:`_read_points_bin`."""
+    """Point records, track elements and line numbers, as :func:`_read_points_bin`.
+
+    A vectorized pass parses the whole file at once; if anything in it is off, the
+    line-by-line parser below runs instead and names the first bad line.
+    """
+    fast = _read_points_txt_fast(path)
+    return fast if fast is not None else _read_points_txt_lines(path)
+
+
+def _read_points_txt_fast(path: Path) -> tuple[np.ndarray, np.ndarray, I64] | None:
+    text = decode(path, read_bytes(path))
+    numbered = [(n, ln) for n, ln in enumerate(text.splitlines(), start=1)
+                if ln.strip() and not ln.lstrip().startswith("#")]
+    if not numbered:
+        return None
+    where = np.array([n for n, _ in numbered], dtype=np.int64)
+    body = [ln.split() for _, ln in numbered]
+    ntok = np.array([len(t) for t in body], dtype=np.int64)
+    if ((ntok < 8) | ((ntok - 8) % 2 == 1)).any():
+        return None
+    try:
+        flat = np.array([tok for t in body for tok in t], dtype=np.float64)
+    except ValueError:
+        return None
+    off = np.concatenate([[0], np.cumsum(ntok)[:-1]])
+    head = flat[off[:, None] + np.arange(8)]
+    length = (ntok - 8) // 2
+    starts = np.repeat(off + 8, 2 * length) + (np.arange(int(2 * length.sum())) -
+                                                np.repeat(np.cumsum(2 * length) - 2 * length,
+                                                          2 * length))
+    pairs = flat[starts]
+    ints = np.concatenate([head[:, [0, 4, 5, 6]].ravel(), pairs])
+    if not (np.isfinite(head).all() and (ints == np.round(ints)).all() and (ints >= 0).all()
+            and head[:, 0].max() < 2**53 and (head[:, 4:7] <= 255).all()
+            and (pairs < 2**32).all()):
+        return None
+    points = np.zeros(len(head), dtype=_POINT)
+    points["id"] = head[:, 0].astype(np.uint64)
+    points["xyz"] = head[:, 1:4]
+    points["rgb"] = head[:, 4:7].astype(np.uint8)
+    points["error"] = head[:, 7]
+    points["length"] = length
+    tr = np.zeros(len(pairs) // 2, dtype=_TRACK)
+    tr["image"], tr["idx"] = pairs[0::2].astype(np.uint32), pairs[1::2].astype(np.uint32)
+    return points, tr, where
+
+
+def _read_points_txt_lines(path: Path) -> tuple[np.ndarray, np.ndarray, I64]:
     rows, tracks, where = [], [], []
     for line, text in _data_lines(path):
         tok = text.split()
