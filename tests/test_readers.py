@@ -311,3 +311,27 @@ def test_points_text_fast_path_equals_line_parser(tmp_path):
     bad = tmp_path / "points3D.txt"
     bad.write_text(f.read_text().replace(" 71 55 44 ", " 71 55 444 ", 1))
     assert _read_points_txt_fast(bad) is None  # falls back: the line parser names the line
+
+
+@pytest.mark.parametrize("binary", [True, False])
+def test_colmap_points_in_any_order(tmp_path, binary):
+    """Third-party writers need not sort points by id: same scene, any file order."""
+    from dataclasses import replace
+
+    from lcfact.readers.colmap import read_model
+    from lcfact.writers import write_colmap
+
+    m = read_model(BARTOSZEK)
+    order = np.random.default_rng(3).permutation(len(m.point_id))
+    length = np.diff(m.track_offsets)
+    starts = m.track_offsets[:-1][order]
+    elems = np.concatenate([np.arange(s, s + n) for s, n in zip(starts, length[order],
+                                                                strict=True)])
+    shuffled = replace(
+        m, point_id=m.point_id[order], point_xyz=m.point_xyz[order],
+        point_rgb=m.point_rgb[order], point_error=m.point_error[order],
+        track_offsets=np.concatenate([[0], np.cumsum(length[order])]),
+        track_image_id=m.track_image_id[elems], track_p2d_idx=m.track_p2d_idx[elems])
+    write_colmap(shuffled, shuffled.point_xyz, shuffled.point_error, tmp_path / "m",
+                 binary=binary)
+    same_scene(read_scene(str(tmp_path / "m")), read_scene(str(BARTOSZEK)))
