@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any, TypeVar
 
 import click
@@ -231,12 +232,17 @@ def triangulate(
         if output_dir is not None and scene.format != "colmap":
             raise LcfactError("--output writes a COLMAP model and needs a COLMAP input; use "
                               "--ply or --p3d")
+        # the full COLMAP model (every keypoint, the track tables) is needed only to write
+        # one; colours only for the PLY. Drop the rest before the heavy steps.
+        model = scene.extra if output_dir is not None else None
+        rgb = getattr(scene.extra, "point_rgb", None) if ply is not None else None
+        scene = replace(scene, extra=None)
         step("factorizing")
         fact = lc_factorize(scene.cameras)
         tri = run_triangulation(scene, fact, refine=refine, step=step)
         step("reporting")
         report = build_report(scene, fact, tri, per_image=per_image, worst=worst)
-        _write_points(scene, tri, output_dir, output_type, ply, p3d)
+        _write_points(scene, tri, model, rgb, output_dir, output_type, ply, p3d)
         if plot is not None:
             from lcfact import plots
 
@@ -258,8 +264,8 @@ def triangulate(
         sys.exit(1)
 
 
-def _write_points(scene: Any, tri: Any, output_dir: str | None, output_type: str | None,
-                  ply: str | None, p3d: str | None) -> None:
+def _write_points(scene: Any, tri: Any, model: Any, rgb: Any, output_dir: str | None,
+                  output_type: str | None, ply: str | None, p3d: str | None) -> None:
     """The requested point outputs; untriangulated tracks keep the input's own point."""
     import numpy as np
 
@@ -271,36 +277,14 @@ def _write_points(scene: Any, tri: Any, output_dir: str | None, output_type: str
     if scene.points is not None:
         xyz = np.where(done[:, None], xyz, scene.points)
     if output_dir is not None:
-        model = scene.extra
         err = track_mean(scene.obs_track, tri.final_error, scene.num_tracks)
         err = np.where(done, err, scene.point_errors)
         binary = model.binary if output_type is None else output_type == "bin"
         writers.write_colmap(model, xyz, err, output_dir, binary=binary)
     if ply is not None:
-        rgb = scene.extra.point_rgb if scene.format == "colmap" else None
         writers.write_ply(ply, xyz, rgb)
     if p3d is not None:
         writers.write_p3d(p3d, xyz)
-
-
-@cli.command()
-@_input_options
-@click.option("--json", "as_json", is_flag=True, help="Write JSON to stdout.")
-def info(input: str, fmt: str | None, as_json: bool) -> None:
-    """Show what INPUT holds: format, cameras by class, tracks, track lengths, camera models.
-
-    \b
-    Examples:
-      lcfact info fixtures/colmap-hexgp/colmap_sparse
-      lcfact info fixtures/vgg-house --json | jq .track_lengths
-    """
-    from lcfact.info import info_document, info_tables
-
-    doc = info_document(read_scene(input, fmt))
-    if as_json:
-        click.echo(dumps(doc), nl=False)
-    else:
-        _console().print(info_tables(doc))
 
 
 def main(argv: Sequence[str] | None = None) -> None:
