@@ -287,6 +287,26 @@ def _write_points(scene: Any, tri: Any, model: Any, rgb: Any, output_dir: str | 
         writers.write_p3d(p3d, xyz)
 
 
+@cli.command()
+@_input_options
+@click.option("--json", "as_json", is_flag=True, help="Write JSON to stdout.")
+def info(input: str, fmt: str | None, as_json: bool) -> None:
+    """Show what INPUT holds: format, cameras by class, tracks, track lengths, camera models.
+
+    \b
+    Examples:
+      lcfact info fixtures/colmap-hexgp/colmap_sparse
+      lcfact info fixtures/vgg-house --json | jq .track_lengths
+    """
+    from lcfact.info import info_document, info_tables
+
+    doc = info_document(read_scene(input, fmt))
+    if as_json:
+        click.echo(dumps(doc), nl=False)
+    else:
+        _console().print(info_tables(doc))
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Console-script entry point."""
     cli.main(args=list(argv) if argv is not None else None, prog_name="lcfact")
