@@ -73,6 +73,8 @@ def _kernel(p: F64, plus: bool, negative: bool, tol: float, out: F64) -> None:  
         x = scaled[i]
         for k in range(12):
             x[k] = p[i, k] / big
+            if abs(x[k]) < 1e-150:  # as lcfact.factorize.FLUSH
+                x[k] = 0.0
         # ---- classification (as _classify_soa): Gram estimate of sigma1 sigma2
         g00 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3]
         g11 = x[4] * x[4] + x[5] * x[5] + x[6] * x[6] + x[7] * x[7]

@@ -244,6 +244,16 @@ def _centre(x: Soa, aux: _Aux) -> tuple[F64, F64, F64]:
     )
 
 
+FLUSH = 1e-150
+"""Entries below this (relative to the camera's largest) are set to zero: far below double
+precision, and their products would underflow into denormals and spoil cross products."""
+
+
+def _flush(e: F64) -> F64:
+    out: F64 = np.where(np.abs(e) < FLUSH, 0.0, e)
+    return out
+
+
 def _orient(x: F64, y: F64, z: F64) -> F64:
     """+1/-1 per camera making the z component positive (tie-break y, then x)."""
     key = z
@@ -535,6 +545,8 @@ def _eliminate(p: F64) -> tuple[F64, F64, F64, F64, NDArray[np.int64]]:
     w = a[:, 2, 3].copy()
     a /= w[:, None, None]
     a[:, 2] = (0.0, 0.0, 0.0, 1.0)
+    size = np.abs(a).max(axis=(1, 2))[:, None, None]
+    a = _flush(a / size) * size
     return a, w, lam1, lam2, perm
 
 
@@ -831,7 +843,7 @@ def _factorize_block(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
     for e in raw[1:]:
         big = np.maximum(big, np.abs(e))
     big = np.where(np.isfinite(big) & (big > 0), big, 1.0)
-    x_all = [e / big for e in raw]
+    x_all = [_flush(e / big) for e in raw]
     kind, errors, aux_all = _classify_soa(x_all)
     values = {name: np.full(n, np.nan) for name in _ALL_NAMES}
     perm = np.full(n, -1, dtype=np.int64)
@@ -853,7 +865,7 @@ def _factorize_block(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
                 sc = x[11]
                 vals = _affine_params([e / sc for e in x], mirror)
             else:
-                a, sc, lam1, lam2, perm[idx] = _eliminate(p[idx] / big[idx, None, None])
+                a, sc, lam1, lam2, perm[idx] = _eliminate(_flush(p[idx] / big[idx, None, None]))
                 vals = _affine_params(_soa(a), mirror)
                 vals.update(lambda1=lam1, lambda2=lam2)
             cam, _, _, extra = _compose_soa(name, vals, mirror, full=False)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 from conftest import affine_cameras, general_cameras, pinhole_cameras, random_rotations
@@ -13,6 +15,7 @@ from lcfact.factorize import PARAM_NAMES, classify, compose
 from lcfact.factors import build_factors
 
 TOL = 1e-12
+PROPERTY_EXAMPLES = int(os.environ.get("LCFACT_PROPERTY_EXAMPLES", "300"))
 MODES = [("plus", "negative"), ("plus", "positive"), ("minus", "negative"),
          ("minus", "positive")]
 
@@ -78,7 +81,7 @@ def rot_from(q) -> np.ndarray:
     ])
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=PROPERTY_EXAMPLES, deadline=None)
 @given(
     rot=st.one_of(quat.map(rot_from), special_rot),
     f=st.floats(1, 1e4), aspect=st.floats(0.3, 3), skew=st.floats(-0.3, 0.3),
@@ -103,7 +106,7 @@ def test_pinhole_round_trip_property(rot, f, aspect, skew, pp, centre, s, mode):
     assert fact.values["c"][0] >= 0
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=PROPERTY_EXAMPLES, deadline=None)
 @given(
     rot=st.one_of(quat.map(rot_from), special_rot),
     sx=st.floats(0.01, 1e3), sy=st.floats(0.01, 1e3), skew=st.floats(-100, 100),
