@@ -164,5 +164,9 @@ def errors(predicted: F64, observed: F64) -> F64:
     """Euclidean reprojection error per observation in pixels; shape (M,)."""
     dx = predicted[:, 0] - observed[:, 0]
     dy = predicted[:, 1] - observed[:, 1]
-    out: F64 = np.sqrt(dx * dx + dy * dy)  # pixel errors: no overflow concern, 10x np.hypot
+    with np.errstate(over="ignore"):
+        out: F64 = np.sqrt(dx * dx + dy * dy)  # 10x faster than np.hypot ...
+    bad = ~np.isfinite(out) & np.isfinite(dx) & np.isfinite(dy)
+    if bad.any():  # ... which is exact where the squares overflow (absurd coordinates)
+        out[bad] = np.hypot(dx[bad], dy[bad])
     return out
