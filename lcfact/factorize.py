@@ -254,6 +254,18 @@ def _flush(e: F64) -> F64:
     return out
 
 
+def _normalized_soa(p: F64) -> tuple[Soa, F64]:
+    """Entries of each camera divided by its largest (1 for zero or non-finite cameras),
+    flushed below :data:`FLUSH`, and that largest entry. Every LC parameter but the scale is
+    invariant to it; it keeps entries near 1e300 or 1e-300 from over- or underflowing."""
+    raw = _soa(p)
+    big = np.abs(raw[0])
+    for e in raw[1:]:
+        big = np.maximum(big, np.abs(e))
+    big = np.where(np.isfinite(big) & (big > 0), big, 1.0)
+    return [_flush(e / big) for e in raw], big
+
+
 def _orient(x: F64, y: F64, z: F64) -> F64:
     """+1/-1 per camera making the z component positive (tie-break y, then x)."""
     key = z
@@ -394,13 +406,9 @@ def conditioning(cameras: F64) -> dict[str, F64]:
     (||m_3|| / ||M||), each shape (N,); estimates within a factor of 3, NaN for non-finite
     cameras.
     """
-    raw = _soa(as_camera_stack(cameras))
-    big = np.abs(raw[0])
-    for e in raw[1:]:
-        big = np.maximum(big, np.abs(e))
-    big = np.where(np.isfinite(big) & (big > 0), big, 1.0)
+    x, _ = _normalized_soa(as_camera_stack(cameras))
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        _, _, aux = _classify_soa([e / big for e in raw])
+        _, _, aux = _classify_soa(x)
     assert aux.rcond is not None
     return aux.rcond
 
@@ -442,7 +450,9 @@ def classify(cameras: F64) -> tuple[NDArray[np.str_], tuple[str | None, ...]]:
     ``||P^(2)|| ~ s1 s2``); that of M as ``|det M| / (||adj M|| ||M||)``. No Gram matrix is
     formed, so the estimate does not square the condition number. See :data:`RANK_TOL`.
     """
-    kind, reason, _ = _classify_soa(_soa(as_camera_stack(cameras)))
+    x, _ = _normalized_soa(as_camera_stack(cameras))
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        kind, reason, _ = _classify_soa(x)
     return kind, tuple(reason)
 
 
@@ -836,14 +846,7 @@ def _factorize_numpy(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
 def _factorize_block(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
     """:func:`factorize` on one cache-sized block of cameras (N, 3, 4)."""
     n = len(p)
-    # Every LC parameter but the scale is invariant to the scale of P: dividing by the
-    # largest entry keeps entries near 1e300 or 1e-300 from over- or underflowing.
-    raw = _soa(p)
-    big = np.abs(raw[0])
-    for e in raw[1:]:
-        big = np.maximum(big, np.abs(e))
-    big = np.where(np.isfinite(big) & (big > 0), big, 1.0)
-    x_all = [_flush(e / big) for e in raw]
+    x_all, big = _normalized_soa(p)
     kind, errors, aux_all = _classify_soa(x_all)
     values = {name: np.full(n, np.nan) for name in _ALL_NAMES}
     perm = np.full(n, -1, dtype=np.int64)

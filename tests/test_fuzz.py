@@ -179,7 +179,9 @@ SLOW_OK = [HealthCheck.too_slow, HealthCheck.data_too_large]
 
 
 def _profile(n: int):
-    return settings(max_examples=n, deadline=None, suppress_health_check=SLOW_OK)
+    # the fast profile is derandomized (reproducible CI); the long one explores
+    return settings(max_examples=n, deadline=None, suppress_health_check=SLOW_OK,
+                    derandomize=n == FAST)
 
 
 @_profile(FAST)
