@@ -113,7 +113,7 @@ def _kernel(p: F64, plus: bool, negative: bool, tol: float, out: F64) -> None:  
         for a in (a0, a1, a2):
             adj_sq += a[0] * a[0] + a[1] * a[1] + a[2] * a[2]
         rcond_m = abs(det) / (math.sqrt(adj_sq) * norm_m)
-        if not rcond_m > tol:
+        if not rcond_m > 1e-6:  # rank-2 edge (lcfact.factorize.EDGE_SWITCH): numpy path
             continue
         # ---- direct construction (as _pinhole_params)
         norm3 = math.sqrt(x[8] * x[8] + x[9] * x[9] + x[10] * x[10])

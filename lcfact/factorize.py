@@ -389,6 +389,11 @@ def _classify_soa(x: Soa) -> tuple[NDArray[np.str_], list[str | None], _Aux]:
     return kind, reason, aux
 
 
+EDGE_SWITCH = 1e-6
+"""Pinhole cameras with sigma3/sigma1 of M below this are also factorized as general rank-2
+cameras, and keep whichever factorization reproduces P better: with the centre ~1/EDGE_SWITCH
+away, the pinhole parameters lose digits (the camera is, to working precision, rank-2)."""
+
 EDGE_TOL = 1e-8
 """A class estimate within ``EDGE_TOL`` of its threshold marks a camera at a class's edge."""
 
@@ -426,6 +431,9 @@ def edge_warnings(kind: NDArray[np.str_], cond: dict[str, F64]) -> list[list[str
                      "ill-determined)")
         if k == "general" and m3 <= EDGE_TOL:
             w.append(f"nearly affine: ||m3|| ~ {m3:.3g} ||M||")
+        if k == "general" and m > RANK_TOL:
+            w.append(f"nearly rank-2 pinhole (sigma3/sigma1 of M ~ {m:.3g}) factorized as "
+                     "general: that reproduces P better")
         out.append(w)
     return out
 
@@ -896,6 +904,28 @@ def _factorize_block(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
                 values[key][good] = arr[ok]
             scale[good] = sc[ok] * big[good]
             residual[good] = res[ok]
+    assert aux_all.rcond is not None
+    edge = np.flatnonzero((kind == "pinhole") & (aux_all.rcond["m"] < EDGE_SWITCH))
+    if len(edge):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            a, sc_g, lam1, lam2, perm_g = _eliminate(_flush(p[edge] / big[edge, None, None]))
+            vals_g = _affine_params(_soa(a), mirror)
+            vals_g.update(lambda1=lam1, lambda2=lam2)
+            cam = _compose_soa("general", vals_g, mirror, full=False)[0]
+            cam = _soa(_general_left(_aos(cam, 3, 4), vals_g, perm_g))
+            res_g = _residual([e[edge] for e in x_all], cam, sc_g)
+        # refused cameras (NaN residual) stay refused: the refusal is about the mirror
+        better = np.isfinite(res_g) & np.isfinite(residual[edge]) & (res_g < residual[edge])
+        if better.any():
+            sel = edge[better]
+            kind[sel] = "general"
+            for name in values:
+                values[name][sel] = vals_g[name][better] if name in vals_g else np.nan
+            perm[sel], scale[sel], residual[sel] = perm_g[better], sc_g[better] * big[sel], \
+                res_g[better]
+            in_front[sel] = -1
+            for i in sel:
+                errors[i] = None
     return Factorization(
         kind=kind,
         values=values,
