@@ -115,11 +115,10 @@ def undistort(cm: CameraModel, xy: F64) -> F64:
     info = model_by_name(cm.model)
     if info is not None and info.linear:
         return np.asarray(xy, dtype=np.float64).copy()
-    cam = _camera(cm)
     k = intrinsics(info, np.asarray(cm.params)) if info else None
-    norm = np.asarray(cam.cam_from_img(np.ascontiguousarray(xy, dtype=np.float64)))
     if k is None:
         raise ValueError(f"camera model {cm.model} has no linear camera")
+    norm = np.asarray(_camera(cm).cam_from_img(np.ascontiguousarray(xy, dtype=np.float64)))
     return norm @ k[:2, :2].T + k[:2, 2]
 
 
