@@ -197,24 +197,32 @@ def _kernel(first_obs: np.ndarray, view: np.ndarray, ox: F64, oy: F64, code: np.
         used[t] = it
 
 
-def _project_kernel(track: np.ndarray, view: np.ndarray, code: np.ndarray, intr: F64,
-                    mats: F64, xyz: F64, pred: F64, depth: F64) -> None:
+def _error_kernel(track: np.ndarray, view: np.ndarray, code: np.ndarray, intr: F64,
+                  mats: F64, xyz: F64, observed: F64, err: F64, depth: F64,
+                  want_depth: bool) -> None:
+    """Reprojection error per observation (as :func:`lcfact.observations.errors`) and,
+    if asked, the camera-frame z; no predicted pixels are stored."""
     for o in prange(len(track)):
         v = view[o]
         t = track[o]
         x0, x1, x2 = xyz[t, 0], xyz[t, 1], xyz[t, 2]
         m = mats[v]
         px, py, _, _, _, _, _, _ = _project(code[v], intr[v], m, x0, x1, x2)
-        pred[o, 0], pred[o, 1] = px, py
-        depth[o] = m[8] * x0 + m[9] * x1 + m[10] * x2 + m[11]
+        dx, dy = px - observed[o, 0], py - observed[o, 1]
+        e = math.sqrt(dx * dx + dy * dy)
+        if not math.isfinite(e) and math.isfinite(dx) and math.isfinite(dy):
+            e = math.hypot(dx, dy)  # the squares overflowed
+        err[o] = e
+        if want_depth:
+            depth[o] = m[8] * x0 + m[9] * x1 + m[10] * x2 + m[11]
 
 
 @cache
-def _compiled_projection() -> Callable[..., None]:
+def _compiled_errors() -> Callable[..., None]:
     import numba
 
     _compiled()
-    kernel: Callable[..., None] = numba.njit(parallel=True, cache=True)(_project_kernel)
+    kernel: Callable[..., None] = numba.njit(parallel=True, cache=True)(_error_kernel)
     return kernel
 
 
@@ -237,16 +245,17 @@ def undistort_observations(view: np.ndarray, xy: F64, models: tuple[np.ndarray, 
     return out
 
 
-def project_observations(track: np.ndarray, view: np.ndarray, xyz: F64,
-                         models: tuple[np.ndarray, F64, F64]) -> tuple[F64, F64]:
-    """Predicted pixels (M, 2) and the camera-frame z (M,) (for linear cameras the raw w)."""
-    pred = np.empty((len(track), 2))
-    depth = np.empty(len(track))
+def reprojection_errors(track: np.ndarray, view: np.ndarray, xyz: F64, observed: F64,
+                        models: tuple[np.ndarray, F64, F64], want_depth: bool,
+                        ) -> tuple[F64, F64 | None]:
+    """Errors (M,) in pixels and, if ``want_depth``, the camera-frame z (M,)."""
+    err = np.empty(len(track))
+    depth = np.empty(len(track) if want_depth else 0)
     code, intr, mats = models
-    _compiled_projection()(np.ascontiguousarray(track), np.ascontiguousarray(view), code,
-                           intr, np.ascontiguousarray(mats), np.ascontiguousarray(xyz), pred,
-                           depth)
-    return pred, depth
+    _compiled_errors()(np.ascontiguousarray(track), np.ascontiguousarray(view), code, intr,
+                       np.ascontiguousarray(mats), np.ascontiguousarray(xyz),
+                       np.ascontiguousarray(observed), err, depth, want_depth)
+    return err, (depth if want_depth else None)
 
 
 @cache

@@ -41,7 +41,7 @@ def _eig_extremes(a11: float, a12: float, a13: float, a22: float, a23: float,
     return q + 2.0 * p * math.cos(phi), q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
 
 
-def _kernel(first_obs: np.ndarray, view: np.ndarray, x: F64, y: F64, two: F64,
+def _kernel(first_obs: np.ndarray, view: np.ndarray, xy: F64, two: F64,
             centre: F64, direction: F64, pinhole: np.ndarray, max_cond: float,
             xyz: F64, views: np.ndarray, cond: F64) -> None:
     for t in prange(len(first_obs) - 1):
@@ -49,7 +49,7 @@ def _kernel(first_obs: np.ndarray, view: np.ndarray, x: F64, y: F64, two: F64,
         s1 = s2 = s3 = s4 = s5 = s6 = b0 = b1 = b2 = 0.0
         for o in range(first_obs[t], first_obs[t + 1]):
             v = view[o]
-            xo, yo = x[o], y[o]
+            xo, yo = xy[o, 0], xy[o, 1]
             h0 = two[v, 0] * xo + two[v, 1] * yo + two[v, 2]
             h1 = two[v, 3] * xo + two[v, 4] * yo + two[v, 5]
             h2 = two[v, 6] * xo + two[v, 7] * yo + two[v, 8]
@@ -113,7 +113,7 @@ def _compiled() -> Callable[..., None]:
     return kernel
 
 
-def symmedian_tracks(first_obs: np.ndarray, view: np.ndarray, x: F64, y: F64, two: F64,
+def symmedian_tracks(first_obs: np.ndarray, view: np.ndarray, xy: F64, two: F64,
                      centre: F64, direction: F64, pinhole: np.ndarray, max_cond: float,
                      ) -> tuple[F64, np.ndarray, F64]:
     """Points (T, 3; NaN if not solvable), line counts (T,) and condition numbers (T,)."""
@@ -121,7 +121,8 @@ def symmedian_tracks(first_obs: np.ndarray, view: np.ndarray, x: F64, y: F64, tw
     xyz = np.full((t, 3), np.nan)
     views = np.zeros(t, dtype=np.int64)
     cond = np.full(t, np.inf)
-    _compiled()(first_obs, view, x, y, np.ascontiguousarray(two.reshape(-1, 12)),
+    _compiled()(first_obs, view, np.ascontiguousarray(xy),
+                np.ascontiguousarray(two.reshape(-1, 12)),
                 np.nan_to_num(centre), np.nan_to_num(direction), pinhole, max_cond, xyz,
                 views, cond)
     return xyz, views, cond

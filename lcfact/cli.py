@@ -234,7 +234,7 @@ def triangulate(
                               "--ply or --p3d")
         # the full COLMAP model (every keypoint, the track tables) is needed only to write
         # one; colours only for the PLY. Drop the rest before the heavy steps.
-        model = scene.extra if output_dir is not None else None
+        model = scene.extra.model() if output_dir is not None else None  # type: ignore[attr-defined]
         rgb = getattr(scene.extra, "point_rgb", None) if ply is not None else None
         scene = replace(scene, extra=None)
         step("factorizing")

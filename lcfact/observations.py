@@ -104,18 +104,54 @@ def reproject(
         ``w sign(det M) / ||m3||`` for other views (H&Z 6.2.3; 0 for parallel projections,
         where it is undefined).
     """
-    if scene.cam_from_world is not None and _compiled_projection_pays(scene, len(track)):
-        from lcfact import _jit_refine
-
-        models = _jit_refine.view_models(scene)
-        assert models is not None
-        return _jit_refine.project_observations(track, view, xyz, models)
     pred = np.empty((len(track), 2))
     depth = np.empty(len(track))
     for a in range(0, len(track), BLOCK):
         b = min(a + BLOCK, len(track))
         pred[a:b], depth[a:b] = _reproject_block(scene, xyz, track[a:b], view[a:b])
     return pred, depth
+
+
+def reprojection_errors(
+    scene: Scene,
+    xyz: F64,
+    observed: F64,
+    *,
+    depth: bool = False,
+) -> tuple[F64, F64 | None]:
+    """Reprojection error of every observation, without storing the predicted pixels.
+
+    Parameters
+    ----------
+    scene : Scene
+        Its ``obs_track``, ``obs_view`` and views are used.
+    xyz : ndarray, shape (T, 3)
+    observed : ndarray, shape (M, 2)
+    depth : bool
+        Also return the signed depth of :func:`reproject`.
+
+    Returns
+    -------
+    error : ndarray, shape (M,)
+        As :func:`errors` of :func:`reproject`'s prediction.
+    depth : ndarray, shape (M,), or None
+    """
+    track, view = scene.obs_track, scene.obs_view
+    if scene.cam_from_world is not None and _compiled_projection_pays(scene, len(track)):
+        from lcfact import _jit_refine
+
+        models = _jit_refine.view_models(scene)
+        assert models is not None
+        return _jit_refine.reprojection_errors(track, view, xyz, observed, models, depth)
+    err = np.empty(len(track))
+    dep = np.empty(len(track)) if depth else None
+    for a in range(0, len(track), BLOCK):
+        b = min(a + BLOCK, len(track))
+        pred, d = _reproject_block(scene, xyz, track[a:b], view[a:b])
+        err[a:b] = errors(pred, observed[a:b])
+        if dep is not None:
+            dep[a:b] = d
+    return err, dep
 
 
 JIT_MIN_OBSERVATIONS = 200_000

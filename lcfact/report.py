@@ -22,22 +22,40 @@ STORED_ERROR_TOL = 1e-6
 """COLMAP's stored per-point ERROR counts as current where it matches lcfact's to this (px)."""
 
 
-def stats(e: F64) -> dict[str, float | int | None]:
-    """mean, rms, median, p90, p99, max and n of the finite entries of ``e`` (pixels)."""
-    e = e[np.isfinite(e)]
-    if not len(e):
+def stats(e: F64, where: NDArray[np.bool_] | None = None) -> dict[str, float | int | None]:
+    """mean, rms, median, p90, p99, max and n of the finite entries of ``e`` (pixels).
+
+    ``where`` (same shape) restricts them further. One compacted copy of the entries is the
+    only temporary (percentiles partition it in place).
+    """
+    keep = np.isfinite(e) if where is None else where & np.isfinite(e)
+    x = e[keep]
+    del keep
+    if not len(x):
         return {"mean": None, "rms": None, "median": None, "p90": None, "p99": None,
                 "max": None, "n": 0}
-    p50, p90, p99 = np.percentile(e, [50, 90, 99])
-    return {"mean": float(e.mean()), "rms": float(np.sqrt(np.mean(e * e))),
-            "median": float(p50), "p90": float(p90), "p99": float(p99),
-            "max": float(e.max()), "n": int(len(e))}
+    mean, rms, top = float(x.mean()), float(np.sqrt(_sum_squares(x) / len(x))), float(x.max())
+    p50, p90, p99 = np.percentile(x, [50, 90, 99], overwrite_input=True)
+    return {"mean": mean, "rms": rms, "median": float(p50), "p90": float(p90),
+            "p99": float(p99), "max": top, "n": int(len(x))}
 
 
-def track_mean(track: NDArray[np.int64], e: F64, num_tracks: int) -> F64:
-    """Mean error per track (NaN for tracks without observations)."""
+def _sum_squares(x: F64, block: int = 1 << 16) -> float:
+    """``sum(x * x)`` in cache-sized blocks."""
+    return float(sum(float(np.dot(c, c)) for c in (x[a:a + block]
+                                                   for a in range(0, len(x), block))))
+
+
+def track_mean(track: NDArray[np.int64], e: F64, num_tracks: int,
+               counts: NDArray[np.int64] | None = None) -> F64:
+    """Mean error per track (NaN for tracks without observations).
+
+    ``counts``: ``np.bincount(track, minlength=num_tracks)``, if already known.
+    """
+    if counts is None:
+        counts = np.bincount(track, minlength=num_tracks)
     with np.errstate(invalid="ignore", divide="ignore"):
-        out: F64 = np.bincount(track, e, num_tracks) / np.bincount(track, minlength=num_tracks)
+        out: F64 = np.bincount(track, e, num_tracks) / counts
     return out
 
 
@@ -96,25 +114,27 @@ def build_report(
 ) -> dict[str, Any]:
     """The triangulation report as a JSON-ready dict (schema in the README)."""
     track = scene.obs_track
-    triangulated = np.isin(tri.status, ("ok", "behind_camera"))
+    triangulated = (tri.code == STATUSES.index("ok")) | (tri.code == STATUSES.index(
+        "behind_camera"))
     obs_in = triangulated[track]
     sets = _error_sets(tri)
     ok = fact.ok
     cams = {k: int(np.sum(fact.kind == k)) for k in ("pinhole", "affine", "general",
                                                      "invalid")}
     cams["refused"] = int(np.sum((fact.kind != "invalid") & ~ok))
-    statuses = {s: int(np.sum(tri.status == s)) for s in STATUSES}
-    reprojection: dict[str, Any] = {k: stats(np.where(obs_in, e, np.nan))
-                                    for k, e in sets.items()}
+    per_status = np.bincount(tri.code, minlength=len(STATUSES))
+    statuses = {s: int(per_status[k]) for k, s in enumerate(STATUSES)}
+    reprojection: dict[str, Any] = {k: stats(e, obs_in) for k, e in sets.items()}
     reprojection["observations"] = "observations of triangulated tracks (ok, behind_camera)"
+    per_track = np.bincount(track, minlength=scene.num_tracks)
     reprojection["colmap_convention"] = {
         "definition": "mean over points of each point's mean track error "
                       "(COLMAP's mean_reprojection_error)",
-        **{k: _nanmean(track_mean(track, np.where(obs_in, e, np.nan), scene.num_tracks))
+        **{k: _nanmean(track_mean(track, e, scene.num_tracks, per_track)[triangulated])
            for k, e in sets.items()},
     }
     if scene.point_errors is not None and tri.original_error is not None:
-        mine = track_mean(track, tri.original_error, scene.num_tracks)
+        mine = track_mean(track, tri.original_error, scene.num_tracks, per_track)
         diff = np.abs(mine - scene.point_errors)
         reprojection["colmap_stored_error"] = {
             "points": int(np.isfinite(diff).sum()),
@@ -159,14 +179,14 @@ def build_report(
 
 def _problems(scene: Scene, tri: Triangulation) -> list[dict[str, Any]]:
     """Every track whose status is not ``ok``, with the reason."""
-    bad = np.flatnonzero(tri.status != "ok")
+    bad = np.flatnonzero(tri.code != STATUSES.index("ok"))
     behind_views: dict[int, list[str]] = {}
     for o in np.flatnonzero(tri.behind):
         behind_views.setdefault(int(scene.obs_track[o]), []).append(
             scene.names[int(scene.obs_view[o])])
     out = []
     for t in bad:
-        status = str(tri.status[t])
+        status = STATUSES[tri.code[t]]
         if status == "too_few_views":
             reason = f"{tri.views[t]} projection line(s); 2 are needed"
         elif status == "degenerate" and tri.zero_baseline[t]:
@@ -209,13 +229,14 @@ def _displacement(scene: Scene, tri: Triangulation, triangulated: NDArray[np.boo
         if not len(d):
             out[name] = None
             continue
-        med, p90 = np.percentile(d, [50, 90])
+        top = float(d.max())
+        med, p90 = np.percentile(d, [50, 90], overwrite_input=True)
 
         def rel(v: float) -> float | None:
             return float(v / extent) if extent > 0 else None
 
-        out[name] = {"median": float(med), "p90": float(p90), "max": float(d.max()),
-                     "relative": {"median": rel(med), "p90": rel(p90), "max": rel(d.max())}}
+        out[name] = {"median": float(med), "p90": float(p90), "max": top,
+                     "relative": {"median": rel(med), "p90": rel(p90), "max": rel(top)}}
     return out
 
 
@@ -255,7 +276,7 @@ def _per_image(scene: Scene, sets: dict[str, F64], obs_in: NDArray[np.bool_],
         sel = order[bounds[v]:bounds[v + 1]]
         entry: dict[str, Any] = {"index": v, "name": scene.names[v], "observations": len(sel)}
         for k, e in sets.items():
-            entry[k] = stats(np.where(obs_in[sel], e[sel], np.nan))
+            entry[k] = stats(e[sel], obs_in[sel])
         out.append(entry)
     return out
 
@@ -269,7 +290,7 @@ def _worst(scene: Scene, tri: Triangulation, sets: dict[str, F64], n: int,
     idx = np.argsort(-key, kind="stable")[:n]
     return [
         {"track": int(scene.point_ids[i]), "views": int(tri.views[i]),
-         "status": str(tri.status[i]), **{f"{k}_rms": float(v[i]) for k, v in rms.items()}}
+         "status": STATUSES[tri.code[i]], **{f"{k}_rms": float(v[i]) for k, v in rms.items()}}
         for i in idx
     ]
 

@@ -187,13 +187,12 @@ def triangulate_observations(
     if len(track) and not (np.diff(track) >= 0).all():
         order = np.argsort(track, kind="stable")
         track, view, xy = track[order], view[order], xy[order]
-    x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
     first_obs = np.searchsorted(track, np.arange(num_tracks + 1))
     use_jit = _jit.worth(len(track), _jit_tri.MIN_OBSERVATIONS) if jit is None else (
         jit and _jit_tri.AVAILABLE)
     if use_jit:
         pts, counts, conds = _jit_tri.symmedian_tracks(
-            first_obs, np.ascontiguousarray(view), x, y, geom.two2three, geom.centre,
+            first_obs, np.ascontiguousarray(view), xy, geom.two2three, geom.centre,
             geom.direction, geom.pinhole, DEGENERATE_COND)
         return Symmedian(pts, counts, conds)
     cuts = np.unique(np.concatenate([
@@ -202,6 +201,7 @@ def triangulate_observations(
     xyz = np.full((num_tracks, 3), np.nan)
     views = np.zeros(num_tracks, dtype=np.int64)
     cond = np.full(num_tracks, np.inf)
+    x, y = xy[:, 0], xy[:, 1]
 
     def chunk(k: int) -> None:
         t0, t1 = int(cuts[k]), int(cuts[k + 1])

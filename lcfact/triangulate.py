@@ -13,8 +13,8 @@ from numpy.typing import NDArray
 from lcfact import _jit, _jit_refine
 from lcfact._batched import F64
 from lcfact.factorize import Factorization
-from lcfact.observations import errors, reproject, undistorted
-from lcfact.rays import view_geometry
+from lcfact.observations import BLOCK, reproject, reprojection_errors, undistorted
+from lcfact.rays import ViewGeometry, view_geometry
 from lcfact.refine import Refinement, refine_points
 from lcfact.scene import Scene
 from lcfact.symmedian import STATUSES, triangulate_observations
@@ -30,8 +30,9 @@ class Triangulation:
     ----------
     xyz : ndarray, shape (T, 3)
         Symmedian points; NaN where the status is ``too_few_views`` or ``degenerate``.
-    status : ndarray of str, shape (T,)
-        One of :data:`lcfact.symmedian.STATUSES`.
+    code : ndarray of uint8, shape (T,)
+        Status of each track as an index into :data:`lcfact.symmedian.STATUSES` (see
+        :attr:`status`).
     views : ndarray of int, shape (T,)
         Projection lines per track (observations in factorized views).
     cond : ndarray, shape (T,)
@@ -50,7 +51,7 @@ class Triangulation:
     """
 
     xyz: F64
-    status: NDArray[np.str_]
+    code: NDArray[np.uint8]
     views: NDArray[np.int64]
     cond: F64
     error: F64
@@ -60,6 +61,12 @@ class Triangulation:
     rayless: int
     behind: NDArray[np.bool_]
     zero_baseline: NDArray[np.bool_]
+
+    @property
+    def status(self) -> NDArray[np.str_]:
+        """Status of each track, one of :data:`lcfact.symmedian.STATUSES`, shape (T,)."""
+        out: NDArray[np.str_] = np.asarray(STATUSES)[self.code]
+        return out
 
     @property
     def final_xyz(self) -> F64:
@@ -115,35 +122,51 @@ def triangulate(
     say("triangulating symmedian points")
     geom = view_geometry(fact)
     sym = triangulate_observations(geom, track, view, xy, scene.num_tracks)
+    del xy  # the undistorted pixels are only needed for the lines
     rayless = int(scene.num_observations - sym.views.sum())
     say("reprojecting")
-    pred, depth = reproject(scene, sym.xyz, track, view)
-    err = errors(pred, observed)
-    front = _front_sign(scene, depth, view, geom.pinhole)
-    # at or behind: depth <= 1e-12 of (1 + |S| + |X|), a bound on the point's distance
-    size = 1.0 + np.nan_to_num(np.linalg.norm(geom.centre, axis=1))[view] + \
-        np.nan_to_num(np.linalg.norm(sym.xyz, axis=1))[track]
-    with np.errstate(invalid="ignore"):
-        behind_obs = geom.pinhole[view] & np.isfinite(depth) & (depth * front <= 1e-12 * size)
+    err, depth = reprojection_errors(scene, sym.xyz, observed, depth=True)
+    assert depth is not None
+    behind_obs = _behind(scene, geom, sym.xyz, depth)
+    del depth
     behind = np.bincount(track[behind_obs], minlength=scene.num_tracks) > 0
     zero = _zero_baseline(track, view, geom.centre, scene.num_tracks) & (sym.views >= 2)
     sym.xyz[zero] = np.nan
-    status = np.full(scene.num_tracks, STATUSES[0], dtype="<U13")
-    status[behind] = "behind_camera"
+    code = np.zeros(scene.num_tracks, dtype=np.uint8)
+    code[behind] = STATUSES.index("behind_camera")
     untriangulated = ~np.isfinite(sym.xyz).all(axis=1)
-    status[untriangulated & (sym.views >= 2)] = "degenerate"
-    status[sym.views < 2] = "too_few_views"
+    code[untriangulated & (sym.views >= 2)] = STATUSES.index("degenerate")
+    code[sym.views < 2] = STATUSES.index("too_few_views")
     original_error = None
     if scene.points is not None:
-        pred_o, _ = reproject(scene, scene.points, track, view)
-        original_error = errors(pred_o, observed)
+        original_error = reprojection_errors(scene, scene.points, observed)[0]
     refined = refined_error = None
     if refine:
         say("refining (L2)")
         refined = refine_scene(scene, sym.xyz, jit=jit)
-        refined_error = errors(reproject(scene, refined.xyz, track, view)[0], observed)
-    return Triangulation(sym.xyz, status, sym.views, sym.cond, err, original_error, refined,
+        refined_error = reprojection_errors(scene, refined.xyz, observed)[0]
+    return Triangulation(sym.xyz, code, sym.views, sym.cond, err, original_error, refined,
                          refined_error, rayless, behind_obs, zero)
+
+
+def _behind(scene: Scene, geom: ViewGeometry, xyz: F64, depth: F64) -> NDArray[np.bool_]:
+    """Observations whose point is at or behind their pinhole camera, shape (M,).
+
+    At or behind: ``depth * front <= 1e-12 (1 + |S| + |X|)``, a bound on the point's
+    distance; computed in blocks (no per-observation temporaries).
+    """
+    track, view = scene.obs_track, scene.obs_view
+    front = _front_sign(scene, depth, view, geom.pinhole)
+    centre_norm = np.nan_to_num(np.linalg.norm(geom.centre, axis=1))
+    point_norm = np.nan_to_num(np.linalg.norm(xyz, axis=1))
+    out = np.empty(len(track), dtype=bool)
+    for a in range(0, len(track), BLOCK):
+        b = min(a + BLOCK, len(track))
+        v, d = view[a:b], depth[a:b]
+        size = 1.0 + centre_norm[v] + point_norm[track[a:b]]
+        with np.errstate(invalid="ignore"):
+            out[a:b] = geom.pinhole[v] & np.isfinite(d) & (d * front <= 1e-12 * size)
+    return out
 
 
 REFINE_ITERATIONS = 50

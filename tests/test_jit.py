@@ -137,13 +137,19 @@ def test_compiled_projection_equals_pycolmap(model, monkeypatch):
 
     with tempfile.TemporaryDirectory() as tmp:
         scene = read_scene(str(write_model(f"{tmp}/m", 5000, model)))
-    args = (scene, scene.points, scene.obs_track, scene.obs_view)
+    observed = scene.obs_xy.copy()
+    observed[::7] += 1e200  # squares overflow: exact errors all the same
     monkeypatch.setattr(obs, "_compiled_projection_pays", lambda s, m: False)
-    ref_pred, ref_depth = obs.reproject(*args)
+    ref_err, ref_depth = obs.reprojection_errors(scene, scene.points, observed, depth=True)
+    pred, depth_of_pred = obs.reproject(scene, scene.points, scene.obs_track, scene.obs_view)
+    np.testing.assert_array_equal(obs.errors(pred, observed), ref_err)
+    np.testing.assert_array_equal(depth_of_pred, ref_depth)
     monkeypatch.setattr(obs, "_compiled_projection_pays", lambda s, m: True)
-    pred, depth = obs.reproject(*args)
-    np.testing.assert_allclose(pred, ref_pred, rtol=0, atol=1e-9)
+    err, depth = obs.reprojection_errors(scene, scene.points, observed, depth=True)
+    np.testing.assert_allclose(err, ref_err, rtol=1e-12, atol=1e-9)
+    assert err[::7].min() > 1e199
     np.testing.assert_allclose(depth, ref_depth, rtol=1e-14)
+    assert obs.reprojection_errors(scene, scene.points, observed)[1] is None
 
 
 @pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "RADIAL", "OPENCV"])

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from lcfact import camera_models
 from lcfact._batched import F64
 from lcfact.errors import InputError
+from lcfact.readers.colmap_fast import Fallback, index_of, read_arrays
 from lcfact.readers.text import decode, lines, read_bytes
 from lcfact.scene import CameraModel, Scene
 
@@ -525,20 +526,6 @@ def _track_lengths(blocks: list[np.ndarray]) -> I64 | None:
     return counts.astype(np.int64)
 
 
-def index_of(sorted_ids: I64, query: I64) -> I64:
-    """Position of each ``query`` id in ``sorted_ids`` (len(sorted_ids) where absent)."""
-    n = len(sorted_ids)
-    if n and sorted_ids[0] >= 0 and sorted_ids[-1] < 8 * n + 1024 and (
-            not len(query) or (query.min() >= 0 and query.max() <= sorted_ids[-1])):
-        table = np.full(int(sorted_ids[-1]) + 1, n, dtype=np.int64)
-        table[sorted_ids] = np.arange(n)
-        return table[query]
-    pos = np.searchsorted(sorted_ids, query)
-    found = pos < n
-    found[found] = sorted_ids[pos[found]] == query[found]
-    return np.where(found, pos, n)
-
-
 def read_model(path: str | Path) -> ColmapModel:
     """Parse a COLMAP model into arrays, validating ids and cross references.
 
@@ -695,28 +682,68 @@ def rotation_from_qvec(q: F64) -> F64:
     )
 
 
-def to_scene(m: ColmapModel, path: str | Path) -> Scene:
-    """The :class:`Scene` of a parsed model: one camera per registered image."""
-    cam_index = {int(c): i for i, c in enumerate(m.camera_id)}
+@dataclass(frozen=True)
+class ColmapSource:
+    """What a Scene read from COLMAP keeps to write COLMAP (``Scene.extra``).
+
+    Attributes
+    ----------
+    path : Path
+        The model folder.
+    binary : bool
+    passthrough : dict of str to bytes
+        ``rigs``/``frames`` files, verbatim, by file name.
+    point_rgb : ndarray of uint8, shape (T, 3)
+    parsed : ColmapModel, optional
+        The whole model, where it was parsed (else :meth:`model` parses it on demand).
+    """
+
+    path: Path
+    binary: bool
+    passthrough: dict[str, bytes]
+    point_rgb: NDArray[np.uint8]
+    parsed: ColmapModel | None = None
+
+    def model(self) -> ColmapModel:
+        """The whole model: every keypoint and track, as needed to write it back."""
+        return self.parsed if self.parsed is not None else read_model(self.path)
+
+
+def _views(cameras: list[tuple[int, int, int, int, F64, str]], image_id: I64,
+           image_camera_id: I64, qvec: F64, tvec: F64, path: str | Path,
+           ) -> tuple[F64, tuple[CameraModel, ...], F64]:
+    """Linear cameras ``K [R | t]`` (N, 3, 4), camera models and ``[R | t]`` of images."""
+    cam_index = {c[0]: i for i, c in enumerate(cameras)}
     ks, models = [], []
-    for i, cid in enumerate(m.image_camera_id):
-        c = cam_index[int(cid)]
-        info = camera_models.model_by_id(int(m.camera_model[c]))
+    for i, cid in enumerate(image_camera_id):
+        _, model_id, width, height, params, _ = cameras[cam_index[int(cid)]]
+        info = camera_models.model_by_id(model_id)
         assert info is not None  # checked when parsing
-        k = camera_models.intrinsics(info, m.camera_params[c])
+        k = camera_models.intrinsics(info, params)
         if k is None:
-            raise InputError(path, f"image {m.image_id[i]}: camera model {info.name} has no "
+            raise InputError(path, f"image {image_id[i]}: camera model {info.name} has no "
                              "focal length, so no linear camera")
         ks.append(k)
-        models.append(CameraModel(info.name, int(m.camera_width[c]),
-                                  int(m.camera_height[c]),
-                                  tuple(float(x) for x in m.camera_params[c]), int(cid)))
-    rot = rotation_from_qvec(m.image_qvec)
-    rt = np.concatenate([rot, m.image_tvec[:, :, None]], axis=2)
-    cams = np.array(ks).reshape(-1, 3, 3) @ rt
+        models.append(CameraModel(info.name, width, height, tuple(float(x) for x in params),
+                                  int(cid)))
+    rot = rotation_from_qvec(qvec)
+    rt = np.concatenate([rot, tvec[:, :, None]], axis=2)
+    return np.array(ks).reshape(-1, 3, 3) @ rt, tuple(models), rt
+
+
+def _cameras_of(m: ColmapModel) -> list[tuple[int, int, int, int, F64, str]]:
+    return [(int(m.camera_id[i]), int(m.camera_model[i]), int(m.camera_width[i]),
+             int(m.camera_height[i]), m.camera_params[i], "") for i in range(len(m.camera_id))]
+
+
+def to_scene(m: ColmapModel, path: str | Path, folder: Path | None = None) -> Scene:
+    """The :class:`Scene` of a parsed model: one camera per registered image."""
+    cams, models, rt = _views(_cameras_of(m), m.image_id, m.image_camera_id, m.image_qvec,
+                              m.image_tvec, path)
     view = index_of(m.image_id, m.track_image_id)
     track = np.repeat(np.arange(len(m.point_id)), np.diff(m.track_offsets))
     xy = m.p2d_xy[m.p2d_offsets[view] + m.track_p2d_idx]
+    source = ColmapSource(folder or Path(path), m.binary, m.passthrough, m.point_rgb, m)
     return Scene(
         cameras=cams,
         names=m.image_name,
@@ -728,12 +755,51 @@ def to_scene(m: ColmapModel, path: str | Path) -> Scene:
         points=m.point_xyz,
         point_ids=m.point_id,
         point_errors=m.point_error,
-        camera_models=tuple(models),
+        camera_models=models,
         cam_from_world=rt,
-        extra=m,
+        extra=source,
+    )
+
+
+def _read_streaming(d: Path, files: dict[str, Path], path: str | Path) -> Scene:
+    """A binary model through :mod:`lcfact.readers.colmap_fast` (raises Fallback)."""
+    cams = _read_cameras_bin(files["cameras"])
+    cam_ids = [c[0] for c in cams]
+    a = read_arrays(files["images"], files["points3D"])
+    if len(set(cam_ids)) != len(cam_ids) or not np.isin(a.image_camera_id, cam_ids).all():
+        raise Fallback
+    cameras, models, rt = _views(cams, a.image_id, a.image_camera_id, a.image_qvec,
+                                 a.image_tvec, path)
+    passthrough = {f"{part}.bin": read_bytes(d / f"{part}.bin") for part in EXTRA_PARTS
+                   if (d / f"{part}.bin").is_file()}
+    return Scene(
+        cameras=cameras,
+        names=a.image_name,
+        format=FORMAT,
+        path=str(path),
+        obs_track=a.obs_track,
+        obs_view=a.obs_image,
+        obs_xy=a.obs_xy,
+        points=a.point_xyz,
+        point_ids=a.point_id,
+        point_errors=a.point_error,
+        camera_models=models,
+        cam_from_world=rt,
+        extra=ColmapSource(d, True, passthrough, a.point_rgb),
     )
 
 
 def read(path: str | Path) -> Scene:
-    """Read a COLMAP model (binary or text); see the module docstring."""
-    return to_scene(read_model(path), path)
+    """Read a COLMAP model (binary or text); see the module docstring.
+
+    Binary models as COLMAP writes them are streamed (:mod:`lcfact.readers.colmap_fast`);
+    any other layout, and every damaged file, goes through :func:`read_model`.
+    """
+    d = locate(path)
+    found = _model_files(d) if d is not None else None
+    if d is not None and found is not None and found[1]:
+        try:
+            return _read_streaming(d, found[0], path)
+        except Fallback:
+            pass
+    return to_scene(read_model(path), path, d)
