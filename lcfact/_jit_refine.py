@@ -15,6 +15,7 @@ from functools import cache
 import numpy as np
 
 from lcfact._batched import F64
+from lcfact.observations import Cheirality
 from lcfact.scene import Scene
 
 LINEAR, PINHOLE, RADIAL, OPENCV = 0, 1, 2, 3
@@ -198,10 +199,11 @@ def _kernel(first_obs: np.ndarray, view: np.ndarray, ox: F64, oy: F64, code: np.
 
 
 def _error_kernel(track: np.ndarray, view: np.ndarray, code: np.ndarray, intr: F64,
-                  mats: F64, xyz: F64, observed: F64, err: F64, depth: F64,
-                  want_depth: bool) -> None:
-    """Reprojection error per observation (as :func:`lcfact.observations.errors`) and,
-    if asked, the camera-frame z; no predicted pixels are stored."""
+                  mats: F64, xyz: F64, observed: F64, err: F64, test: bool, front: float,
+                  pinhole: np.ndarray, view_size: F64, point_size: F64,
+                  behind: np.ndarray) -> None:
+    """Reprojection error per observation (as :func:`lcfact.observations.errors`) and, if
+    ``test``, the at-or-behind flag of :class:`lcfact.observations.Cheirality`."""
     for o in prange(len(track)):
         v = view[o]
         t = track[o]
@@ -213,8 +215,10 @@ def _error_kernel(track: np.ndarray, view: np.ndarray, code: np.ndarray, intr: F
         if not math.isfinite(e) and math.isfinite(dx) and math.isfinite(dy):
             e = math.hypot(dx, dy)  # the squares overflowed
         err[o] = e
-        if want_depth:
-            depth[o] = m[8] * x0 + m[9] * x1 + m[10] * x2 + m[11]
+        if test:
+            depth = m[8] * x0 + m[9] * x1 + m[10] * x2 + m[11]
+            size = 1.0 + view_size[v] + point_size[t]
+            behind[o] = pinhole[v] and math.isfinite(depth) and depth * front <= 1e-12 * size
 
 
 @cache
@@ -246,16 +250,24 @@ def undistort_observations(view: np.ndarray, xy: F64, models: tuple[np.ndarray, 
 
 
 def reprojection_errors(track: np.ndarray, view: np.ndarray, xyz: F64, observed: F64,
-                        models: tuple[np.ndarray, F64, F64], want_depth: bool,
-                        ) -> tuple[F64, F64 | None]:
-    """Errors (M,) in pixels and, if ``want_depth``, the camera-frame z (M,)."""
-    err = np.empty(len(track))
-    depth = np.empty(len(track) if want_depth else 0)
+                        models: tuple[np.ndarray, F64, F64], cheirality: Cheirality | None,
+                        ) -> tuple[F64, np.ndarray | None]:
+    """Errors (M,) in pixels and, with a ``cheirality`` whose front is known, the
+    at-or-behind flags (M,)."""
+    m = len(track)
+    err = np.empty(m)
     code, intr, mats = models
-    _compiled_errors()(np.ascontiguousarray(track), np.ascontiguousarray(view), code, intr,
-                       np.ascontiguousarray(mats), np.ascontiguousarray(xyz),
-                       np.ascontiguousarray(observed), err, depth, want_depth)
-    return err, (depth if want_depth else None)
+    test = cheirality is not None
+    behind = np.empty(m if test else 0, dtype=np.bool_)
+    none = np.zeros(0)
+    _compiled_errors()(
+        np.ascontiguousarray(track), np.ascontiguousarray(view), code, intr,
+        np.ascontiguousarray(mats), np.ascontiguousarray(xyz), np.ascontiguousarray(observed),
+        err, test, float(cheirality.front or 1.0) if cheirality else 1.0,
+        cheirality.pinhole if cheirality else np.zeros(0, dtype=np.bool_),
+        cheirality.view_size if cheirality else none,
+        cheirality.point_size if cheirality else none, behind)
+    return err, (behind if test else None)
 
 
 @cache

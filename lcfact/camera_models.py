@@ -10,12 +10,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cache
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pycolmap
 
 from lcfact._batched import F64
 from lcfact.scene import CameraModel
+
+if TYPE_CHECKING:
+    import pycolmap
 
 
 @dataclass(frozen=True)
@@ -31,8 +34,30 @@ class ModelInfo:
     """True for SIMPLE_PINHOLE and PINHOLE: K alone is the whole model."""
 
 
+KNOWN = (
+    ModelInfo(0, "SIMPLE_PINHOLE", 3, (0,), (1, 2), True),
+    ModelInfo(1, "PINHOLE", 4, (0, 1), (2, 3), True),
+    ModelInfo(2, "SIMPLE_RADIAL", 4, (0,), (1, 2), False),
+    ModelInfo(3, "RADIAL", 5, (0,), (1, 2), False),
+    ModelInfo(4, "OPENCV", 8, (0, 1), (2, 3), False),
+    ModelInfo(5, "OPENCV_FISHEYE", 8, (0, 1), (2, 3), False),
+    ModelInfo(6, "FULL_OPENCV", 12, (0, 1), (2, 3), False),
+    ModelInfo(7, "FOV", 5, (0, 1), (2, 3), False),
+    ModelInfo(8, "SIMPLE_RADIAL_FISHEYE", 4, (0,), (1, 2), False),
+    ModelInfo(9, "RADIAL_FISHEYE", 5, (0,), (1, 2), False),
+    ModelInfo(10, "THIN_PRISM_FISHEYE", 12, (0, 1), (2, 3), False),
+)
+"""COLMAP's long-standing models, so reading a model needs no pycolmap import (~60 MB and
+0.1 s); the tests check each against pycolmap. Newer ones come from pycolmap itself."""
+_KNOWN_BY_ID = {m.model_id: m for m in KNOWN}
+_KNOWN_BY_NAME = {m.name: m for m in KNOWN}
+
+
 @cache
 def _table() -> dict[int, ModelInfo]:
+    """Every model pycolmap knows, by id (asked of pycolmap)."""
+    import pycolmap
+
     out: dict[int, ModelInfo] = {}
     model_id = 0
     while True:
@@ -56,11 +81,13 @@ def _table() -> dict[int, ModelInfo]:
 
 def model_by_id(model_id: int) -> ModelInfo | None:
     """The model with COLMAP id ``model_id``, or None if pycolmap does not know it."""
-    return _table().get(model_id)
+    return _KNOWN_BY_ID.get(model_id) or _table().get(model_id)
 
 
 def model_by_name(name: str) -> ModelInfo | None:
     """The model called ``name`` (e.g. ``"OPENCV"``), or None."""
+    if name in _KNOWN_BY_NAME:
+        return _KNOWN_BY_NAME[name]
     for info in _table().values():
         if info.name == name:
             return info
@@ -89,6 +116,8 @@ def intrinsics(info: ModelInfo, params: F64) -> F64 | None:
 
 
 def _camera(cm: CameraModel) -> pycolmap.Camera:
+    import pycolmap
+
     info = model_by_name(cm.model)
     if info is None:  # readers only build CameraModel for known models
         raise ValueError(f"unknown camera model {cm.model!r}")

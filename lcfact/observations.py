@@ -7,6 +7,8 @@ its input's own frame.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -112,14 +114,47 @@ def reproject(
     return pred, depth
 
 
+@dataclass(frozen=True)
+class Cheirality:
+    """The test for a point at or behind its observation's (pinhole) camera.
+
+    At or behind: ``depth * front <= 1e-12 (1 + view_size[v] + point_size[t])``, with the
+    signed depth of :func:`reproject` (the sizes bound the point's distance).
+
+    Attributes
+    ----------
+    front : float or None
+        +1 or -1: the sign of depth in front; None: the sign held by the majority of the
+        pinhole observations (inputs without an oriented camera model: H&Z's oriented depth
+        flips only when the whole reconstruction is mirrored).
+    pinhole : ndarray of bool, shape (V,)
+        Views with a centre (the test applies only to them).
+    view_size : ndarray, shape (V,)
+    point_size : ndarray, shape (T,)
+    """
+
+    front: float | None
+    pinhole: NDArray[np.bool_]
+    view_size: F64
+    point_size: F64
+
+    def behind(self, depth: F64, track: NDArray[np.int64], view: NDArray[np.int64],
+               front: float) -> NDArray[np.bool_]:
+        size = 1.0 + self.view_size[view] + self.point_size[track]
+        with np.errstate(invalid="ignore"):
+            out: NDArray[np.bool_] = self.pinhole[view] & np.isfinite(depth) & (
+                depth * front <= 1e-12 * size)
+        return out
+
+
 def reprojection_errors(
     scene: Scene,
     xyz: F64,
     observed: F64,
     *,
-    depth: bool = False,
-) -> tuple[F64, F64 | None]:
-    """Reprojection error of every observation, without storing the predicted pixels.
+    cheirality: Cheirality | None = None,
+) -> tuple[F64, NDArray[np.bool_] | None]:
+    """Reprojection error of every observation, without storing predicted pixels or depths.
 
     Parameters
     ----------
@@ -127,31 +162,42 @@ def reprojection_errors(
         Its ``obs_track``, ``obs_view`` and views are used.
     xyz : ndarray, shape (T, 3)
     observed : ndarray, shape (M, 2)
-    depth : bool
-        Also return the signed depth of :func:`reproject`.
+    cheirality : Cheirality, optional
+        Also flag the observations whose point is at or behind the camera.
 
     Returns
     -------
     error : ndarray, shape (M,)
         As :func:`errors` of :func:`reproject`'s prediction.
-    depth : ndarray, shape (M,), or None
+    behind : ndarray of bool, shape (M,), or None
     """
     track, view = scene.obs_track, scene.obs_view
-    if scene.cam_from_world is not None and _compiled_projection_pays(scene, len(track)):
+    m = len(track)
+    if (scene.cam_from_world is not None and _compiled_projection_pays(scene, m)
+            and (cheirality is None or cheirality.front is not None)):
         from lcfact import _jit_refine
 
         models = _jit_refine.view_models(scene)
         assert models is not None
-        return _jit_refine.reprojection_errors(track, view, xyz, observed, models, depth)
-    err = np.empty(len(track))
-    dep = np.empty(len(track)) if depth else None
-    for a in range(0, len(track), BLOCK):
-        b = min(a + BLOCK, len(track))
+        return _jit_refine.reprojection_errors(track, view, xyz, observed, models, cheirality)
+    err = np.empty(m)
+    behind = np.empty(m, dtype=bool) if cheirality is not None else None
+    depth = np.empty(m) if cheirality is not None and cheirality.front is None else None
+    for a in range(0, m, BLOCK):
+        b = min(a + BLOCK, m)
         pred, d = _reproject_block(scene, xyz, track[a:b], view[a:b])
         err[a:b] = errors(pred, observed[a:b])
-        if dep is not None:
-            dep[a:b] = d
-    return err, dep
+        if depth is not None:
+            depth[a:b] = d
+        elif behind is not None and cheirality is not None and cheirality.front is not None:
+            behind[a:b] = cheirality.behind(d, track[a:b], view[a:b], cheirality.front)
+    if depth is not None and behind is not None and cheirality is not None:
+        ok = np.isfinite(depth) & cheirality.pinhole[view]
+        front = -1.0 if np.sign(depth[ok]).sum() < 0 else 1.0
+        for a in range(0, m, BLOCK):
+            b = min(a + BLOCK, m)
+            behind[a:b] = cheirality.behind(depth[a:b], track[a:b], view[a:b], front)
+    return err, behind
 
 
 JIT_MIN_OBSERVATIONS = 200_000

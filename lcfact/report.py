@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 from rich.console import Group
 from rich.table import Table
 
-from lcfact import __version__, conventions
+from lcfact import __version__, conventions, quantiles
 from lcfact._batched import F64
 from lcfact.factorize import Factorization
 from lcfact.scene import Scene
@@ -25,25 +25,15 @@ STORED_ERROR_TOL = 1e-6
 def stats(e: F64, where: NDArray[np.bool_] | None = None) -> dict[str, float | int | None]:
     """mean, rms, median, p90, p99, max and n of the finite entries of ``e`` (pixels).
 
-    ``where`` (same shape) restricts them further. One compacted copy of the entries is the
-    only temporary (percentiles partition it in place).
+    ``where`` (same shape) restricts them further. Exact, in bounded memory
+    (:func:`lcfact.quantiles.summary`).
     """
-    keep = np.isfinite(e) if where is None else where & np.isfinite(e)
-    x = e[keep]
-    del keep
-    if not len(x):
+    s = quantiles.summary(e, where)
+    if s is None:
         return {"mean": None, "rms": None, "median": None, "p90": None, "p99": None,
                 "max": None, "n": 0}
-    mean, rms, top = float(x.mean()), float(np.sqrt(_sum_squares(x) / len(x))), float(x.max())
-    p50, p90, p99 = np.percentile(x, [50, 90, 99], overwrite_input=True)
-    return {"mean": mean, "rms": rms, "median": float(p50), "p90": float(p90),
-            "p99": float(p99), "max": top, "n": int(len(x))}
-
-
-def _sum_squares(x: F64, block: int = 1 << 16) -> float:
-    """``sum(x * x)`` in cache-sized blocks."""
-    return float(sum(float(np.dot(c, c)) for c in (x[a:a + block]
-                                                   for a in range(0, len(x), block))))
+    return {"mean": s["mean"], "rms": s["rms"], "median": s["p50"], "p90": s["p90"],
+            "p99": s["p99"], "max": s["max"], "n": int(s["n"])}
 
 
 def track_mean(track: NDArray[np.int64], e: F64, num_tracks: int,
@@ -216,16 +206,20 @@ def _displacement(scene: Scene, tri: Triangulation, triangulated: NDArray[np.boo
                   ) -> dict[str, Any] | None:
     if scene.points is None:
         return None
-    have = triangulated & np.isfinite(scene.points).all(axis=1)
-    pts = scene.points[np.isfinite(scene.points).all(axis=1)]
-    extent = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))) if len(pts) else 0.0
+    finite: NDArray[np.bool_] = np.asarray(np.isfinite(scene.points).all(axis=1))
+    have = triangulated & finite
+    extent = 0.0
+    if finite.any():
+        lo = np.min(scene.points, axis=0, where=finite[:, None], initial=np.inf)
+        hi = np.max(scene.points, axis=0, where=finite[:, None], initial=-np.inf)
+        extent = float(np.linalg.norm(hi - lo))
     out: dict[str, Any] = {"extent": extent,
                            "extent_definition": "diagonal of the original points' bounding box"}
     for name, xyz in (("symmedian", tri.xyz),
                       ("refined", tri.refined.xyz if tri.refined is not None else None)):
         if xyz is None:
             continue
-        d = np.linalg.norm(xyz[have] - scene.points[have], axis=1)
+        d = _distances(xyz, scene.points, have)
         if not len(d):
             out[name] = None
             continue
@@ -237,6 +231,18 @@ def _displacement(scene: Scene, tri: Triangulation, triangulated: NDArray[np.boo
 
         out[name] = {"median": float(med), "p90": float(p90), "max": top,
                      "relative": {"median": rel(med), "p90": rel(p90), "max": rel(top)}}
+    return out
+
+
+def _distances(a: F64, b: F64, rows: NDArray[np.bool_], block: int = 1 << 16) -> F64:
+    """``|a[rows] - b[rows]|`` per selected row, in blocks (no (T, 3) temporaries)."""
+    out = np.empty(int(rows.sum()))
+    at = 0
+    for k in range(0, len(rows), block):
+        r = rows[k:k + block]
+        d = np.linalg.norm(a[k:k + block][r] - b[k:k + block][r], axis=1)
+        out[at:at + len(d)] = d
+        at += len(d)
     return out
 
 

@@ -9,6 +9,7 @@ solved in closed form with one step of iterative refinement, after a conditionin
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -16,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lcfact import _jit, _jit_tri
-from lcfact._batched import F64, workers
+from lcfact._batched import F64, is_sorted, workers
 from lcfact.rays import ViewGeometry, line_components
 
 DEGENERATE_COND = 1e10
@@ -161,11 +162,16 @@ def symmedian_points(
 
 CHUNK_OBS = 1 << 16
 """Observations per chunk of :func:`triangulate_observations` (cache-sized), on threads."""
+JIT_CHUNK_OBS = 1 << 20
+"""Observations per call of the compiled kernel: bounds the pixels asked for at once."""
+
+Pixels = Callable[[int, int], F64]
+"""``pixels(a, b)``: the (b - a, 2) undistorted pixels of observations a..b-1."""
 
 
 def triangulate_observations(
-    geom: ViewGeometry, track: NDArray[np.int64], view: NDArray[np.int64], xy: F64,
-    num_tracks: int, *, jit: bool | None = None,
+    geom: ViewGeometry, track: NDArray[np.int64], view: NDArray[np.int64],
+    xy: F64 | Pixels, num_tracks: int, *, jit: bool | None = None,
 ) -> Symmedian:
     """Projection lines and symmedian points in one pass over cache-sized chunks.
 
@@ -177,36 +183,46 @@ def triangulate_observations(
     ----------
     geom : ViewGeometry
     track, view : ndarray of int, shape (M,)
-    xy : ndarray, shape (M, 2)
-        Pixels of the views' linear cameras (undistorted).
+    xy : ndarray, shape (M, 2), or callable
+        Pixels of the views' linear cameras (undistorted), or a :data:`Pixels` function
+        giving them chunk by chunk (so they never exist for all observations at once).
     num_tracks : int
     jit : bool, optional
         Use the compiled kernel (numba, ``lcfact[fast]``); default: where it pays (see
         :func:`lcfact._jit.worth`). Both give the same points.
     """
-    if len(track) and not (np.diff(track) >= 0).all():
+    if not is_sorted(track):
         order = np.argsort(track, kind="stable")
+        xy = xy(0, len(track)) if callable(xy) else xy
         track, view, xy = track[order], view[order], xy[order]
+    if callable(xy):
+        pixels = xy
+    else:
+        whole: F64 = xy
+
+        def pixels(a: int, b: int) -> F64:
+            return whole[a:b]
+
     first_obs = np.searchsorted(track, np.arange(num_tracks + 1))
     use_jit = _jit.worth(len(track), _jit_tri.MIN_OBSERVATIONS) if jit is None else (
         jit and _jit_tri.AVAILABLE)
-    if use_jit:
-        pts, counts, conds = _jit_tri.symmedian_tracks(
-            first_obs, np.ascontiguousarray(view), xy, geom.two2three, geom.centre,
-            geom.direction, geom.pinhole, DEGENERATE_COND)
-        return Symmedian(pts, counts, conds)
-    cuts = np.unique(np.concatenate([
-        np.searchsorted(first_obs, np.arange(0, len(track), CHUNK_OBS), side="right") - 1,
-        [num_tracks]]))
     xyz = np.full((num_tracks, 3), np.nan)
     views = np.zeros(num_tracks, dtype=np.int64)
     cond = np.full(num_tracks, np.inf)
-    x, y = xy[:, 0], xy[:, 1]
+    if use_jit:
+        view = np.ascontiguousarray(view)
+        for t0, t1 in track_chunks(first_obs, len(track), JIT_CHUNK_OBS):
+            o0, o1 = int(first_obs[t0]), int(first_obs[t1])
+            xyz[t0:t1], views[t0:t1], cond[t0:t1] = _jit_tri.symmedian_tracks(
+                first_obs[t0:t1 + 1] - o0, view[o0:o1], pixels(o0, o1), geom.two2three,
+                geom.centre, geom.direction, geom.pinhole, DEGENERATE_COND)
+        return Symmedian(xyz, views, cond)
 
-    def chunk(k: int) -> None:
-        t0, t1 = int(cuts[k]), int(cuts[k + 1])
+    def chunk(bounds: tuple[int, int]) -> None:
+        t0, t1 = bounds
         o0, o1 = int(first_obs[t0]), int(first_obs[t1])
-        comps: tuple[F64, ...] = line_components(geom, view[o0:o1], x[o0:o1], y[o0:o1])
+        p = pixels(o0, o1)
+        comps: tuple[F64, ...] = line_components(geom, view[o0:o1], p[:, 0], p[:, 1])
         tl = track[o0:o1] - t0
         ok = np.isfinite(comps[0]) & np.isfinite(comps[3])
         if not ok.all():
@@ -216,5 +232,13 @@ def triangulate_observations(
         views[t0:t1] = s[0]
 
     with ThreadPoolExecutor(max_workers=workers()) as pool:
-        list(pool.map(chunk, range(len(cuts) - 1)))
+        list(pool.map(chunk, track_chunks(first_obs, len(track), CHUNK_OBS)))
     return Symmedian(xyz, views, cond)
+
+
+def track_chunks(first_obs: NDArray[np.int64], m: int, size: int) -> list[tuple[int, int]]:
+    """Ranges of whole tracks holding about ``size`` observations each."""
+    num_tracks = len(first_obs) - 1
+    cuts = np.unique(np.concatenate([
+        np.searchsorted(first_obs, np.arange(0, m, size), side="right") - 1, [num_tracks]]))
+    return [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]

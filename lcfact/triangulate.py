@@ -11,13 +11,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lcfact import _jit, _jit_refine
-from lcfact._batched import F64
+from lcfact._batched import F64, is_sorted
 from lcfact.factorize import Factorization
-from lcfact.observations import BLOCK, reproject, reprojection_errors, undistorted
-from lcfact.rays import ViewGeometry, view_geometry
+from lcfact.observations import (
+    BLOCK,
+    Cheirality,
+    reproject,
+    reprojection_errors,
+    undistorted,
+)
+from lcfact.rays import view_geometry
 from lcfact.refine import Refinement, refine_points
 from lcfact.scene import Scene
-from lcfact.symmedian import STATUSES, triangulate_observations
+from lcfact.symmedian import STATUSES, track_chunks, triangulate_observations
 
 Step = Callable[[str], None]
 
@@ -78,21 +84,6 @@ class Triangulation:
         return self.refined_error if self.refined_error is not None else self.error
 
 
-def _front_sign(scene: Scene, depth: F64, view: NDArray[np.int64], pinhole: NDArray[np.bool_],
-                ) -> float:
-    """+1/-1: which sign of ``depth`` is in front.
-
-    COLMAP views: +1 (camera-frame z > 0). Other inputs carry no oriented camera model, and
-    H&Z's oriented depth ``w sign(det M)`` is invariant to the sign of P: it flips only when
-    the whole reconstruction is mirrored (as the VGG Model House is). So the sign held by
-    the majority of all observations is the front, for every camera alike.
-    """
-    if scene.cam_from_world is not None:
-        return 1.0
-    ok = np.isfinite(depth) & pinhole[view]
-    return -1.0 if np.sign(depth[ok]).sum() < 0 else 1.0
-
-
 def triangulate(
     scene: Scene,
     fact: Factorization,
@@ -117,18 +108,19 @@ def triangulate(
     """
     say = step or (lambda _name: None)
     track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
-    say("undistorting observations")
-    xy = undistorted(scene, view, observed)
-    say("triangulating symmedian points")
+    say("undistorting and triangulating symmedian points")
     geom = view_geometry(fact)
-    sym = triangulate_observations(geom, track, view, xy, scene.num_tracks)
-    del xy  # the undistorted pixels are only needed for the lines
+    sym = triangulate_observations(
+        geom, track, view, lambda a, b: undistorted(scene, view[a:b], observed[a:b]),
+        scene.num_tracks)  # undistorted pixels exist one chunk at a time
     rayless = int(scene.num_observations - sym.views.sum())
     say("reprojecting")
-    err, depth = reprojection_errors(scene, sym.xyz, observed, depth=True)
-    assert depth is not None
-    behind_obs = _behind(scene, geom, sym.xyz, depth)
-    del depth
+    # COLMAP views: in front is camera-frame z > 0; other inputs: the majority's side
+    front = 1.0 if scene.cam_from_world is not None else None
+    err, behind_obs = reprojection_errors(scene, sym.xyz, observed, cheirality=Cheirality(
+        front, geom.pinhole, np.nan_to_num(np.linalg.norm(geom.centre, axis=1)),
+        np.nan_to_num(np.linalg.norm(sym.xyz, axis=1))))
+    assert behind_obs is not None
     behind = np.bincount(track[behind_obs], minlength=scene.num_tracks) > 0
     zero = _zero_baseline(track, view, geom.centre, scene.num_tracks) & (sym.views >= 2)
     sym.xyz[zero] = np.nan
@@ -147,26 +139,6 @@ def triangulate(
         refined_error = reprojection_errors(scene, refined.xyz, observed)[0]
     return Triangulation(sym.xyz, code, sym.views, sym.cond, err, original_error, refined,
                          refined_error, rayless, behind_obs, zero)
-
-
-def _behind(scene: Scene, geom: ViewGeometry, xyz: F64, depth: F64) -> NDArray[np.bool_]:
-    """Observations whose point is at or behind their pinhole camera, shape (M,).
-
-    At or behind: ``depth * front <= 1e-12 (1 + |S| + |X|)``, a bound on the point's
-    distance; computed in blocks (no per-observation temporaries).
-    """
-    track, view = scene.obs_track, scene.obs_view
-    front = _front_sign(scene, depth, view, geom.pinhole)
-    centre_norm = np.nan_to_num(np.linalg.norm(geom.centre, axis=1))
-    point_norm = np.nan_to_num(np.linalg.norm(xyz, axis=1))
-    out = np.empty(len(track), dtype=bool)
-    for a in range(0, len(track), BLOCK):
-        b = min(a + BLOCK, len(track))
-        v, d = view[a:b], depth[a:b]
-        size = 1.0 + centre_norm[v] + point_norm[track[a:b]]
-        with np.errstate(invalid="ignore"):
-            out[a:b] = geom.pinhole[v] & np.isfinite(d) & (d * front <= 1e-12 * size)
-    return out
 
 
 REFINE_ITERATIONS = 50
@@ -190,7 +162,7 @@ def refine_scene(scene: Scene, start: F64, *, max_iterations: int = REFINE_ITERA
         return refine_points(lambda x: reproject(scene, x, track, view)[0], observed, track,
                              start, max_iterations=max_iterations, rtol=rtol)
     assert models is not None
-    if len(track) and not (np.diff(track) >= 0).all():
+    if not is_sorted(track):
         order = np.argsort(track, kind="stable")
         track, view, observed = track[order], view[order], observed[order]
     first = np.searchsorted(track, np.arange(scene.num_tracks + 1))
@@ -210,21 +182,26 @@ def _zero_baseline(track: NDArray[np.int64], view: NDArray[np.int64], centre: F6
     of the largest centre's norm).
 
     Views are grouped by centre first (few views), so the per-observation work is one
-    min/max of an integer label per track. Tracks with a parallel view never qualify.
+    min/max of an integer label per track, in blocks of whole tracks. Tracks with a parallel
+    view never qualify.
     """
     finite = np.asarray(np.isfinite(centre).all(axis=1))
     c = np.where(finite[:, None], centre, 0.0)
     unit = 1e-9 * max(1.0, float(np.linalg.norm(c, axis=1).max(initial=0.0)))
     _, label = np.unique(np.round(c / unit), axis=0, return_inverse=True)
     label = np.where(finite, label.ravel(), -1 - np.arange(len(centre)))
-    lab = label[view]
-    if len(track) and not (np.diff(track) >= 0).all():
+    if not is_sorted(track):
         order = np.argsort(track, kind="stable")
-        track, lab = track[order], lab[order]
+        track, view = track[order], view[order]
+    first = np.searchsorted(track, np.arange(num_tracks + 1))
     out = np.zeros(num_tracks, dtype=bool)
-    if not len(track):
-        return out
-    starts = np.flatnonzero(np.concatenate([[True], track[1:] != track[:-1]]))
-    lo, hi = np.minimum.reduceat(lab, starts), np.maximum.reduceat(lab, starts)
-    out[track[starts]] = (lo == hi) & (lo >= 0)
+    for t0, t1 in track_chunks(first, len(track), BLOCK):
+        o0 = int(first[t0])
+        seen = np.flatnonzero(np.diff(first[t0:t1 + 1]) > 0)
+        if not len(seen):
+            continue
+        lab = label[view[o0:int(first[t1])]]
+        starts = first[t0 + seen] - o0
+        lo, hi = np.minimum.reduceat(lab, starts), np.maximum.reduceat(lab, starts)
+        out[t0 + seen] = (lo == hi) & (lo >= 0)
     return out

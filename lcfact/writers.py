@@ -20,7 +20,7 @@ from lcfact import camera_models
 from lcfact._batched import F64
 from lcfact.errors import LcfactError
 from lcfact.jsonio import write_atomic
-from lcfact.readers.colmap import ColmapModel
+from lcfact.readers.colmap import POINT_DTYPE, ColmapModel
 
 _SENSOR_NAMES = {-1: "INVALID", 0: "CAMERA", 1: "IMU"}
 _SENSOR_IDS = {v: k for k, v in _SENSOR_NAMES.items()}
@@ -184,11 +184,12 @@ def _points(m: ColmapModel, xyz: F64, err: F64, binary: bool) -> bytes:
     tr["image"], tr["idx"] = m.track_image_id, m.track_p2d_idx
     if binary:
         out = [struct.pack("<Q", n)]
-        head = struct.Struct("<Q3d3BdQ")
-        for i in range(n):
-            a, b = m.track_offsets[i], m.track_offsets[i + 1]
-            out.append(head.pack(m.point_id[i], *xyz[i], *m.point_rgb[i], err[i], b - a))
-            out.append(tr[a:b].tobytes())
+        lengths = np.diff(m.track_offsets)
+        for a in range(0, n, RECORD_BLOCK):
+            b = min(a + RECORD_BLOCK, n)
+            t0, t1 = m.track_offsets[a], m.track_offsets[b]
+            out.append(point_records(m.point_id[a:b], xyz[a:b], m.point_rgb[a:b], err[a:b],
+                                     lengths[a:b], tr[t0:t1]))
         return b"".join(out)
     lines = ["# 3D point list with one line of data per point:",
              "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)",
@@ -200,6 +201,35 @@ def _points(m: ColmapModel, xyz: F64, err: F64, binary: bool) -> bytes:
         lines.append(" ".join([str(m.point_id[i]), *map(_r, xyz[i]),
                                *map(str, m.point_rgb[i]), _r(err[i]), track]))
     return ("\n".join(lines) + "\n").encode()
+
+
+_POINT_HEAD = POINT_DTYPE
+RECORD_BLOCK = 1 << 16
+"""Point records packed per block by :func:`point_records` callers (bounds temporaries)."""
+
+
+def point_records(ids: NDArray[np.int64], xyz: F64, rgb: NDArray[np.uint8], err: F64,
+                  lengths: NDArray[np.int64], track: np.ndarray) -> bytes:
+    """COLMAP ``points3D.bin`` records of consecutive points, packed without a Python loop.
+
+    Parameters
+    ----------
+    ids, err, lengths : ndarray, shape (P,)
+    xyz : ndarray, shape (P, 3)
+    rgb : ndarray of uint8, shape (P, 3)
+    track : ndarray, shape (sum(lengths),)
+        Structured ``image`` (<u4), ``idx`` (<u4) elements, point by point.
+    """
+    head = np.zeros(len(ids), dtype=_POINT_HEAD)
+    head["id"], head["xyz"], head["rgb"] = ids, xyz, rgb
+    head["error"], head["length"] = err, lengths
+    starts = np.concatenate([[0], np.cumsum(_POINT_HEAD.itemsize + 8 * lengths)])
+    out = np.empty(int(starts[-1]), dtype=np.uint8)
+    in_head = np.zeros(len(out), dtype=bool)
+    in_head[(starts[:-1, None] + np.arange(_POINT_HEAD.itemsize)).ravel()] = True
+    out[in_head] = head.view(np.uint8)
+    out[~in_head] = np.ascontiguousarray(track).view(np.uint8)
+    return out.tobytes()
 
 
 def write_colmap(

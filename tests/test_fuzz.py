@@ -33,8 +33,9 @@ from lcfact.readers.factors_json import parse as parse_factors
 from lcfact.triangulate import triangulate
 
 sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
-from synth import make_model  # noqa: E402
+from synth import write_model  # noqa: E402
 
+from lcfact.readers.colmap import read_model  # noqa: E402
 from lcfact.writers import write_colmap  # noqa: E402
 
 FAST = int(os.environ.get("LCFACT_FUZZ_EXAMPLES", "60"))
@@ -120,8 +121,12 @@ def small_vgg(root: Path) -> None:
 
 
 def small_colmap(root: Path, binary: bool) -> None:
-    m = make_model(300)
-    write_colmap(m, m.point_xyz, m.point_error, root, binary=binary)
+    write_model(root, 300)
+    if not binary:  # the same model as text
+        m = read_model(root)
+        for f in root.iterdir():
+            f.unlink()
+        write_colmap(m, m.point_xyz, m.point_error, root, binary=False)
 
 
 # ------------------------------------------------------------------------------ tests

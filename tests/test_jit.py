@@ -139,17 +139,28 @@ def test_compiled_projection_equals_pycolmap(model, monkeypatch):
         scene = read_scene(str(write_model(f"{tmp}/m", 5000, model)))
     observed = scene.obs_xy.copy()
     observed[::7] += 1e200  # squares overflow: exact errors all the same
+    xyz = scene.points.copy()
+    xyz[::5] = -xyz[::5] * 30  # some points behind their cameras
+    n_views = len(scene.cameras)
+    test = obs.Cheirality(1.0, np.ones(n_views, dtype=bool), np.full(n_views, 2.0),
+                          np.linalg.norm(xyz, axis=1))
     monkeypatch.setattr(obs, "_compiled_projection_pays", lambda s, m: False)
-    ref_err, ref_depth = obs.reprojection_errors(scene, scene.points, observed, depth=True)
-    pred, depth_of_pred = obs.reproject(scene, scene.points, scene.obs_track, scene.obs_view)
+    ref_err, ref_behind = obs.reprojection_errors(scene, xyz, observed, cheirality=test)
+    pred, depth = obs.reproject(scene, xyz, scene.obs_track, scene.obs_view)
     np.testing.assert_array_equal(obs.errors(pred, observed), ref_err)
-    np.testing.assert_array_equal(depth_of_pred, ref_depth)
+    size = 3.0 + np.linalg.norm(xyz, axis=1)[scene.obs_track]
+    np.testing.assert_array_equal(ref_behind, depth <= 1e-12 * size)
+    assert 0 < ref_behind.sum() < len(ref_behind)
     monkeypatch.setattr(obs, "_compiled_projection_pays", lambda s, m: True)
-    err, depth = obs.reprojection_errors(scene, scene.points, observed, depth=True)
+    err, behind = obs.reprojection_errors(scene, xyz, observed, cheirality=test)
     np.testing.assert_allclose(err, ref_err, rtol=1e-12, atol=1e-9)
     assert err[::7].min() > 1e199
-    np.testing.assert_allclose(depth, ref_depth, rtol=1e-14)
-    assert obs.reprojection_errors(scene, scene.points, observed)[1] is None
+    np.testing.assert_array_equal(behind, ref_behind)
+    assert obs.reprojection_errors(scene, xyz, observed)[1] is None
+    # without a known front the majority's side is taken (numpy path): here, in front
+    _, voted = obs.reprojection_errors(scene, xyz, observed, cheirality=obs.Cheirality(
+        None, test.pinhole, test.view_size, test.point_size))
+    np.testing.assert_array_equal(voted, ref_behind)
 
 
 @pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "RADIAL", "OPENCV"])

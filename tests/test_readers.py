@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+import struct
 
 import numpy as np
 import pycolmap
@@ -20,7 +21,7 @@ from conftest import (
     pinhole_cameras,
 )
 
-from lcfact import factorize
+from lcfact import _jit, factorize
 from lcfact.document import factors_document
 from lcfact.errors import InputError
 from lcfact.jsonio import dumps
@@ -335,3 +336,85 @@ def test_colmap_points_in_any_order(tmp_path, binary):
     write_colmap(shuffled, shuffled.point_xyz, shuffled.point_error, tmp_path / "m",
                  binary=binary)
     same_scene(read_scene(str(tmp_path / "m")), read_scene(str(BARTOSZEK)))
+
+
+STREAMED = [p for p in COLMAP_MODELS if (p / "points3D.bin").is_file()]
+JIT = _jit.AVAILABLE
+
+
+@pytest.mark.parametrize("jit", [False, True], ids=["numpy", "compiled"])
+@pytest.mark.parametrize("path", STREAMED, ids=lambda p: str(p.relative_to(FIXTURES)))
+def test_colmap_streaming_equals_exact_parser(path, jit):
+    """The streaming binary reader gives the exact parser's scene, in both of its paths."""
+    from lcfact.readers import colmap
+    from lcfact.readers.colmap_fast import read_arrays
+
+    if jit and not JIT:
+        pytest.skip("numba is not installed")
+    exact = colmap.to_scene(colmap.read_model(path), path)
+    a = read_arrays(path / "images.bin", path / "points3D.bin", jit=jit)
+    np.testing.assert_array_equal(a.obs_track, exact.obs_track)
+    np.testing.assert_array_equal(a.obs_image, exact.obs_view)
+    np.testing.assert_array_equal(a.obs_xy, exact.obs_xy)
+    np.testing.assert_array_equal(a.point_xyz, exact.points)
+    np.testing.assert_array_equal(a.point_id, exact.point_ids)
+    np.testing.assert_array_equal(a.point_error, exact.point_errors)
+    np.testing.assert_array_equal(a.point_rgb, exact.extra.point_rgb)
+    assert a.image_name == exact.names
+    streamed = read_scene(str(path))
+    assert streamed.extra.parsed is None  # the streaming path was taken
+    same_scene(streamed, exact)
+    np.testing.assert_array_equal(streamed.cam_from_world, exact.cam_from_world)
+    assert streamed.camera_models == exact.camera_models
+
+
+@pytest.mark.parametrize("jit", [False, True], ids=["numpy", "compiled"])
+@pytest.mark.parametrize("damage", ["element index", "element image", "point id", "length"])
+def test_colmap_streaming_falls_back_on_inconsistent_tracks(tmp_path, jit, damage):
+    """A track that disagrees with the keypoints: the streaming reader gives up and the
+    exact parser names the record."""
+    from lcfact.readers.colmap_fast import Fallback, read_arrays
+
+    if jit and not JIT:
+        pytest.skip("numba is not installed")
+    for f in ("cameras.bin", "images.bin", "points3D.bin"):
+        shutil.copy(HEXGP_BIN / f, tmp_path)
+    data = bytearray((tmp_path / "points3D.bin").read_bytes())
+    length = struct.unpack_from("<Q", data, 8 + 43)[0]
+    at = {"element index": 8 + 51 + 4, "element image": 8 + 51, "point id": 8,
+          "length": 8 + 43}[damage]
+    value = struct.unpack_from("<I", data, at)[0]
+    struct.pack_into("<I", data, at, value + (1 if damage != "length" else length))
+    (tmp_path / "points3D.bin").write_bytes(bytes(data))
+    with pytest.raises(Fallback):
+        read_arrays(tmp_path / "images.bin", tmp_path / "points3D.bin", jit=jit)
+    with pytest.raises(InputError, match=r"points3D\.bin|images\.bin"):
+        read_scene(str(tmp_path))
+
+
+def test_colmap_point_records_match_struct_packing():
+    from lcfact.writers import point_records
+
+    rng = np.random.default_rng(5)
+    lengths = np.array([2, 0, 5, 1])
+    ids, xyz = np.array([3, 9, 10, 2**40]), rng.normal(size=(4, 3))
+    rgb, err = rng.integers(0, 256, (4, 3)).astype(np.uint8), rng.random(4)
+    track = np.zeros(lengths.sum(), dtype=[("image", "<u4"), ("idx", "<u4")])
+    track["image"], track["idx"] = rng.integers(1, 99, len(track)), rng.integers(0, 9, len(track))
+    expected, k = b"", 0
+    for i in range(4):
+        expected += struct.pack("<Q3d3BdQ", ids[i], *xyz[i], *rgb[i], err[i], lengths[i])
+        expected += track[k:k + lengths[i]].tobytes()
+        k += lengths[i]
+    assert point_records(ids, xyz, rgb, err, lengths, track) == expected
+
+
+def test_static_camera_models_are_pycolmaps():
+    """The models lcfact knows without importing pycolmap are exactly pycolmap's."""
+    from lcfact import camera_models
+
+    table = camera_models._table()
+    for info in camera_models.KNOWN:
+        assert table[info.model_id] == info
+    assert {camera_models.model_by_id(i) for i in table} == set(table.values())
+    assert camera_models.model_names() == tuple(m.name for m in table.values())

@@ -266,7 +266,7 @@ def _read_images_bin(path: Path) -> tuple[list[tuple[Any, ...]], list[np.ndarray
     return records, blocks
 
 
-_POINT = np.dtype([("id", "<u8"), ("xyz", "<f8", 3), ("rgb", "u1", 3), ("error", "<f8"),
+POINT_DTYPE = np.dtype([("id", "<u8"), ("xyz", "<f8", 3), ("rgb", "u1", 3), ("error", "<f8"),
                    ("length", "<u8")])
 
 
@@ -280,7 +280,7 @@ def _predicted_starts(data: bytes, n: int, lengths: I64 | None) -> I64 | None:
     """
     if lengths is None or len(lengths) != n:
         return None
-    starts = 8 + np.concatenate([[0], np.cumsum(_POINT.itemsize + 8 * lengths)])
+    starts = 8 + np.concatenate([[0], np.cumsum(POINT_DTYPE.itemsize + 8 * lengths)])
     if starts[-1] != len(data):
         return None
     starts = starts[:-1]
@@ -299,34 +299,34 @@ def _read_points_bin(path: Path, lengths: I64 | None = None,
     """
     data = read_bytes(path)
     b = _Bin(path, data)
-    n = b.count("points3D", _POINT.itemsize)
+    n = b.count("points3D", POINT_DTYPE.itemsize)
     predicted = _predicted_starts(data, n, lengths)
     if predicted is not None:
-        head, tracks = _split(data, predicted, np.full(n, _POINT.itemsize))
-        return head.view(_POINT), tracks.view(_TRACK), predicted
+        head, tracks = _split(data, predicted, np.full(n, POINT_DTYPE.itemsize))
+        return head.view(POINT_DTYPE), tracks.view(_TRACK), predicted
     size = len(data)
     length_at = struct.Struct("<Q").unpack_from
     starts = []
     pos = 8
     for _ in range(n):
-        if pos + _POINT.itemsize > size:
+        if pos + POINT_DTYPE.itemsize > size:
             b.pos = pos
-            b.need(_POINT.itemsize, "a point3D record")
+            b.need(POINT_DTYPE.itemsize, "a point3D record")
         starts.append(pos)
         (length,) = length_at(data, pos + 43)
         if length > (size - pos) // 8:
             (pid,) = length_at(data, pos)
             raise InputError(path, f"point3D {pid}: track of {length} elements exceeds the "
                              "file", record=f"byte {pos}")
-        pos += _POINT.itemsize + 8 * length
+        pos += POINT_DTYPE.itemsize + 8 * length
     if pos > size:
         raise InputError(path, "truncated file: the last point3D's track runs past the end",
                          record=f"byte {starts[-1]}")
     b.pos = pos
     b.end()
     st = np.array(starts, dtype=np.int64)
-    head, tracks = _split(data, st, np.full(len(st), _POINT.itemsize))
-    return head.view(_POINT), tracks.view(_TRACK), st
+    head, tracks = _split(data, st, np.full(len(st), POINT_DTYPE.itemsize))
+    return head.view(POINT_DTYPE), tracks.view(_TRACK), st
 
 
 # ------------------------------------------------------------------------------ text
@@ -452,7 +452,7 @@ def _read_points_txt_fast(path: Path) -> tuple[np.ndarray, np.ndarray, I64] | No
             and head[:, 0].max() < 2**53 and (head[:, 4:7] <= 255).all()
             and (pairs < 2**32).all()):
         return None
-    points = np.zeros(len(head), dtype=_POINT)
+    points = np.zeros(len(head), dtype=POINT_DTYPE)
     points["id"] = head[:, 0].astype(np.uint64)
     points["xyz"] = head[:, 1:4]
     points["rgb"] = head[:, 4:7].astype(np.uint8)
@@ -482,7 +482,7 @@ def _read_points_txt_lines(path: Path) -> tuple[np.ndarray, np.ndarray, I64]:
         tracks.append(ints[4:])
         rows.append((ints[0], xyz_err[:3], ints[1:4], xyz_err[3], (len(tok) - 8) // 2))
         where.append(line)
-    points = np.zeros(len(rows), dtype=_POINT)
+    points = np.zeros(len(rows), dtype=POINT_DTYPE)
     if rows:
         points["id"] = [r[0] for r in rows]
         points["xyz"] = [r[1] for r in rows]

@@ -250,8 +250,8 @@ def _points(path: Path, ids: I64, lengths: I64, image_id: I64, kp_first: I64,
 
         bad = np.zeros(1, dtype=bool)
         data = np.frombuffer(f.mm, dtype=np.uint8)
-        for a in range(0, n_points, 16 * BLOCK_POINTS):  # blocks: pages are released
-            b = min(a + 16 * BLOCK_POINTS, n_points)
+        for a in range(0, n_points, 4 * BLOCK_POINTS):  # blocks: pages are released
+            b = min(a + 4 * BLOCK_POINTS, n_points)
             compiled_points()(data, starts[a:b], point_index.table, lengths, track_first,
                               image_index.table, order, kp_first, slot, pid, xy_in, xyz,
                               rgb, err, obs_image, obs_xy, seen, bad)
@@ -333,8 +333,10 @@ def index_of(sorted_ids: I64, query: I64) -> I64:
     return IdIndex(sorted_ids)(query)
 
 
-def read_arrays(images: Path, points: Path) -> Arrays:
+def read_arrays(images: Path, points: Path, jit: bool | None = None) -> Arrays:
     """Images and observations of a binary model; see the module docstring.
+
+    ``jit``: walk and parse the point records compiled (numba); default: where it pays.
 
     Raises
     ------
@@ -348,7 +350,7 @@ def read_arrays(images: Path, points: Path) -> Arrays:
     ids, lengths = found
     image_id = np.array([h[0] for h in heads], dtype=np.int64)
     xyz, rgb, err, obs_image, obs_xy = _points(points, ids, lengths, image_id, kp_first,
-                                               slot, pid, xy)
+                                               slot, pid, xy, jit)
     del xy, pid, slot
     if not (np.isfinite(xyz).all() and np.isfinite(err).all()):
         raise Fallback
