@@ -232,17 +232,18 @@ def triangulate(
         if output_dir is not None and scene.format != "colmap":
             raise LcfactError("--output writes a COLMAP model and needs a COLMAP input; use "
                               "--ply or --p3d")
-        # the full COLMAP model (every keypoint, the track tables) is needed only to write
-        # one; colours only for the PLY. Drop the rest before the heavy steps.
-        model = scene.extra.model() if output_dir is not None else None  # type: ignore[attr-defined]
-        rgb = getattr(scene.extra, "point_rgb", None) if ply is not None else None
+        # what writes the COLMAP model back (parsed whole only when --output asks, at the
+        # end) and the colours (PLY) are kept aside; the scene goes on without them
+        source = scene.extra if output_dir is not None or ply is not None else None
         scene = replace(scene, extra=None)
         step("factorizing")
         fact = lc_factorize(scene.cameras)
         tri = run_triangulation(scene, fact, refine=refine, step=step)
+        if plot is None:  # every error is computed: the observed pixels are spent
+            scene = replace(scene, obs_xy=scene.obs_xy[:0].copy())
         step("reporting")
         report = build_report(scene, fact, tri, per_image=per_image, worst=worst)
-        _write_points(scene, tri, model, rgb, output_dir, output_type, ply, p3d)
+        _write_points(scene, tri, source, output_dir, output_type, ply, p3d)
         if plot is not None:
             from lcfact import plots
 
@@ -264,7 +265,7 @@ def triangulate(
         sys.exit(1)
 
 
-def _write_points(scene: Any, tri: Any, model: Any, rgb: Any, output_dir: str | None,
+def _write_points(scene: Any, tri: Any, source: Any, output_dir: str | None,
                   output_type: str | None, ply: str | None, p3d: str | None) -> None:
     """The requested point outputs; untriangulated tracks keep the input's own point."""
     import numpy as np
@@ -279,10 +280,11 @@ def _write_points(scene: Any, tri: Any, model: Any, rgb: Any, output_dir: str | 
     if output_dir is not None:
         err = track_mean(scene.obs_track, tri.final_error, scene.num_tracks)
         err = np.where(done, err, scene.point_errors)
+        model = source.model()
         binary = model.binary if output_type is None else output_type == "bin"
         writers.write_colmap(model, xyz, err, output_dir, binary=binary)
     if ply is not None:
-        writers.write_ply(ply, xyz, rgb)
+        writers.write_ply(ply, xyz, getattr(source, "point_rgb", None))
     if p3d is not None:
         writers.write_p3d(p3d, xyz)
 

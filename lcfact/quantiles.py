@@ -21,9 +21,14 @@ SHIFT = 44
 
 def _key_bins(v: F64) -> NDArray[np.int64]:
     """Bin of each finite value; bins are ordered as the values are."""
-    bits = v.view(np.uint64)
-    key = np.where(v < 0, ~bits, bits | np.uint64(1 << 63))
-    return (key >> np.uint64(SHIFT)).astype(np.int64)
+    half = 1 << (63 - SHIFT)
+    key = v.view(np.int64) >> SHIFT  # sign bit clear: the IEEE order is the integer order
+    if len(key) and key.min() < 0:  # negative numbers (or -0.0): the order-preserving key
+        bits = v.view(np.uint64)
+        flipped = np.where(v < 0, ~bits, bits | np.uint64(1 << 63))
+        return (flipped >> np.uint64(SHIFT)).astype(np.int64)
+    out: NDArray[np.int64] = key + half
+    return out
 
 
 def _blocks(m: int) -> list[tuple[int, int]]:
@@ -67,7 +72,10 @@ def summary(e: F64, where: NDArray[np.bool_] | None = None,
         with np.errstate(over="ignore"):  # absurd values: an infinite RMS
             squares += float(np.dot(v, v))
         top = max(top, float(v.max()))
-        hist += np.bincount(_key_bins(v), minlength=bins)
+        key = _key_bins(v)
+        low = int(key.min())
+        counts = np.bincount(key - low)  # only the bins this block touches
+        hist[low:low + len(counts)] += counts
     if n == 0:
         return None
     q = np.asarray(percentiles, dtype=np.float64) / 100

@@ -210,9 +210,9 @@ def _displacement(scene: Scene, tri: Triangulation, triangulated: NDArray[np.boo
     have = triangulated & finite
     extent = 0.0
     if finite.any():
-        lo = np.min(scene.points, axis=0, where=finite[:, None], initial=np.inf)
-        hi = np.max(scene.points, axis=0, where=finite[:, None], initial=-np.inf)
-        extent = float(np.linalg.norm(hi - lo))
+        pts = scene.points if finite.all() else scene.points[finite]
+        # column by column: numpy's axis-0 reductions of (T, 3) are 8x slower
+        extent = float(np.linalg.norm([np.ptp(pts[:, c]) for c in range(3)]))
     out: dict[str, Any] = {"extent": extent,
                            "extent_definition": "diagonal of the original points' bounding box"}
     for name, xyz in (("symmedian", tri.xyz),
@@ -240,7 +240,8 @@ def _distances(a: F64, b: F64, rows: NDArray[np.bool_], block: int = 1 << 16) ->
     at = 0
     for k in range(0, len(rows), block):
         r = rows[k:k + block]
-        d = np.linalg.norm(a[k:k + block][r] - b[k:k + block][r], axis=1)
+        diff = a[k:k + block][r] - b[k:k + block][r]
+        d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
         out[at:at + len(d)] = d
         at += len(d)
     return out
