@@ -280,9 +280,11 @@ def _write_points(scene: Any, tri: Any, source: Any, output_dir: str | None,
     if output_dir is not None:
         err = track_mean(scene.obs_track, tri.final_error, scene.num_tracks)
         err = np.where(done, err, scene.point_errors)
-        model = source.model()
-        binary = model.binary if output_type is None else output_type == "bin"
-        writers.write_colmap(model, xyz, err, output_dir, binary=binary)
+        binary = source.binary if output_type is None else output_type == "bin"
+        if binary and source.binary:  # same encoding: a streamed copy with new points
+            writers.write_colmap_patched(source.path, scene.point_ids, xyz, err, output_dir)
+        else:
+            writers.write_colmap(source.model(), xyz, err, output_dir, binary=binary)
     if ply is not None:
         writers.write_ply(ply, xyz, getattr(source, "point_rgb", None))
     if p3d is not None:

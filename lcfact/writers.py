@@ -11,6 +11,7 @@ import os
 import shutil
 import struct
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,7 @@ from lcfact._batched import F64
 from lcfact.errors import LcfactError
 from lcfact.jsonio import write_atomic
 from lcfact.readers.colmap import POINT_DTYPE, ColmapModel
+from lcfact.readers.colmap_fast import Fallback, IdIndex, Mapped, record_starts
 
 _SENSOR_NAMES = {-1: "INVALID", 0: "CAMERA", 1: "IMU"}
 _SENSOR_IDS = {v: k for k, v in _SENSOR_NAMES.items()}
@@ -249,24 +251,90 @@ def write_colmap(
     binary : bool
         ``.bin`` files, else ``.txt``.
     """
-    target = Path(directory)
-    parent = target.parent if str(target.parent) else Path(".")
-    if not parent.is_dir():
-        raise LcfactError(f"{target}: the folder {parent} does not exist")
-    if target.exists() and not target.is_dir():
-        raise LcfactError(f"{target}: exists and is not a folder")
     ext = ".bin" if binary else ".txt"
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes 0700
-    try:
+
+    def fill(tmp: Path) -> None:
         (tmp / f"cameras{ext}").write_bytes(_cameras(model, binary))
         (tmp / f"images{ext}").write_bytes(_images(model, binary))
         (tmp / f"points3D{ext}").write_bytes(_points(model, xyz, errors, binary))
         for name, data in model.passthrough.items():
             out_name, out_data = _passthrough(name, data, binary)
             (tmp / out_name).write_bytes(out_data)
+
+    _write_model_dir(Path(directory), fill)
+
+
+def write_colmap_patched(source: Path, point_ids: NDArray[np.int64], xyz: F64, errors: F64,
+                         directory: str | Path) -> None:
+    """Copy the binary model in ``source`` with each point's XYZ and ERROR replaced.
+
+    Streams: every file but ``points3D.bin`` is copied byte for byte, and ``points3D.bin``
+    is rewritten block by block with the new values patched into its records (any record
+    order), so nothing of the model is held in memory.
+
+    Parameters
+    ----------
+    source : Path
+        A binary model folder (``cameras.bin``, ``images.bin``, ``points3D.bin``, and
+        ``rigs.bin``/``frames.bin`` if present).
+    point_ids : ndarray of int, shape (T,)
+        Ascending; every point of the file must be among them.
+    xyz : ndarray, shape (T, 3)
+    errors : ndarray, shape (T,)
+    directory : str or Path
+        As for :func:`write_colmap`.
+    """
+    def fill(tmp: Path) -> None:
+        for name in ("cameras.bin", "images.bin", "rigs.bin", "frames.bin"):
+            if (source / name).is_file():
+                shutil.copyfile(source / name, tmp / name)
+        _patch_points(source / "points3D.bin", tmp / "points3D.bin", point_ids, xyz, errors)
+
+    _write_model_dir(Path(directory), fill)
+
+
+def _patch_points(src: Path, dst: Path, point_ids: NDArray[np.int64], xyz: F64,
+                  errors: F64) -> None:
+    changed = LcfactError(f"{src}: the model changed while lcfact ran")
+    try:
+        f = Mapped(src)
+        starts = record_starts(f, int(f.view("<u8")[0]) if f.size >= 8 else 0)
+    except Fallback:
+        raise changed from None
+    n = len(starts)
+    index = IdIndex(point_ids)
+    head = f.view("<u8")
+    with open(dst, "wb") as out:
+        out.write(f.mm[:8])
+        for a in range(0, n, RECORD_BLOCK):
+            b = min(a + RECORD_BLOCK, n)
+            lo, hi = int(starts[a]), int(starts[b]) if b < n else f.size
+            buf = np.frombuffer(f.mm, dtype=np.uint8, count=hi - lo, offset=lo).copy()
+            k = index(head[starts[a:b]].astype(np.int64))
+            if (k == len(point_ids)).any():
+                raise changed
+            s = starts[a:b] - lo
+            new_xyz = np.ascontiguousarray(xyz[k], dtype="<f8").view(np.uint8).ravel()
+            new_err = np.ascontiguousarray(errors[k], dtype="<f8").view(np.uint8).ravel()
+            buf[(s[:, None] + 8 + np.arange(24)).ravel()] = new_xyz
+            buf[(s[:, None] + 35 + np.arange(8)).ravel()] = new_err
+            out.write(buf.tobytes())
+            f.release(hi)
+
+
+def _write_model_dir(target: Path, fill: Callable[[Path], None]) -> None:
+    """Fill a temporary folder beside ``target``, then swap it in (atomic for readers)."""
+    parent = target.parent if str(target.parent) else Path(".")
+    if not parent.is_dir():
+        raise LcfactError(f"{target}: the folder {parent} does not exist")
+    if target.exists() and not target.is_dir():
+        raise LcfactError(f"{target}: exists and is not a folder")
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes 0700
+    try:
+        fill(tmp)
         if target.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=parent))
             os.replace(target, old / "model")

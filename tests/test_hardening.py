@@ -153,12 +153,14 @@ def test_injected_failure_keeps_previous_model(tmp_path, monkeypatch):
     def boom(*a, **k):
         raise OSError("disk full")
 
-    monkeypatch.setattr(writers, "_points", boom)
-    res = CliRunner().invoke(cli, ["triangulate", str(BARTOSZEK), "--refine", "--output",
-                                   str(out)])
-    assert res.exit_code != 0
-    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["model"]
+    monkeypatch.setattr(writers, "_points", boom)  # the full writer (another encoding)
+    monkeypatch.setattr(writers, "_patch_points", boom)  # the streamed copy (same encoding)
+    for extra in ([], ["--output-type", "txt"]):
+        res = CliRunner().invoke(cli, ["triangulate", str(BARTOSZEK), "--refine", "--output",
+                                       str(out), *extra])
+        assert res.exit_code != 0
+        assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["model"]
 
 
 @pytest.mark.parametrize("env", [{"NO_COLOR": "1"}, {}])

@@ -8,7 +8,7 @@ import numpy as np
 import pycolmap
 import pytest
 from click.testing import CliRunner
-from conftest import BARTOSZEK, COLMAP_MODELS, DINO, FIXTURES, HOUSE
+from conftest import BARTOSZEK, COLMAP_MODELS, DINO, FIXTURES, HEXGP_BIN, HOUSE
 
 from lcfact import factorize, read_scene
 from lcfact.cli import cli
@@ -241,6 +241,33 @@ def test_cli_gates(tmp_path):
     res = run("triangulate", str(HOUSE), "--fail-if-worse", "0.0001")
     assert res.exit_code == 1 and "exceeds the original points'" in res.output
     assert run("triangulate", str(HOUSE), "--refine", "--fail-if-worse", "1e-6").exit_code == 0
+
+
+@pytest.mark.parametrize("source", [BARTOSZEK, HEXGP_BIN], ids=["bartoszek", "hexgp"])
+def test_patched_copy_equals_rewritten_model(tmp_path, source):
+    """--output in the input's binary encoding streams a copy with the new points: the same
+    model the full writer produces, with every other file byte for byte."""
+    from lcfact.readers.colmap import read_model
+    from lcfact.writers import write_colmap, write_colmap_patched
+
+    m = read_model(source)
+    rng = np.random.default_rng(4)
+    xyz, err = m.point_xyz + rng.normal(size=m.point_xyz.shape), rng.random(len(m.point_id))
+    write_colmap(m, xyz, err, tmp_path / "full", binary=True)
+    write_colmap_patched(source, m.point_id, xyz, err, tmp_path / "patched")
+    a, b = read_model(tmp_path / "full"), read_model(tmp_path / "patched")
+    for field in a.__dataclass_fields__:
+        x, y = getattr(a, field), getattr(b, field)
+        if field == "camera_params":
+            assert all(np.array_equal(p, q) for p, q in zip(x, y, strict=True))
+        elif isinstance(x, np.ndarray):
+            np.testing.assert_array_equal(x, y, err_msg=field)
+        else:
+            assert x == y, field
+    np.testing.assert_array_equal(b.point_xyz, xyz)
+    for f in source.iterdir():
+        if f.name != "points3D.bin" and f.suffix == ".bin":
+            assert (tmp_path / "patched" / f.name).read_bytes() == f.read_bytes()
 
 
 def test_cli_outputs(tmp_path):

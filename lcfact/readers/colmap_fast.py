@@ -77,7 +77,7 @@ class Arrays:
     obs_xy: F64
 
 
-class _Mapped:
+class Mapped:
     """A read-only memory map with unaligned little-endian views and page release."""
 
     def __init__(self, path: Path) -> None:
@@ -112,7 +112,7 @@ def _images(path: Path) -> tuple[list[tuple[int, tuple[float, ...], int, str]], 
     uint32; larger ids fall back)
     in file order, and ``slot`` (K,): each keypoint's row among them, or -1.
     """
-    f = _Mapped(path)
+    f = Mapped(path)
     mm = f.mm
     if f.size < 8:
         raise Fallback
@@ -184,7 +184,7 @@ def _use_jit(n: int, jit: bool | None) -> bool:
     return _jit.worth(n, WALK_JIT_MIN) if jit is None else (jit and _jit.AVAILABLE)
 
 
-def record_starts(f: _Mapped, n: int, jit: bool | None = None) -> I64:
+def record_starts(f: Mapped, n: int, jit: bool | None = None) -> I64:
     """Offsets of the ``n`` point3D records (one sequential walk, compiled where it pays).
 
     Raises
@@ -225,7 +225,7 @@ def _points(path: Path, ids: I64, lengths: I64, image_id: I64, kp_first: I64,
     index (M,) and pixel (M, 2) of each observation, point by point in track order.
     ``jit``: use the compiled parser (default: where it pays and the ids are dense).
     """
-    f = _Mapped(path)
+    f = Mapped(path)
     n_points = len(ids)
     if f.size < 8 or struct.unpack_from("<Q", f.mm, 0)[0] != n_points:
         raise Fallback
