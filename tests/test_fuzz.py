@@ -35,6 +35,8 @@ from lcfact.triangulate import triangulate
 sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
 from synth import write_model  # noqa: E402
 
+from lcfact import _jit  # noqa: E402
+from lcfact.readers import colmap_fast  # noqa: E402
 from lcfact.readers.colmap import read_model  # noqa: E402
 from lcfact.writers import write_colmap  # noqa: E402
 
@@ -174,7 +176,13 @@ def _binary(data) -> None:
             if not raw:
                 break
         path.write_bytes(bytes(raw))
-        check(lambda: read_scene(str(root)))
+        compiled = data.draw(st.booleans()) and _jit.AVAILABLE  # the streaming reader's paths
+        saved = colmap_fast._use_jit
+        colmap_fast._use_jit = lambda n, jit: compiled if jit is None else jit
+        try:
+            check(lambda: read_scene(str(root)))
+        finally:
+            colmap_fast._use_jit = saved
 
 
 VGG_FILES = ["2D/house.nview-corners", "2D/house.000.corners", "3D/house.001.P",
