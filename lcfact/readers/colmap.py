@@ -9,6 +9,11 @@ uses, and the rig/frame files are kept verbatim so a written model keeps them.
 Each registered image becomes ``P = K [R | t]`` with K from its camera's focal length(s) and
 principal point; the camera model and its distortion stay in :class:`~lcfact.scene.CameraModel`.
 Pixel frame: COLMAP's, with (0, 0) the top-left corner of the top-left pixel.
+
+Binary models are streamed into the Scene by :mod:`lcfact.readers.colmap_fast` (bounded
+memory, no ColmapModel); :func:`read_model` is the exact whole-file parser, used for text
+models, for files the streaming reader declines (it then names the first problem) and to
+write a model in another encoding.
 """
 
 from __future__ import annotations

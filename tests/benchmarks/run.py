@@ -118,8 +118,12 @@ def main() -> None:
         logm = np.log([r["observations"] for r in results])
         for key, name in (("e2e", "lcfact end to end"), ("kernel", "symmedian kernel"),
                           ("read_pycolmap", "pycolmap read")):
-            slope = np.polyfit(logm, np.log([r[key] for r in results]), 1)[0]
-            print(f"time ~ observations^{slope:.3f}  ({name})")
+            times = np.log([r[key] for r in results])
+            slope = np.polyfit(logm, times, 1)[0]
+            steps = ", ".join(f"{(times[k + 1] - times[k]) / (logm[k + 1] - logm[k]):.2f}"
+                              for k in range(len(results) - 1))
+            print(f"time ~ observations^{slope:.3f}  ({name}; between consecutive sizes: "
+                  f"{steps})")
 
 
 if __name__ == "__main__":
