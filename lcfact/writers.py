@@ -170,14 +170,33 @@ def _images(m: ColmapModel, binary: bool) -> bytes:
              "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME",
              "#   POINTS2D[] as (X, Y, POINT3D_ID)",
              f"# Number of images: {n}"]
+    # numbers to text in bulk (one C-level map per column), then one join per line
+    tokens = _interleave(_floats(m.p2d_xy[:, 0]), _floats(m.p2d_xy[:, 1]),
+                         _ints(m.p2d_point_id))
     for i in range(n):
         a, b = m.p2d_offsets[i], m.p2d_offsets[i + 1]
         lines.append(" ".join([str(m.image_id[i]), *map(_r, m.image_qvec[i]),
                                *map(_r, m.image_tvec[i]), str(m.image_camera_id[i]),
                                m.image_name[i]]))
-        lines.append(" ".join(f"{_r(x)} {_r(y)} {p}" for (x, y), p in
-                              zip(m.p2d_xy[a:b], m.p2d_point_id[a:b], strict=False)))
+        lines.append(" ".join(tokens[3 * a:3 * b]))
     return ("\n".join(lines) + "\n").encode()
+
+
+def _floats(x: F64) -> list[str]:
+    """Shortest round-trip text of each value (``repr``)."""
+    return list(map(repr, np.asarray(x, dtype=np.float64).tolist()))
+
+
+def _ints(x: NDArray[np.integer]) -> list[str]:
+    return list(map(str, np.asarray(x).tolist()))
+
+
+def _interleave(*columns: list[str]) -> list[str]:
+    """Row-major tokens of equally long columns."""
+    out: list[str] = [""] * (len(columns) * len(columns[0]) if columns else 0)
+    for k, col in enumerate(columns):
+        out[k::len(columns)] = col
+    return out
 
 
 def _points(m: ColmapModel, xyz: F64, err: F64, binary: bool) -> bytes:
@@ -196,12 +215,13 @@ def _points(m: ColmapModel, xyz: F64, err: F64, binary: bool) -> bytes:
     lines = ["# 3D point list with one line of data per point:",
              "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)",
              f"# Number of points: {n}"]
+    head = _interleave(_ints(m.point_id), _floats(xyz[:, 0]), _floats(xyz[:, 1]),
+                       _floats(xyz[:, 2]), _ints(m.point_rgb[:, 0]), _ints(m.point_rgb[:, 1]),
+                       _ints(m.point_rgb[:, 2]), _floats(err))
+    track = _interleave(_ints(m.track_image_id), _ints(m.track_p2d_idx))
     for i in range(n):
         a, b = m.track_offsets[i], m.track_offsets[i + 1]
-        track = " ".join(f"{im} {ix}" for im, ix in zip(m.track_image_id[a:b],
-                                                         m.track_p2d_idx[a:b], strict=False))
-        lines.append(" ".join([str(m.point_id[i]), *map(_r, xyz[i]),
-                               *map(str, m.point_rgb[i]), _r(err[i]), track]))
+        lines.append(" ".join([*head[8 * i:8 * i + 8], " ".join(track[2 * a:2 * b])]))
     return ("\n".join(lines) + "\n").encode()
 
 
