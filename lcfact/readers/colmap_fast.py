@@ -99,7 +99,8 @@ class Mapped:
         """Drop the mapped pages before byte ``upto`` (they stay in the page cache)."""
         start = self.released - self.released % mmap.PAGESIZE
         if upto - start >= RELEASE_BYTES or (force and upto > start):
-            self.mm.madvise(mmap.MADV_DONTNEED, start, upto - start)
+            if hasattr(mmap, "MADV_DONTNEED"):  # not on Windows: the OS pages out itself
+                self.mm.madvise(mmap.MADV_DONTNEED, start, upto - start)
             self.released = upto
 
 
