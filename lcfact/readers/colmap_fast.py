@@ -110,8 +110,8 @@ def _images(path: Path) -> tuple[list[tuple[int, tuple[float, ...], int, str]], 
 
     Returns the headers (id, qvec + tvec, camera id, name), each image's first keypoint in
     the file's keypoint numbering, the observing keypoints' pixels (M, 2) and point ids (M,
-    uint32; larger ids fall back)
-    in file order, and ``slot`` (K,): each keypoint's row among them, or -1.
+    uint32: larger ids fall back) in file order, and ``slot`` (K,): each keypoint's row
+    among them, or -1.
     """
     f = Mapped(path)
     mm = f.mm
