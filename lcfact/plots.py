@@ -9,10 +9,12 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from lcfact.errors import UsageError
 from lcfact.factorize import Factorization
@@ -74,11 +76,12 @@ def plot_residuals(scene: Scene, tri: Triangulation, path: str | Path) -> None:
     ax.legend(fontsize=8)
     ax = axes[1]
     views = np.arange(len(scene.cameras))
+    groups = _by_view(scene)
     for name, e in sets.items():
-        mean = np.array([np.nanmean(e[scene.obs_view == v]) if np.any(scene.obs_view == v)
-                         else np.nan for v in views])
-        p90 = np.array([np.nanpercentile(e[scene.obs_view == v], 90)
-                        if np.any(scene.obs_view == v) else np.nan for v in views])
+        with warnings.catch_warnings():  # a view without finite errors gets NaN, quietly
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean = np.array([np.nanmean(e[g]) if len(g) else np.nan for g in groups])
+            p90 = np.array([np.nanpercentile(e[g], 90) if len(g) else np.nan for g in groups])
         ax.plot(views, mean, "o-", ms=3, color=colours[name], label=f"{name} mean")
         ax.plot(views, p90, "--", color=colours[name], lw=1, label=f"{name} p90")
     ax.set(title="per image", xlabel="image index", ylabel="error (px)")
@@ -98,12 +101,21 @@ def plot_residuals(scene: Scene, tri: Triangulation, path: str | Path) -> None:
     plt.close(fig)
 
 
-def _frame(scene: Scene, v: int) -> tuple[float, float, float, float]:
-    """Pixel rectangle of view ``v``: the image size if known, else its observations' box."""
+def _by_view(scene: Scene) -> list[NDArray[np.int64]]:
+    """The observations of each view (one sort, not a scan per view)."""
+    order = np.argsort(scene.obs_view, kind="stable")
+    bounds = np.searchsorted(scene.obs_view[order], np.arange(len(scene.cameras) + 1))
+    return [order[bounds[v]:bounds[v + 1]] for v in range(len(scene.cameras))]
+
+
+def _frame(scene: Scene, v: int, obs: NDArray[np.int64] | None,
+           ) -> tuple[float, float, float, float]:
+    """Pixel rectangle of view ``v``: the image size if known, else the box of its
+    observations ``obs``."""
     if scene.camera_models is not None:
         cm = scene.camera_models[v]
         return 0.0, 0.0, float(cm.width), float(cm.height)
-    xy = scene.obs_xy[scene.obs_view == v]
+    xy = scene.obs_xy[obs] if obs is not None else scene.obs_xy[:0]
     if len(xy):
         lo, hi = xy.min(axis=0), xy.max(axis=0)
         return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
@@ -133,10 +145,11 @@ def plot_cameras(scene: Scene, fact: Factorization, path: str | Path) -> None:
     if len(pts):
         ax.scatter(*pts.T, s=1, c="0.3", alpha=0.5, label=f"{len(pts)} points")
     plane_colour = {True: "tab:green", False: "tab:red"}
+    groups = _by_view(scene) if scene.camera_models is None else None
     for v in range(len(scene.cameras)):
         if not geom.valid[v]:
             continue
-        x0, y0, x1, y1 = _frame(scene, v)
+        x0, y0, x1, y1 = _frame(scene, v, groups[v] if groups is not None else None)
         corners_px = np.array([[x0, y0, 1], [x1, y0, 1], [x1, y1, 1], [x0, y1, 1.0]])
         h = corners_px @ geom.two2three[v].T
         corners = h[:, :3] / h[:, 3:]
