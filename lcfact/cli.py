@@ -143,24 +143,33 @@ def factorize(
 
 
 class _Steps:
-    """A spinner on stderr naming the current step, only when stderr is a terminal."""
+    """Progress on stderr, only when stderr is a terminal: one line per step with a pulsing
+    bar and its elapsed time, cleared when the command ends."""
 
     def __init__(self) -> None:
-        self.console = Console(stderr=True)
-        self.status = self.console.status("") if self.console.is_terminal else None
+        from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+        console = Console(stderr=True)
+        self.progress = Progress(SpinnerColumn(), TextColumn("lcfact: {task.description}"),
+                                 BarColumn(), TimeElapsedColumn(), console=console,
+                                 transient=True) if console.is_terminal else None
+        self.task: Any = None
 
     def __enter__(self) -> _Steps:
-        if self.status is not None:
-            self.status.__enter__()
+        if self.progress is not None:
+            self.progress.__enter__()
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self.status is not None:
-            self.status.__exit__(None, None, None)
+        if self.progress is not None:
+            self.progress.__exit__(None, None, None)
 
     def __call__(self, name: str) -> None:
-        if self.status is not None:
-            self.status.update(f"lcfact: {name} ...")
+        if self.progress is None:
+            return
+        if self.task is not None:  # the previous step is done: its bar fills, time stops
+            self.progress.update(self.task, total=1, completed=1)
+        self.task = self.progress.add_task(name, total=None)
 
 
 @cli.command()

@@ -193,3 +193,26 @@ def test_core_imports_no_cli_or_pycolmap():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=ROOT, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_progress_on_a_terminal_only(monkeypatch):
+    """On a terminal, stderr shows each step with its elapsed time; elsewhere nothing."""
+    import io
+
+    import rich.console
+
+    import lcfact.cli as cli_module
+
+    buf = io.StringIO()
+    real = rich.console.Console
+    monkeypatch.setattr(cli_module, "Console",
+                        lambda **k: real(file=buf, force_terminal=True, width=100))
+    with cli_module._Steps() as step:
+        step("reading")
+        step("factorizing")
+    out = buf.getvalue()
+    assert "lcfact: reading" in out and "lcfact: factorizing" in out and "0:00:00" in out
+    monkeypatch.setattr(cli_module, "Console", lambda **k: real(file=io.StringIO()))
+    with cli_module._Steps() as step:
+        step("reading")
+        assert step.progress is None
