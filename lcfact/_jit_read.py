@@ -15,29 +15,32 @@ from functools import cache
 import numpy as np
 
 
-def _walk(data: np.ndarray, n: int, header: int, starts: np.ndarray) -> int:
-    """Fill ``starts`` (n,) with record offsets from byte 8; return the end offset, or -1
-    if a record runs past the end of ``data`` (uint8)."""
+def _walk(data: np.ndarray, n: int, header: int, starts: np.ndarray) -> tuple[int, int]:
+    """Fill ``starts`` (n,) with record offsets from byte 8 of ``data`` (uint8).
+
+    Returns the records walked and the offset after the last (on a stop: of the record
+    whose header does not fit or whose track is longer than the rest of the file)."""
     size = len(data)
     pos = 8
     for k in range(n):
         if pos + header > size:
-            return -1
+            return k, pos
         starts[k] = pos
         length = np.int64(0)
         for b in range(8):
             length |= np.int64(data[pos + header - 8 + b]) << (8 * b)
-        if length < 0 or length > (size - pos - header) // 8:
-            return -1
+        if length < 0 or length > (size - pos) // 8:
+            return k, pos
         pos += header + 8 * int(length)
-    return pos
+    return n, pos
 
 
 @cache
-def compiled_walk() -> Callable[[np.ndarray, int, int, np.ndarray], int]:
+def compiled_walk() -> Callable[[np.ndarray, int, int, np.ndarray], tuple[int, int]]:
     import numba
 
-    kernel: Callable[[np.ndarray, int, int, np.ndarray], int] = numba.njit(cache=True)(_walk)
+    kernel: Callable[[np.ndarray, int, int, np.ndarray], tuple[int, int]] = numba.njit(
+        cache=True)(_walk)
     return kernel
 
 

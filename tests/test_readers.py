@@ -418,3 +418,22 @@ def test_static_camera_models_are_pycolmaps():
         assert table[info.model_id] == info
     assert {camera_models.model_by_id(i) for i in table} == set(table.values())
     assert camera_models.model_names() == tuple(m.name for m in table.values())
+
+
+@pytest.mark.parametrize("cut", [0, 7, 60, 1000, -1, -9, -60])
+def test_colmap_record_walk_same_in_both_paths(cut):
+    """The compiled and the Python walk over point3D records stop at the same record, for
+    whole, truncated and over-long files (the exact parser's messages rest on it)."""
+    from lcfact.readers.colmap_fast import walk_records
+
+    if not JIT:
+        pytest.skip("numba is not installed")
+    data = (BARTOSZEK / "points3D.bin").read_bytes()
+    data = data[:cut] if cut < 0 else data[:8 + cut] if cut else data
+    data = bytes(data) + (b"\0" * 3 if cut == 1000 else b"")
+    n = struct.unpack_from("<Q", data, 0)[0]
+    a, wa, ea = walk_records(data, n, jit=False)
+    b, wb, eb = walk_records(data, n, jit=True)
+    assert (wa, ea) == (wb, eb)
+    np.testing.assert_array_equal(a[:wa], b[:wb])
+    assert (wa == n and ea == len(data)) == (cut == 0)  # else the exact parser names why

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from lcfact import camera_models
 from lcfact._batched import F64
 from lcfact.errors import InputError
-from lcfact.readers.colmap_fast import Fallback, index_of, read_arrays
+from lcfact.readers.colmap_fast import Fallback, index_of, read_arrays, walk_records
 from lcfact.readers.text import decode, lines, read_bytes
 from lcfact.scene import CameraModel, Scene
 
@@ -271,8 +271,8 @@ def _read_images_bin(path: Path) -> tuple[list[tuple[Any, ...]], list[np.ndarray
     return records, blocks
 
 
-POINT_DTYPE = np.dtype([("id", "<u8"), ("xyz", "<f8", 3), ("rgb", "u1", 3), ("error", "<f8"),
-                   ("length", "<u8")])
+POINT_DTYPE = np.dtype([("id", "<u8"), ("xyz", "<f8", 3), ("rgb", "u1", 3),
+                        ("error", "<f8"), ("length", "<u8")])
 
 
 def _predicted_starts(data: bytes, n: int, lengths: I64 | None) -> I64 | None:
@@ -299,7 +299,7 @@ def _read_points_bin(path: Path, lengths: I64 | None = None,
     """Point records (structured, file order), their track elements, and byte offsets.
 
     The record offsets are predicted from ``lengths`` (track lengths by ascending point id,
-    from the images) when the file agrees, else chased in Python (one unpack per point);
+    from the images) when the file agrees, else walked (:func:`colmap_fast.walk_records`);
     headers and tracks are then cut out of the file with one vectorized pass.
     """
     data = read_bytes(path)
@@ -309,27 +309,20 @@ def _read_points_bin(path: Path, lengths: I64 | None = None,
     if predicted is not None:
         head, tracks = _split(data, predicted, np.full(n, POINT_DTYPE.itemsize))
         return head.view(POINT_DTYPE), tracks.view(_TRACK), predicted
-    size = len(data)
-    length_at = struct.Struct("<Q").unpack_from
-    starts = []
-    pos = 8
-    for _ in range(n):
-        if pos + POINT_DTYPE.itemsize > size:
+    st, walked, pos = walk_records(data, n)
+    if walked < n:
+        if pos + POINT_DTYPE.itemsize > len(data):
             b.pos = pos
             b.need(POINT_DTYPE.itemsize, "a point3D record")
-        starts.append(pos)
-        (length,) = length_at(data, pos + 43)
-        if length > (size - pos) // 8:
-            (pid,) = length_at(data, pos)
-            raise InputError(path, f"point3D {pid}: track of {length} elements exceeds the "
-                             "file", record=f"byte {pos}")
-        pos += POINT_DTYPE.itemsize + 8 * length
-    if pos > size:
+        pid, length = struct.unpack_from("<Q", data, pos)[0], struct.unpack_from(
+            "<Q", data, pos + 43)[0]
+        raise InputError(path, f"point3D {pid}: track of {length} elements exceeds the "
+                         "file", record=f"byte {pos}")
+    if pos > len(data):
         raise InputError(path, "truncated file: the last point3D's track runs past the end",
-                         record=f"byte {starts[-1]}")
+                         record=f"byte {st[-1]}")
     b.pos = pos
     b.end()
-    st = np.array(starts, dtype=np.int64)
     head, tracks = _split(data, st, np.full(len(st), POINT_DTYPE.itemsize))
     return head.view(POINT_DTYPE), tracks.view(_TRACK), st
 

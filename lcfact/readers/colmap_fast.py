@@ -185,33 +185,52 @@ def _use_jit(n: int, jit: bool | None) -> bool:
     return _jit.worth(n, WALK_JIT_MIN) if jit is None else (jit and _jit.AVAILABLE)
 
 
+def walk_records(buf: bytes | mmap.mmap, n: int, jit: bool | None = None,
+                 ) -> tuple[I64, int, int]:
+    """Offsets of ``n`` point3D records from byte 8 of ``buf``: one sequential walk,
+    compiled where it pays.
+
+    Returns
+    -------
+    starts : ndarray of int, shape (n,)
+        Valid for the records walked.
+    walked : int
+        Records walked: fewer than ``n`` where a header does not fit or a track is longer
+        than the rest of the file.
+    end : int
+        Offset after the last record walked (of the failing record, on a stop); beyond the
+        file if the last track runs past its end.
+    """
+    starts = np.empty(n, dtype=np.int64)
+    if _use_jit(n, jit):
+        from lcfact._jit_read import compiled_walk
+
+        walked, end = compiled_walk()(np.frombuffer(buf, dtype=np.uint8), n, POINT_HEADER,
+                                      starts)
+        return starts, int(walked), int(end)
+    length_at = struct.Struct("<Q").unpack_from
+    size, end = len(buf), 8
+    for k in range(n):
+        if end + POINT_HEADER > size:
+            return starts, k, end
+        starts[k] = end
+        (length,) = length_at(buf, end + POINT_HEADER - 8)
+        if length > (size - end) // 8:
+            return starts, k, end
+        end += POINT_HEADER + 8 * length
+    return starts, n, end
+
+
 def record_starts(f: Mapped, n: int, jit: bool | None = None) -> I64:
-    """Offsets of the ``n`` point3D records (one sequential walk, compiled where it pays).
+    """Offsets of the ``n`` point3D records of a mapped file (see :func:`walk_records`).
 
     Raises
     ------
     Fallback
         If a record runs past the end of the file or the records do not end with it.
     """
-    starts = np.empty(n, dtype=np.int64)
-    if _use_jit(n, jit):
-        from lcfact._jit_read import compiled_walk
-
-        end = compiled_walk()(np.frombuffer(f.mm, dtype=np.uint8), n, POINT_HEADER, starts)
-    else:
-        length_at = struct.Struct("<Q").unpack_from
-        mm, size, end = f.mm, f.size, 8
-        for k in range(n):
-            if end + POINT_HEADER > size:
-                end = -1
-                break
-            starts[k] = end
-            (length,) = length_at(mm, end + POINT_HEADER - 8)
-            if length > (size - end - POINT_HEADER) // 8:
-                end = -1
-                break
-            end += POINT_HEADER + 8 * length
-    if end != f.size:
+    starts, walked, end = walk_records(f.mm, n, jit)
+    if walked != n or end != f.size:
         raise Fallback
     return starts
 
