@@ -241,8 +241,9 @@ def triangulate(
         if output_dir is not None and scene.format != "colmap":
             raise LcfactError("--output writes a COLMAP model and needs a COLMAP input; use "
                               "--ply or --p3d")
-        # what writes the COLMAP model back (parsed whole only when --output asks, at the
-        # end) and the colours (PLY) are kept aside; the scene goes on without them
+        # what writes the COLMAP model back at the end (a streamed copy, or a whole parse to
+        # change the encoding) and the colours (PLY) are kept aside; the scene goes on
+        # without them
         source = scene.extra if output_dir is not None or ply is not None else None
         scene = replace(scene, extra=None)
         step("factorizing")
