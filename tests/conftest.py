@@ -19,18 +19,11 @@ COLMAP_MODELS = [BARTOSZEK, BARTOSZEK_PINHOLE, HEXGP_BIN, HEXGP_TXT]
 
 
 def random_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
-    """Uniform rotations, shape (n, 3, 3)."""
-    q = rng.normal(size=(n, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=-2,
-    )
+    """Uniform rotations, shape (n, 3, 3), built by scipy (independent of lcfact's own
+    quaternion code, which the tests check)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_quat(rng.normal(size=(n, 4))).as_matrix()
 
 
 def random_intrinsics(rng: np.random.Generator, n: int) -> np.ndarray:
