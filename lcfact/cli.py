@@ -6,6 +6,7 @@ usage error (then nothing is written). Errors are one ``Error: ...`` line on std
 
 from __future__ import annotations
 
+import math
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import replace
@@ -15,10 +16,10 @@ import click
 from rich.console import Console
 
 from lcfact import __version__
-from lcfact.errors import LcfactError
+from lcfact.errors import LcfactError, UsageError
 from lcfact.factorize import factorize as lc_factorize
 from lcfact.jsonio import dumps, write_text_atomic
-from lcfact.readers import FORMATS, read_scene
+from lcfact.readers import FORMATS, input_paths, read_scene
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -54,12 +55,23 @@ def _check_plot(ctx: click.Context, param: click.Parameter, value: str | None) -
     if value is not None:
         from lcfact import plots
 
-        try:
-            plots.check(value)
-        except LcfactError as exc:
-            click.echo(f"Error: {exc}", err=True)
-            ctx.exit(2)
+        plots.check(value)
     return value
+
+
+def _threshold(ctx: click.Context, param: click.Parameter, value: float | None) -> float | None:
+    """A gate's threshold: a finite number >= 0, else a usage error before any work."""
+    if value is not None and not (math.isfinite(value) and value >= 0):
+        raise UsageError(f"{param.opts[0]} {value:g}: expected a finite number >= 0 (pixels)")
+    return value
+
+
+def _guard(input: str, fmt: str | None, files: dict[str, str | None],
+           folder: str | None = None, overwrite: bool = False) -> None:
+    """Refuse, before any work, outputs that would write over what the run reads."""
+    from lcfact.outputs import check_outputs
+
+    check_outputs(*input_paths(input, fmt), files, ("--output", folder), overwrite=overwrite)
 
 
 def _console() -> Console:
@@ -123,6 +135,7 @@ def factorize(
       cat cams.txt | lcfact factorize - | jq '.cameras[].params.f'
       lcfact factorize fixtures/vgg-house --plot cameras.png
     """
+    _guard(input, fmt, {"-o": output, "--plot": plot})
     scene = read_scene(input, fmt)
     fact = lc_factorize(scene.cameras, mirror=mirror, f_sign=f_sign)
     if plot is not None:
@@ -182,14 +195,20 @@ class _Steps:
 @click.option("--per-image", is_flag=True, help="Add a per-image breakdown.")
 @click.option("--worst", type=click.IntRange(min=0), default=0, metavar="N",
               help="List the N tracks with the largest RMS error.")
-@click.option("--max-mean-error", type=float, default=None, metavar="PX",
+@click.option("--max-mean-error", type=float, default=None, callback=_threshold,
+              metavar="PX",
               help="Exit 1 if the mean reprojection error exceeds PX.")
-@click.option("--max-rms-error", type=float, default=None, metavar="PX",
+@click.option("--max-rms-error", type=float, default=None, callback=_threshold,
+              metavar="PX",
               help="Exit 1 if the RMS reprojection error exceeds PX.")
-@click.option("--fail-if-worse", type=float, default=None, metavar="TOL",
+@click.option("--fail-if-worse", type=float, default=None, callback=_threshold,
+              metavar="TOL",
               help="Exit 1 if the mean error exceeds the original points' by more than TOL px.")
 @click.option("--output", "output_dir", type=click.Path(file_okay=False), default=None,
-              help="Write a COLMAP model with the re-triangulated points to DIR.")
+              help="Write a COLMAP model with the re-triangulated points to DIR (new, empty, "
+              "or lcfact's own earlier output).")
+@click.option("--overwrite", is_flag=True, help="Let --output replace a non-empty folder "
+              "that lcfact did not write (it is replaced whole).")
 @click.option("--output-type", type=click.Choice(["bin", "txt"]), default=None,
               help="Encoding of --output (default: the input's).")
 @click.option("--ply", type=click.Path(dir_okay=False), default=None,
@@ -209,6 +228,7 @@ def triangulate(
     max_rms_error: float | None,
     fail_if_worse: float | None,
     output_dir: str | None,
+    overwrite: bool,
     output_type: str | None,
     ply: str | None,
     p3d: str | None,
@@ -229,9 +249,11 @@ def triangulate(
       lcfact triangulate model/ --refine --output model_refined/ --ply points.ply
       lcfact triangulate fixtures/vgg-house --refine --plot residuals.png
     """
-    from lcfact.report import Gates, build_report, check_gates, report_tables
+    from lcfact.report import Gates, build_report, evaluate_gates, report_tables
     from lcfact.triangulate import triangulate as run_triangulation
 
+    _guard(input, fmt, {"--report": report_file, "--ply": ply, "--p3d": p3d, "--plot": plot},
+           output_dir, overwrite)
     with _Steps() as step:
         step("reading")
         scene = read_scene(input, fmt)
@@ -253,6 +275,9 @@ def triangulate(
             scene = replace(scene, obs_xy=scene.obs_xy[:0].copy())
         step("reporting")
         report = build_report(scene, fact, tri, per_image=per_image, worst=worst)
+        gates = evaluate_gates(report, Gates(max_mean_error, max_rms_error, fail_if_worse),
+                               tri.original_error)
+        report["gates"] = gates
         _write_points(scene, tri, source, output_dir, output_type, ply, p3d)
         if plot is not None:
             from lcfact import plots
@@ -265,9 +290,10 @@ def triangulate(
         click.echo(dumps(report), nl=False)
     else:
         _console().print(report_tables(report))
-    reason = check_gates(report, Gates(max_mean_error, max_rms_error, fail_if_worse))
-    if reason is not None:
-        click.echo(f"Gate failed: {reason}", err=True)
+    failed = [g for g in gates if not g["passed"]]
+    for g in failed:
+        click.echo(f"Gate failed: {g['reason']}", err=True)
+    if failed:
         sys.exit(1)
     if not fact.ok.all():
         click.echo(f"Warning: {int((~fact.ok).sum())} cameras have no LC factors; their "
@@ -307,14 +333,22 @@ def _write_points(scene: Any, tri: Any, source: Any, output_dir: str | None,
 def info(input: str, fmt: str | None, as_json: bool) -> None:
     """Show what INPUT holds: format, cameras by class, tracks, track lengths, camera models.
 
+    A folder holding several COLMAP models (sparse/0, sparse/1, ...) lists each of them.
+
     \b
     Examples:
       lcfact info fixtures/colmap-hexgp/colmap_sparse
+      lcfact info project/sparse            # every model under sparse/
       lcfact info fixtures/vgg-house --json | jq .track_lengths
     """
-    from lcfact.info import info_document, info_tables
+    from lcfact.info import info_document, info_tables, models_document
+    from lcfact.readers.colmap import SeveralModels
 
-    doc = info_document(read_scene(input, fmt))
+    try:
+        doc = info_document(read_scene(input, fmt))
+    except SeveralModels as several:  # a parent of models: list each with its counts
+        doc = models_document(input, [info_document(read_scene(str(d), "colmap"))
+                                      for d in several.models])
     if as_json:
         click.echo(dumps(doc), nl=False)
     else:

@@ -48,8 +48,27 @@ def info_document(scene: Scene) -> dict[str, Any]:
     }
 
 
+def models_document(path: str, models: list[dict[str, Any]]) -> dict[str, Any]:
+    """The info of a folder holding several COLMAP models: one info document per model."""
+    return {"schema": SCHEMA, "lcfact_version": __version__,
+            "input": {"path": path, "format": "colmap"}, "models": models}
+
+
+def _models_table(doc: dict[str, Any]) -> Table:
+    t = Table(title=f"lcfact info {doc['input']['path']}: {len(doc['models'])} COLMAP models")
+    for col in ("model", "images", "tracks", "observations", "mean track length"):
+        t.add_column(col, justify="left" if col == "model" else "right")
+    for m in doc["models"]:
+        mean = m["mean_track_length"]
+        t.add_row(m["input"]["path"], str(m["images"]), str(m["tracks"]),
+                  str(m["observations"]), "" if mean is None else f"{mean:.3f}")
+    return t
+
+
 def info_tables(doc: dict[str, Any]) -> Group:
-    """Rich tables of an info document."""
+    """Rich tables of an info document (or of a :func:`models_document`)."""
+    if "models" in doc:
+        return Group(_models_table(doc))
     t = Table(title=f"lcfact info {doc['input']['path']}", show_header=False)
     t.add_row("format", doc["input"]["format"])
     cams = doc["cameras"]

@@ -56,11 +56,18 @@ def track_rms(track: NDArray[np.int64], e: F64, num_tracks: int) -> F64:
 
 @dataclass(frozen=True)
 class Gates:
-    """CI gates (None = not set), checked on the final points (refined if refined)."""
+    """CI gates (None = not set), checked on the final points (refined if refined).
+
+    Thresholds are pixels, finite and >= 0 (the CLI refuses others before any work).
+    """
 
     max_mean_error: float | None = None
     max_rms_error: float | None = None
     fail_if_worse: float | None = None
+
+
+GATE_FLAGS = {"max_mean_error": "--max-mean-error", "max_rms_error": "--max-rms-error",
+              "fail_if_worse": "--fail-if-worse"}
 
 
 def _error_sets(tri: Triangulation) -> dict[str, F64]:
@@ -72,26 +79,60 @@ def _error_sets(tri: Triangulation) -> dict[str, F64]:
     return sets
 
 
-def check_gates(report: dict[str, Any], gates: Gates) -> str | None:
-    """The first failed gate as a one-line reason, or None."""
+def evaluate_gates(report: dict[str, Any], gates: Gates,
+                   original_error: F64 | None = None) -> list[dict[str, Any]]:
+    """Every gate that is set, in a fixed order: name, flag, threshold, value, passed, reason.
+
+    ``value`` is the final points' mean or RMS error (px), or for ``fail_if_worse`` the final
+    mean minus the input points' mean over the same observations; ``reason`` says why a gate
+    failed (null when it passed). A gate fails when there is nothing to measure: no
+    triangulated observation, or (``fail_if_worse``) an input without 3D points.
+    ``original_error`` (M,): the input points' errors, whose mean over all observations is
+    quoted when nothing was triangulated.
+    """
     rep = report["reprojection"]
-    final = rep["refined"] if "refined" in rep else rep["symmedian"]
     name = "refined" if "refined" in rep else "symmedian"
-    mean, rms = final["mean"], final["rms"]
-    if gates.max_mean_error is not None and (mean is None or mean > gates.max_mean_error):
-        return f"{name} mean reprojection error {mean:.6g} px > --max-mean-error " \
-               f"{gates.max_mean_error:g} px"
-    if gates.max_rms_error is not None and (rms is None or rms > gates.max_rms_error):
-        return f"{name} RMS reprojection error {rms:.6g} px > --max-rms-error " \
-               f"{gates.max_rms_error:g} px"
+    final = rep[name]
+    counts = report["counts"]
+    nothing = (f"no triangulated observations ({counts['triangulated']} of "
+               f"{counts['tracks']} tracks triangulated; status "
+               + ", ".join(f"{k} {v}" for k, v in counts["status"].items() if v) + ")")
+    out = []
+    for key, what in (("max_mean_error", "mean"), ("max_rms_error", "rms")):
+        limit = getattr(gates, key)
+        if limit is None:
+            continue
+        value = final[what]
+        flag = GATE_FLAGS[key]
+        if value is None:
+            reason: str | None = f"{flag} {limit:g}: {nothing}"
+        elif value > limit:
+            label = "RMS" if what == "rms" else what
+            reason = (f"{name} {label} reprojection error {value:.6g} px > {flag} "
+                      f"{limit:g} px")
+        else:
+            reason = None
+        out.append({"name": key, "flag": flag, "threshold": limit, "value": value,
+                    "passed": reason is None, "reason": reason})
     if gates.fail_if_worse is not None:
+        limit = gates.fail_if_worse
         orig = rep.get("original")
-        if orig is None or orig["mean"] is None:
-            return "--fail-if-worse needs the input's own 3D points, and it has none"
-        if mean is None or mean - orig["mean"] > gates.fail_if_worse:
-            return (f"{name} mean reprojection error {mean:.6g} px exceeds the original "
-                    f"points' {orig['mean']:.6g} px by more than {gates.fail_if_worse:g} px")
-    return None
+        value = None
+        if orig is None:
+            reason = "--fail-if-worse needs the input's own 3D points, and it has none"
+        elif final["mean"] is None or orig["mean"] is None:
+            original_all = _nanmean(original_error) if original_error is not None else None
+            quoted = "" if original_all is None else \
+                f" (the input's points: mean {original_all:.6g} px over their observations)"
+            reason = f"--fail-if-worse {limit:g}: {nothing}{quoted}"
+        else:
+            value = final["mean"] - orig["mean"]
+            reason = None if value <= limit else (
+                f"{name} mean reprojection error {final['mean']:.6g} px exceeds the original "
+                f"points' {orig['mean']:.6g} px by more than {limit:g} px")
+        out.append({"name": "fail_if_worse", "flag": "--fail-if-worse", "threshold": limit,
+                    "value": value, "passed": reason is None, "reason": reason})
+    return out
 
 
 def build_report(
@@ -356,6 +397,10 @@ def report_tables(report: dict[str, Any]) -> Group:
             nw = ref["not_worse_than_original"]
             line += f"; {nw['points']} of {nw['of']} not worse than the original point"
         parts.append(line)
+    for g in report.get("gates", []):
+        value = "" if g["value"] is None else f" (value {_f(g['value'], '.6g')})"
+        parts.append(f"gate {g['flag']} {g['threshold']:g}: "
+                     f"{'passed' if g['passed'] else 'FAILED'}{value}")
     if "per_image" in report:
         pi = Table(title="per image (px)")
         for col in ("image", "obs", *[f"{k} mean" for k in ("original", "symmedian",

@@ -17,12 +17,16 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact import camera_models
+from lcfact import __version__, camera_models
 from lcfact._batched import F64
 from lcfact.errors import LcfactError
-from lcfact.jsonio import write_atomic
+from lcfact.jsonio import dumps, write_atomic
+from lcfact.outputs import MARKER
 from lcfact.readers.colmap import POINT_DTYPE, ColmapModel
 from lcfact.readers.colmap_fast import Fallback, IdIndex, Mapped, record_starts
+
+MODEL_SCHEMA = "lcfact.model/1"
+"""Schema of the marker file that says a model folder is lcfact's own output."""
 
 _SENSOR_NAMES = {-1: "INVALID", 0: "CAMERA", 1: "IMU"}
 _SENSOR_IDS = {v: k for k, v in _SENSOR_NAMES.items()}
@@ -343,7 +347,12 @@ def _patch_points(src: Path, dst: Path, point_ids: NDArray[np.int64], xyz: F64,
 
 
 def _write_model_dir(target: Path, fill: Callable[[Path], None]) -> None:
-    """Fill a temporary folder beside ``target``, then swap it in (atomic for readers)."""
+    """Fill a temporary folder beside ``target``, then swap it in.
+
+    The folder appears complete or not at all: a kill at any moment leaves ``target`` as it
+    was, or absent (between the two renames of a replacement), or complete; never partial.
+    The new folder carries lcfact's marker file (:data:`lcfact.outputs.MARKER`).
+    """
     parent = target.parent if str(target.parent) else Path(".")
     if not parent.is_dir():
         raise LcfactError(f"{target}: the folder {parent} does not exist")
@@ -355,6 +364,7 @@ def _write_model_dir(target: Path, fill: Callable[[Path], None]) -> None:
     os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes 0700
     try:
         fill(tmp)
+        (tmp / MARKER).write_text(dumps({"schema": MODEL_SCHEMA, "lcfact_version": __version__}))
         if target.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=parent))
             os.replace(target, old / "model")

@@ -49,6 +49,38 @@ def detect(path: str | Path) -> str:
     return "camlist"
 
 
+def input_paths(path: str | Path, fmt: str | None = None) -> tuple[tuple[Path, ...],
+                                                                  tuple[Path, ...]]:
+    """What reading ``path`` as ``fmt`` (or as detected) reads, before reading it.
+
+    Returns
+    -------
+    files : tuple of Path
+        Every file the reader reads (none for standard input).
+    folders : tuple of Path
+        The folders the input lives in: a COLMAP model folder, the folders of a VGG data set.
+
+    Raises
+    ------
+    InputError
+        As :func:`detect` (a missing path, an unrecognised input, several models).
+    """
+    if str(path) == STDIN:
+        return (), ()
+    fmt = fmt or detect(path)
+    if fmt == "colmap":
+        d = colmap.locate(path)
+        if d is not None:
+            return colmap.model_part_files(d), (d,)
+    if fmt == "vgg":
+        found = vgg.locate(path)
+        if found is not None:
+            files = (*found.p_files.values(), *found.corners.values(),
+                     *(f for f in (found.nview, found.p3d) if f is not None))
+            return files, tuple(dict.fromkeys(f.parent for f in files))
+    return (Path(path),), ()
+
+
 def read_scene(path: str | Path, fmt: str | None = None) -> Scene:
     """Read ``path`` as ``fmt``, or as the detected format.
 

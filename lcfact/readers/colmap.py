@@ -146,10 +146,32 @@ def locate(path: str | Path) -> Path | None:
     )
     if not subs:
         return None
-    if len(subs) > 1 and subs[0].name != "0":
-        names = ", ".join(d.name for d in subs)
-        raise InputError(p, f"several COLMAP models ({names}); name one of them")
+    if len(subs) > 1:
+        raise SeveralModels(p, tuple(subs))
     return subs[0]
+
+
+class SeveralModels(InputError):
+    """A folder holding several COLMAP models (``sparse/0``, ``sparse/1``, ... as COLMAP's
+    mapper writes them): the user names one; ``lcfact info`` lists them all.
+
+    Attributes
+    ----------
+    models : tuple of Path
+        The model folders, in numeric order.
+    """
+
+    def __init__(self, path: Path, models: tuple[Path, ...]) -> None:
+        self.models = models
+        names = ", ".join(str(d) for d in models)
+        super().__init__(path, f"{len(models)} COLMAP models here ({names}); give one of "
+                         f"them as INPUT, e.g. {models[0]}")
+
+
+def model_part_files(d: Path) -> tuple[Path, ...]:
+    """Every model file in the folder ``d`` (either encoding, rigs and frames included)."""
+    return tuple(d / f"{part}{ext}" for part in PARTS + EXTRA_PARTS for ext in (".bin", ".txt")
+                 if (d / f"{part}{ext}").is_file())
 
 
 # ------------------------------------------------------------------------------ binary
