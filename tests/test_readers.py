@@ -226,11 +226,18 @@ def test_colmap_parent_and_project_folders():
 
 
 def test_colmap_text_equals_binary():
+    """The same model in both encodings gives the same scene, bit for bit: COLMAP writes its
+    text files with 17 significant digits (e.g. ``0.98838403511952111``), which round-trip
+    every float64 exactly, so no tolerance is needed (or allowed)."""
     b, t = read_scene(str(HEXGP_BIN)), read_scene(str(HEXGP_TXT))
-    np.testing.assert_allclose(b.cameras, t.cameras, rtol=1e-15)
-    same_scene(b, b)
-    np.testing.assert_array_equal(b.obs_track, t.obs_track)
-    np.testing.assert_allclose(b.obs_xy, t.obs_xy, rtol=1e-15)
+    assert b.format == t.format == "colmap"
+    assert b.num_observations == 863 and b.num_tracks == 214  # not two empty scenes
+    same_scene(b, t)
+    assert b.names == t.names
+    assert b.camera_models == t.camera_models
+    np.testing.assert_array_equal(b.point_ids, t.point_ids)
+    np.testing.assert_array_equal(b.point_errors, t.point_errors)
+    np.testing.assert_array_equal(b.cam_from_world, t.cam_from_world)
     assert set(b.extra.passthrough) == {"rigs.bin", "frames.bin"}
     assert set(t.extra.passthrough) == {"rigs.txt", "frames.txt"}
 

@@ -314,8 +314,9 @@ def test_fused_kernel_equals_rays_then_symmedian(rng, monkeypatch):
     x, w = rays(geom, scene.obs_view, scene.obs_xy)
     ref = sm.symmedian_points(scene.obs_track, x, w, scene.num_tracks)
     monkeypatch.setattr(sm, "CHUNK_OBS", 64)  # many chunks, threads, track-aligned cuts
+    # (CHUNK_OBS sizes the numpy path only: asked for explicitly, whatever the JIT threshold)
     perm = rng.permutation(scene.num_observations)  # tracks not grouped: sorted inside
     got = sm.triangulate_observations(geom, scene.obs_track[perm], scene.obs_view[perm],
-                                      scene.obs_xy[perm], scene.num_tracks)
+                                      scene.obs_xy[perm], scene.num_tracks, jit=False)
     np.testing.assert_allclose(got.xyz, ref.xyz, rtol=1e-12, atol=1e-12)
     np.testing.assert_array_equal(got.views, ref.views)
