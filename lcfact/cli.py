@@ -45,7 +45,7 @@ def _input_options(func: F) -> F:
 
 def _plot_option(what: str) -> Callable[[F], F]:
     """``--plot FILE``, shared by the commands that draw."""
-    return click.option("--plot", type=click.Path(dir_okay=False), default=None,
+    return click.option("--plot", type=click.Path(), default=None,
                         callback=_check_plot,
                         help=f"Draw {what} to FILE (.png, .svg, .pdf; needs lcfact[plot]).")
 
@@ -102,7 +102,7 @@ def cli() -> None:
 
 @cli.command()
 @_input_options
-@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
+@click.option("-o", "--output", type=click.Path(), default=None,
               help="Write the JSON to FILE (atomically) instead of stdout.")
 @click.option("--mirror", type=click.Choice(["plus", "minus"]), default="plus",
               show_default=True, help="Mirror plane of the reflection factor (pi +- xoy).")
@@ -190,7 +190,7 @@ class _Steps:
 @click.option("--refine", is_flag=True, help="L2-refine every point (Levenberg-Marquardt, "
               "cameras fixed) starting from its symmedian point.")
 @click.option("--json", "as_json", is_flag=True, help="Write the report as JSON to stdout.")
-@click.option("--report", "report_file", type=click.Path(dir_okay=False), default=None,
+@click.option("--report", "report_file", type=click.Path(), default=None,
               help="Also write the JSON report to FILE.")
 @click.option("--per-image", is_flag=True, help="Add a per-image breakdown.")
 @click.option("--worst", type=click.IntRange(min=0), default=0, metavar="N",
@@ -204,16 +204,16 @@ class _Steps:
 @click.option("--fail-if-worse", type=float, default=None, callback=_threshold,
               metavar="TOL",
               help="Exit 1 if the mean error exceeds the original points' by more than TOL px.")
-@click.option("--output", "output_dir", type=click.Path(file_okay=False), default=None,
+@click.option("--output", "output_dir", type=click.Path(), default=None,
               help="Write a COLMAP model with the re-triangulated points to DIR (new, empty, "
               "or lcfact's own earlier output).")
 @click.option("--overwrite", is_flag=True, help="Let --output replace a non-empty folder "
               "that lcfact did not write (it is replaced whole).")
 @click.option("--output-type", type=click.Choice(["bin", "txt"]), default=None,
               help="Encoding of --output (default: the input's).")
-@click.option("--ply", type=click.Path(dir_okay=False), default=None,
+@click.option("--ply", type=click.Path(), default=None,
               help="Write the points as a binary PLY file.")
-@click.option("--p3d", type=click.Path(dir_okay=False), default=None,
+@click.option("--p3d", type=click.Path(), default=None,
               help="Write the points as a VGG p3d file.")
 @_plot_option("the reprojection errors")
 def triangulate(
