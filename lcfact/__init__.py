@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 __version__ = "0.1.0"
 
-from lcfact.factorize import (  # noqa: E402
+from lcfact.geometry.factorize import (  # noqa: E402
     KINDS,
     PARAM_NAMES,
     Factorization,
@@ -45,10 +45,10 @@ if TYPE_CHECKING:
 
 
 def read_scene(path: str, fmt: str | None = None) -> Scene:
-    """Read any supported input; see :func:`lcfact.readers.read_scene`.
+    """Read any supported input; see :func:`lcfact.io.read_scene`.
 
     Imported lazily so that ``import lcfact`` does not load pycolmap.
     """
-    from lcfact.readers import read_scene as _read
+    from lcfact.io import read_scene as _read
 
     return _read(path, fmt)

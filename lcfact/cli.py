@@ -17,9 +17,9 @@ from rich.console import Console
 
 from lcfact import __version__
 from lcfact.errors import LcfactError, UsageError
-from lcfact.factorize import factorize as lc_factorize
-from lcfact.jsonio import dumps, write_text_atomic
-from lcfact.readers import FORMATS, input_paths, read_scene
+from lcfact.geometry.factorize import factorize as lc_factorize
+from lcfact.io.jsonio import dumps, write_text_atomic
+from lcfact.io import FORMATS, input_paths, read_scene
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -53,7 +53,7 @@ def _plot_option(what: str) -> Callable[[F], F]:
 def _check_plot(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
     """Fail before any work when the figure cannot be written (extension, matplotlib)."""
     if value is not None:
-        from lcfact import plots
+        from lcfact.report import plots
 
         plots.check(value)
     return value
@@ -69,7 +69,7 @@ def _threshold(ctx: click.Context, param: click.Parameter, value: float | None) 
 def _guard(input: str, fmt: str | None, files: dict[str, str | None],
            folder: str | None = None, overwrite: bool = False) -> None:
     """Refuse, before any work, outputs that would write over what the run reads."""
-    from lcfact.outputs import check_outputs
+    from lcfact.io.outputs import check_outputs
 
     check_outputs(*input_paths(input, fmt), files, ("--output", folder), overwrite=overwrite)
 
@@ -139,15 +139,15 @@ def factorize(
     scene = read_scene(input, fmt)
     fact = lc_factorize(scene.cameras, mirror=mirror, f_sign=f_sign)
     if plot is not None:
-        from lcfact import plots
+        from lcfact.report import plots
 
         plots.plot_cameras(scene, fact, plot)
     if table:
-        from lcfact.tables import factors_table
+        from lcfact.report.render import factors_table
 
         _console().print(factors_table(scene, fact))
     else:
-        from lcfact.document import factors_document
+        from lcfact.report.factors import factors_document
 
         doc = factors_document(scene, fact, matrices=matrices, krt=krt)
         _emit(dumps(doc), output)
@@ -249,8 +249,8 @@ def triangulate(
       lcfact triangulate model/ --refine --output model_refined/ --ply points.ply
       lcfact triangulate fixtures/vgg-house --refine --plot residuals.png
     """
-    from lcfact.report import Gates, build_report, evaluate_gates, report_tables
-    from lcfact.triangulate import triangulate as run_triangulation
+    from lcfact.report.triangulation import Gates, build_report, evaluate_gates, report_tables
+    from lcfact.kernels.triangulate import triangulate as run_triangulation
 
     _guard(input, fmt, {"--report": report_file, "--ply": ply, "--p3d": p3d, "--plot": plot},
            output_dir, overwrite)
@@ -280,7 +280,7 @@ def triangulate(
         report["gates"] = gates
         _write_points(scene, tri, source, output_dir, output_type, ply, p3d)
         if plot is not None:
-            from lcfact import plots
+            from lcfact.report import plots
 
             step("plotting")
             plots.plot_residuals(scene, tri, plot)
@@ -306,8 +306,8 @@ def _write_points(scene: Any, tri: Any, source: Any, output_dir: str | None,
     """The requested point outputs; untriangulated tracks keep the input's own point."""
     import numpy as np
 
-    from lcfact import writers
-    from lcfact.report import track_mean
+    from lcfact.io.colmap import write as writers
+    from lcfact.report.triangulation import track_mean
 
     xyz = tri.final_xyz
     done = np.isfinite(xyz).all(axis=1)
@@ -341,8 +341,8 @@ def info(input: str, fmt: str | None, as_json: bool) -> None:
       lcfact info project/sparse            # every model under sparse/
       lcfact info fixtures/vgg-house --json | jq .track_lengths
     """
-    from lcfact.info import info_document, info_tables, models_document
-    from lcfact.readers.colmap import SeveralModels
+    from lcfact.report.info import info_document, info_tables, models_document
+    from lcfact.io.colmap.parse import SeveralModels
 
     try:
         doc = info_document(read_scene(input, fmt))

@@ -7,9 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact._batched import F64
+from lcfact.types import F64, I64
 
-I64 = NDArray[np.int64]
 
 
 @dataclass(frozen=True)

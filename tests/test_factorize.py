@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lcfact import factorize, rebuild
-from lcfact.factorize import PARAM_NAMES, classify, compose, conditioning, edge_warnings
-from lcfact.factors import build_factors
+from lcfact.geometry.factorize import PARAM_NAMES, classify, compose, conditioning, edge_warnings
+from lcfact.geometry.factors import build_factors
 
 TOL = 1e-12
 PROPERTY_EXAMPLES = int(os.environ.get("LCFACT_PROPERTY_EXAMPLES", "300"))
@@ -142,7 +142,7 @@ def test_parallel_round_trip_property(rot, sx, sy, skew, t, s, mirror, general, 
 
 
 def test_recovers_true_intrinsics(rng):
-    from lcfact.krt import from_lc
+    from lcfact.geometry.krt import from_lc
 
     p, k, r, c, s = pinhole_cameras(rng, 20_000)
     for mirror, f_sign in MODES:

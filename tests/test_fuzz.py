@@ -24,21 +24,21 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from lcfact import factorize
-from lcfact.document import factors_document
+from lcfact.report.factors import factors_document
 from lcfact.errors import InputError
-from lcfact.jsonio import dumps
-from lcfact.readers import read_scene
-from lcfact.readers.camlist import parse as parse_camlist
-from lcfact.readers.factors_json import parse as parse_factors
-from lcfact.triangulate import triangulate
+from lcfact.io.jsonio import dumps
+from lcfact.io import read_scene
+from lcfact.io.camlist import parse as parse_camlist
+from lcfact.io.factors_json import parse as parse_factors
+from lcfact.kernels.triangulate import triangulate
 
 sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
 from synth import write_model  # noqa: E402
 
-from lcfact import _jit  # noqa: E402
-from lcfact.readers import colmap_fast  # noqa: E402
-from lcfact.readers.colmap import read_model  # noqa: E402
-from lcfact.writers import write_colmap  # noqa: E402
+from lcfact.kernels import factorize as _jit  # noqa: E402
+from lcfact.io.colmap import stream as colmap_fast  # noqa: E402
+from lcfact.io.colmap.parse import read_model  # noqa: E402
+from lcfact.io.colmap.write import write_colmap  # noqa: E402
 
 FAST = int(os.environ.get("LCFACT_FUZZ_EXAMPLES", "60"))
 LONG = 10_000

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from conftest import affine_cameras, general_cameras, pinhole_cameras
 
-from lcfact import _jit, factorize
-from lcfact.factorize import PARAM_NAMES, rebuild
+from lcfact.kernels import factorize as _jit
+from lcfact import factorize
+from lcfact.geometry.factorize import PARAM_NAMES, rebuild
 
 pytestmark = pytest.mark.skipif(not _jit.AVAILABLE, reason="numba is not installed")
 
@@ -68,8 +69,8 @@ def test_symmedian_kernel_equals_numpy(rng):
     sys.path.insert(0, str(__import__("conftest").ROOT / "tests"))
     from test_triangulate import SETUPS, synthetic
 
-    from lcfact.rays import view_geometry
-    from lcfact.symmedian import triangulate_observations
+    from lcfact.geometry.rays import view_geometry
+    from lcfact.geometry.symmedian import triangulate_observations
 
     scene = synthetic(rng, SETUPS["mixed"], tracks=3000)
     xy = scene.obs_xy + rng.normal(0, 0.5, scene.obs_xy.shape)
@@ -95,7 +96,7 @@ def test_refine_kernel_equals_numeric_path(model):
     from synth import write_model
 
     from lcfact import read_scene
-    from lcfact.triangulate import triangulate
+    from lcfact.kernels.triangulate import triangulate
 
     with tempfile.TemporaryDirectory() as tmp:
         scene = read_scene(str(write_model(f"{tmp}/m", 3000, model)))
@@ -112,7 +113,7 @@ def test_refine_kernel_on_fixtures(path):
     from conftest import FIXTURES
 
     from lcfact import read_scene
-    from lcfact.triangulate import triangulate
+    from lcfact.kernels.triangulate import triangulate
 
     scene = read_scene(str(FIXTURES / path))
     fact = factorize(scene.cameras)
@@ -132,7 +133,7 @@ def test_compiled_projection_equals_pycolmap(model, monkeypatch):
     sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
     from synth import write_model
 
-    import lcfact.observations as obs
+    import lcfact.kernels.observations as obs
     from lcfact import read_scene
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -173,7 +174,7 @@ def test_compiled_undistortion_equals_pycolmap(model, monkeypatch):
     sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
     from synth import write_model
 
-    import lcfact.observations as obs
+    import lcfact.kernels.observations as obs
     from lcfact import read_scene
 
     with tempfile.TemporaryDirectory() as tmp:

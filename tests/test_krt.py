@@ -9,7 +9,7 @@ import scipy.linalg
 from conftest import COLMAP_MODELS, FIXTURES, HOUSE, pinhole_cameras
 
 from lcfact import factorize, read_scene
-from lcfact.krt import by_rq, from_lc
+from lcfact.geometry.krt import by_rq, from_lc
 
 MODES = [("plus", "negative"), ("plus", "positive"), ("minus", "negative"),
          ("minus", "positive")]

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from lcfact import quantiles
+from lcfact.report import quantiles
 
 
 @settings(max_examples=120, deadline=None, derandomize=True)

@@ -21,13 +21,14 @@ from conftest import (
     pinhole_cameras,
 )
 
-from lcfact import _jit, factorize
-from lcfact.document import factors_document
+from lcfact.kernels import factorize as _jit
+from lcfact import factorize
+from lcfact.report.factors import factors_document
 from lcfact.errors import InputError
-from lcfact.jsonio import dumps
-from lcfact.readers import detect, read_scene
-from lcfact.readers.camlist import parse as parse_camlist
-from lcfact.readers.factors_json import parse as parse_factors
+from lcfact.io.jsonio import dumps
+from lcfact.io import detect, read_scene
+from lcfact.io.camlist import parse as parse_camlist
+from lcfact.io.factors_json import parse as parse_factors
 
 
 @pytest.fixture(scope="module")
@@ -308,7 +309,7 @@ def test_forced_format(tmp_path):
 
 
 def test_points_text_fast_path_equals_line_parser(tmp_path):
-    from lcfact.readers.colmap import _read_points_txt_fast, _read_points_txt_lines
+    from lcfact.io.colmap.parse import _read_points_txt_fast, _read_points_txt_lines
 
     f = HEXGP_TXT / "points3D.txt"
     fast = _read_points_txt_fast(f)
@@ -326,8 +327,8 @@ def test_colmap_points_in_any_order(tmp_path, binary):
     """Third-party writers need not sort points by id: same scene, any file order."""
     from dataclasses import replace
 
-    from lcfact.readers.colmap import read_model
-    from lcfact.writers import write_colmap
+    from lcfact.io.colmap.parse import read_model
+    from lcfact.io.colmap.write import write_colmap
 
     m = read_model(BARTOSZEK)
     order = np.random.default_rng(3).permutation(len(m.point_id))
@@ -353,8 +354,8 @@ JIT = _jit.AVAILABLE
 @pytest.mark.parametrize("path", STREAMED, ids=lambda p: str(p.relative_to(FIXTURES)))
 def test_colmap_streaming_equals_exact_parser(path, jit):
     """The streaming binary reader gives the exact parser's scene, in both of its paths."""
-    from lcfact.readers import colmap
-    from lcfact.readers.colmap_fast import read_arrays
+    from lcfact.io.colmap import parse as colmap
+    from lcfact.io.colmap.stream import read_arrays
 
     if jit and not JIT:
         pytest.skip("numba is not installed")
@@ -380,7 +381,7 @@ def test_colmap_streaming_equals_exact_parser(path, jit):
 def test_colmap_streaming_falls_back_on_inconsistent_tracks(tmp_path, jit, damage):
     """A track that disagrees with the keypoints: the streaming reader gives up and the
     exact parser names the record."""
-    from lcfact.readers.colmap_fast import Fallback, read_arrays
+    from lcfact.io.colmap.stream import Fallback, read_arrays
 
     if jit and not JIT:
         pytest.skip("numba is not installed")
@@ -400,7 +401,7 @@ def test_colmap_streaming_falls_back_on_inconsistent_tracks(tmp_path, jit, damag
 
 
 def test_colmap_point_records_match_struct_packing():
-    from lcfact.writers import point_records
+    from lcfact.io.colmap.write import point_records
 
     rng = np.random.default_rng(5)
     lengths = np.array([2, 0, 5, 1])
@@ -418,7 +419,7 @@ def test_colmap_point_records_match_struct_packing():
 
 def test_static_camera_models_are_pycolmaps():
     """The models lcfact knows without importing pycolmap are exactly pycolmap's."""
-    from lcfact import camera_models
+    from lcfact.geometry import camera_models
 
     table = camera_models._table()
     for info in camera_models.KNOWN:
@@ -431,7 +432,7 @@ def test_static_camera_models_are_pycolmaps():
 def test_colmap_record_walk_same_in_both_paths(cut):
     """The compiled and the Python walk over point3D records stop at the same record, for
     whole, truncated and over-long files (the exact parser's messages rest on it)."""
-    from lcfact.readers.colmap_fast import walk_records
+    from lcfact.io.colmap.stream import walk_records
 
     if not JIT:
         pytest.skip("numba is not installed")

@@ -17,7 +17,7 @@ from click.testing import CliRunner
 from conftest import BARTOSZEK, HOUSE, ROOT
 
 from lcfact.cli import cli
-from lcfact.outputs import MARKER
+from lcfact.io.outputs import MARKER
 
 
 def run(*args: str):

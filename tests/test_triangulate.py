@@ -12,10 +12,10 @@ from conftest import BARTOSZEK, COLMAP_MODELS, DINO, FIXTURES, HEXGP_BIN, HOUSE
 
 from lcfact import factorize, read_scene
 from lcfact.cli import cli
-from lcfact.rays import rays, view_geometry
-from lcfact.report import build_report
+from lcfact.geometry.rays import rays, view_geometry
+from lcfact.report.triangulation import build_report
 from lcfact.scene import Scene
-from lcfact.triangulate import triangulate
+from lcfact.kernels.triangulate import triangulate
 
 
 def look_at(rng, n: int, dist: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
@@ -247,8 +247,8 @@ def test_cli_gates(tmp_path):
 def test_patched_copy_equals_rewritten_model(tmp_path, source):
     """--output in the input's binary encoding streams a copy with the new points: the same
     model the full writer produces, with every other file byte for byte."""
-    from lcfact.readers.colmap import read_model
-    from lcfact.writers import write_colmap, write_colmap_patched
+    from lcfact.io.colmap.parse import read_model
+    from lcfact.io.colmap.write import write_colmap, write_colmap_patched
 
     m = read_model(source)
     rng = np.random.default_rng(4)
@@ -307,7 +307,7 @@ def test_cli_cameras_only_input(tmp_path):
 
 
 def test_fused_kernel_equals_rays_then_symmedian(rng, monkeypatch):
-    import lcfact.symmedian as sm
+    import lcfact.geometry.symmedian as sm
 
     scene = synthetic(rng, SETUPS["mixed"], tracks=500)
     geom = view_geometry(factorize(scene.cameras))

@@ -17,7 +17,8 @@ import cv2
 import numpy as np
 import scipy.linalg
 
-from lcfact import _jit, factorize
+from lcfact.kernels import factorize as _jit
+from lcfact import factorize
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import best_of  # noqa: E402
@@ -68,12 +69,12 @@ def main() -> None:
 
     factorize(p[:10], jit=True) if _jit.AVAILABLE else None  # compile (or load) the kernel
     results = {
-        "lcfact.factorize (vectorized, with residual)": best_of(lc, args.repeat),
-        "lcfact.factorize, numpy path (jit=False)": best_of(lc_numpy, args.repeat),
+        "lcfact.geometry.factorize (vectorized, with residual)": best_of(lc, args.repeat),
+        "lcfact.geometry.factorize, numpy path (jit=False)": best_of(lc_numpy, args.repeat),
         "cv2.decomposeProjectionMatrix loop": best_of(cv, max(1, args.repeat - 2)),
         "scipy.linalg.rq loop": best_of(rq, max(1, args.repeat - 2)),
     }
-    base = results["lcfact.factorize (vectorized, with residual)"]
+    base = results["lcfact.geometry.factorize (vectorized, with residual)"]
     print(f"{args.n} pinhole cameras, best of {args.repeat} (anchors: best of "
           f"{max(1, args.repeat - 2)}); compiled kernel: "
           f"{'numba' if _jit.enabled() else 'not installed (numpy path)'}")

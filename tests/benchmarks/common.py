@@ -26,7 +26,7 @@ def anchor_rates(scene, geom, xy, subset: int, repeat: int) -> dict[str, tuple[i
     import numpy as np
     import pycolmap
 
-    from lcfact.rays import rays
+    from lcfact.geometry.rays import rays
 
     track, view = scene.obs_track, scene.obs_view
     order = np.argsort(track, kind="stable")

@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from lcfact import camera_models
+from lcfact.geometry import camera_models
 from lcfact.scene import CameraModel
-from lcfact.writers import point_records
+from lcfact.io.colmap.write import point_records
 
 MAX_RUN = 8
 PARAMS = {"SIMPLE_PINHOLE": [1200.0, 960, 540], "PINHOLE": [1200.0, 1190, 960, 540],

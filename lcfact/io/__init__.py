@@ -1,0 +1,122 @@
+"""Readers: every input format -> one :class:`~lcfact.scene.Scene`.
+
+Detection order: a COLMAP model folder (or its parent, or one of its files); a VGG data set
+(folder or file prefix); a factors JSON (``.json`` or text starting with ``{``); otherwise a
+camera-list text file. ``-`` reads a camera list or factors JSON from standard input.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from lcfact.errors import InputError
+from lcfact.io import camlist, colmap, factors_json, vgg
+from lcfact.io.text import STDIN, decode, read_bytes
+from lcfact.scene import Scene
+
+FORMATS = ("colmap", "vgg", "camlist", "factors")
+
+
+def _looks_like_json(text: str) -> bool:
+    return text.lstrip().startswith("{")
+
+
+def detect(path: str | Path) -> str:
+    """The format of ``path`` (one of :data:`FORMATS`), without parsing it fully.
+
+    Raises
+    ------
+    InputError
+        For a missing path or an input none of the readers recognises.
+    """
+    p = Path(path)
+    if str(path) == STDIN:
+        return "camlist"
+    if colmap.locate(p) is not None:
+        return "colmap"
+    if vgg.locate(p) is not None:
+        return "vgg"
+    if p.is_dir():
+        raise InputError(path, "unrecognised input folder: tried colmap (cameras, images, "
+                         "points3D .bin/.txt, also in 0/ or sparse/), vgg (*.P files, also in "
+                         "2D/ or 3D/)")
+    if not p.exists():
+        raise InputError(path, "no such file or directory")
+    if p.suffix == ".json":
+        return "factors"
+    return "camlist"
+
+
+def input_paths(path: str | Path, fmt: str | None = None) -> tuple[tuple[Path, ...],
+                                                                  tuple[Path, ...]]:
+    """What reading ``path`` as ``fmt`` (or as detected) reads, before reading it.
+
+    Returns
+    -------
+    files : tuple of Path
+        Every file the reader reads (none for standard input).
+    folders : tuple of Path
+        The folders the input lives in: a COLMAP model folder, the folders of a VGG data set.
+
+    Raises
+    ------
+    InputError
+        As :func:`detect` (a missing path, an unrecognised input, several models).
+    """
+    if str(path) == STDIN:
+        return (), ()
+    fmt = fmt or detect(path)
+    if fmt == "colmap":
+        d = colmap.locate(path)
+        if d is not None:
+            return colmap.model_part_files(d), (d,)
+    if fmt == "vgg":
+        found = vgg.locate(path)
+        if found is not None:
+            files = (*found.p_files.values(), *found.corners.values(),
+                     *(f for f in (found.nview, found.p3d) if f is not None))
+            return files, tuple(dict.fromkeys(f.parent for f in files))
+    return (Path(path),), ()
+
+
+def read_scene(path: str | Path, fmt: str | None = None) -> Scene:
+    """Read ``path`` as ``fmt``, or as the detected format.
+
+    Parameters
+    ----------
+    path : str or Path
+        File, folder, VGG prefix, or ``-`` for standard input.
+    fmt : {"colmap", "vgg", "camlist", "factors"}, optional
+    """
+    if fmt is not None and fmt not in FORMATS:
+        raise InputError(path, f"unknown format {fmt!r}; expected one of {', '.join(FORMATS)}")
+    scene = _read(path, fmt)
+    bad = ~np.isfinite(scene.cameras).all(axis=(1, 2))
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputError(path, f"camera {i} ({scene.names[i]}) has non-finite entries")
+    if not np.isfinite(scene.obs_xy).all():
+        raise InputError(path, "an observation has non-finite coordinates")
+    return scene
+
+
+def _read(path: str | Path, fmt: str | None) -> Scene:
+    detected = fmt is None
+    fmt = fmt or detect(path)
+    if fmt == "colmap":
+        return colmap.read(path)
+    if fmt == "vgg":
+        return vgg.read(path)
+    data = read_bytes(path)
+    try:
+        text = decode(path, data)
+    except InputError as exc:
+        if detected:
+            raise InputError(path, f"unrecognised format: {exc.message}; tried "
+                             f"{', '.join(FORMATS)}", record=exc.record) from None
+        raise
+    if fmt == "factors" or (detected and _looks_like_json(text)):
+        return factors_json.parse(path, text)
+    return camlist.parse(path, text)

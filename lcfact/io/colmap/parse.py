@@ -1,0 +1,824 @@
+"""COLMAP sparse models, binary or text, parsed into arrays with numpy.
+
+Accepted paths: the model folder itself (``cameras``, ``images``, ``points3D`` as ``.bin`` or
+``.txt``), its parent (``sparse/`` holding ``0/``), a project folder holding ``sparse/``, or
+one of the model's files. Models of COLMAP >= 3.12 carry ``rigs`` and ``frames`` files; the
+image records still hold each registered image's ``cam_from_world``, which is what lcfact
+uses, and the rig/frame files are kept verbatim so a written model keeps them.
+
+Each registered image becomes ``P = K [R | t]`` with K from its camera's focal length(s) and
+principal point; the camera model and its distortion stay in :class:`~lcfact.scene.CameraModel`.
+Pixel frame: COLMAP's, with (0, 0) the top-left corner of the top-left pixel.
+
+Binary models are streamed into the Scene by :mod:`lcfact.io.colmap.stream` (bounded
+memory, no ColmapModel); :func:`read_model` is the exact whole-file parser, used for text
+models, for files the streaming reader declines (it then names the first problem) and to
+write a model in another encoding.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lcfact.geometry import camera_models
+from lcfact.types import F64, I64
+from lcfact.errors import InputError
+from lcfact.io.colmap.stream import Fallback, index_of, read_arrays, walk_records
+from lcfact.io.text import decode, lines, read_bytes
+from lcfact.scene import CameraModel, Scene
+
+FORMAT = "colmap"
+PARTS = ("cameras", "images", "points3D")
+EXTRA_PARTS = ("rigs", "frames")
+INVALID_ID = np.uint64(2**64 - 1)
+MAX_COUNT = 10**10
+"""Largest element count a header may claim (checked against the file size as well)."""
+
+
+
+@dataclass(frozen=True)
+class ColmapModel:
+    """A COLMAP model as arrays (ids as in the files; images and points sorted by id).
+
+    Attributes
+    ----------
+    camera_id, camera_model, camera_width, camera_height : ndarray, shape (C,)
+    camera_params : tuple of ndarray
+    image_id, image_camera_id : ndarray of int, shape (I,)
+    image_qvec : ndarray, shape (I, 4)
+        ``cam_from_world`` rotation, (w, x, y, z).
+    image_tvec : ndarray, shape (I, 3)
+    image_name : tuple of str
+    p2d_offsets : ndarray of int, shape (I + 1,)
+        Image i's keypoints are ``p2d_xy[p2d_offsets[i]:p2d_offsets[i+1]]``.
+    p2d_xy : ndarray, shape (K, 2)
+    p2d_point_id : ndarray of int, shape (K,)
+        -1 where the keypoint has no 3D point.
+    point_id : ndarray of int, shape (T,)
+    point_xyz : ndarray, shape (T, 3)
+    point_rgb : ndarray of uint8, shape (T, 3)
+    point_error : ndarray, shape (T,)
+    track_offsets : ndarray of int, shape (T + 1,)
+    track_image_id, track_p2d_idx : ndarray of int, shape (L,)
+    passthrough : dict of str to bytes
+        ``rigs``/``frames`` files, verbatim, by file name.
+    binary : bool
+    """
+
+    camera_id: I64
+    camera_model: I64
+    camera_width: I64
+    camera_height: I64
+    camera_params: tuple[F64, ...]
+    image_id: I64
+    image_camera_id: I64
+    image_qvec: F64
+    image_tvec: F64
+    image_name: tuple[str, ...]
+    p2d_offsets: I64
+    p2d_xy: F64
+    p2d_point_id: I64
+    point_id: I64
+    point_xyz: F64
+    point_rgb: NDArray[np.uint8]
+    point_error: F64
+    track_offsets: I64
+    track_image_id: I64
+    track_p2d_idx: I64
+    passthrough: dict[str, bytes]
+    binary: bool
+
+
+# ------------------------------------------------------------------------------ locating
+
+
+def _model_files(d: Path) -> tuple[dict[str, Path], bool] | None:
+    """The three model files in ``d`` (all .bin or all .txt, .bin preferred), or None."""
+    for ext, binary in ((".bin", True), (".txt", False)):
+        files = {p: d / f"{p}{ext}" for p in PARTS}
+        if all(f.is_file() for f in files.values()):
+            return files, binary
+    return None
+
+
+def locate(path: str | Path) -> Path | None:
+    """The model folder for ``path``, or None if it holds no COLMAP model.
+
+    Raises
+    ------
+    InputError
+        For a folder with only some of the model files, or several models to choose from.
+    """
+    p = Path(path)
+    if p.is_file():
+        stem = p.name.rsplit(".", 1)[0]
+        if stem in PARTS + EXTRA_PARTS and p.suffix in (".bin", ".txt"):
+            p = p.parent
+        else:
+            return None
+    if not p.is_dir():
+        return None
+    if _model_files(p):
+        return p
+    present = sorted(
+        f.name for f in p.iterdir() if f.name.rsplit(".", 1)[0] in PARTS and f.suffix in
+        (".bin", ".txt")
+    )
+    if present:
+        raise InputError(
+            p,
+            f"incomplete COLMAP model: found {', '.join(present)}; a model needs cameras, "
+            "images and points3D, all .bin or all .txt",
+        )
+    if (p / "sparse").is_dir():
+        return locate(p / "sparse")
+    subs = sorted(
+        (d for d in p.iterdir() if d.is_dir() and d.name.isdigit() and _model_files(d)),
+        key=lambda d: int(d.name),
+    )
+    if not subs:
+        return None
+    if len(subs) > 1:
+        raise SeveralModels(p, tuple(subs))
+    return subs[0]
+
+
+class SeveralModels(InputError):
+    """A folder holding several COLMAP models (``sparse/0``, ``sparse/1``, ... as COLMAP's
+    mapper writes them): the user names one; ``lcfact info`` lists them all.
+
+    Attributes
+    ----------
+    models : tuple of Path
+        The model folders, in numeric order.
+    """
+
+    def __init__(self, path: Path, models: tuple[Path, ...]) -> None:
+        self.models = models
+        names = ", ".join(str(d) for d in models)
+        super().__init__(path, f"{len(models)} COLMAP models here ({names}); give one of "
+                         f"them as INPUT, e.g. {models[0]}")
+
+
+def model_part_files(d: Path) -> tuple[Path, ...]:
+    """Every model file in the folder ``d`` (either encoding, rigs and frames included)."""
+    return tuple(d / f"{part}{ext}" for part in PARTS + EXTRA_PARTS for ext in (".bin", ".txt")
+                 if (d / f"{part}{ext}").is_file())
+
+
+# ------------------------------------------------------------------------------ binary
+
+
+class _Bin:
+    """Little-endian reader over a bytes object with positions for messages."""
+
+    def __init__(self, path: Path, data: bytes) -> None:
+        self.path, self.data, self.pos = path, data, 0
+
+    def need(self, n: int, what: str) -> None:
+        if self.pos + n > len(self.data):
+            raise InputError(
+                self.path,
+                f"truncated file: {what} needs {n} bytes, {len(self.data) - self.pos} left",
+                record=f"byte {self.pos}",
+            )
+
+    def unpack(self, fmt: str, what: str) -> tuple[int | float, ...]:
+        size = struct.calcsize(fmt)
+        self.need(size, what)
+        out = struct.unpack_from(fmt, self.data, self.pos)
+        self.pos += size
+        return out
+
+    def count(self, what: str, item_size: int) -> int:
+        (n,) = self.unpack("<Q", f"the {what} count")
+        left = len(self.data) - self.pos
+        if n > MAX_COUNT or n * item_size > left:
+            raise InputError(
+                self.path,
+                f"header claims {n} {what}, but only {left} bytes follow "
+                f"(at least {item_size} bytes each)",
+                record=f"byte {self.pos - 8}",
+            )
+        return int(n)
+
+    def array(self, dtype: np.dtype, n: int, what: str) -> np.ndarray:
+        self.need(n * dtype.itemsize, what)
+        out = np.frombuffer(self.data, dtype=dtype, count=n, offset=self.pos)
+        self.pos += n * dtype.itemsize
+        return out
+
+    def end(self) -> None:
+        if self.pos != len(self.data):
+            raise InputError(
+                self.path,
+                f"{len(self.data) - self.pos} bytes of trailing garbage after the last record",
+                record=f"byte {self.pos}",
+            )
+
+
+_P2D = np.dtype([("x", "<f8"), ("y", "<f8"), ("id", "<u8")])
+_TRACK = np.dtype([("image", "<u4"), ("idx", "<u4")])
+
+
+def _read_cameras_bin(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
+    b = _Bin(path, read_bytes(path))
+    out = []
+    for i in range(b.count("cameras", 24)):
+        at = b.pos
+        cam_id, model_id, width, height = b.unpack("<IiQQ", f"camera {i}")
+        if width > 2**31 - 1 or height > 2**31 - 1:
+            raise InputError(path, f"camera {cam_id}: implausible image size {width} x "
+                             f"{height}", record=f"byte {at}")
+        info = camera_models.model_by_id(int(model_id))
+        if info is None:
+            raise InputError(path, f"camera {cam_id}: unknown camera model id {model_id}",
+                             record=f"byte {at}")
+        params = b.array(np.dtype("<f8"), info.num_params, f"camera {cam_id} parameters")
+        out.append((int(cam_id), int(model_id), int(width), int(height), params.copy(),
+                    f"byte {at}"))
+    b.end()
+    return out
+
+
+def _split(data: bytes, starts: I64, sizes: I64) -> tuple[np.ndarray, np.ndarray]:
+    """Bytes inside the regions ``[starts, starts + sizes)`` and the bytes outside them.
+
+    One vectorized pass over the file (the regions are sorted and disjoint); the first 8
+    bytes (the record count) belong to neither.
+    """
+    buf = np.frombuffer(data, dtype=np.uint8)
+    marks = np.zeros(len(buf) + 1, dtype=np.int8)
+    marks[starts] = 1
+    np.subtract.at(marks, starts + sizes, 1)
+    inside = np.cumsum(marks[:-1], dtype=np.int8).view(bool)  # values are 0 or 1
+    outside = ~inside
+    outside[:8] = False
+    return buf[inside], buf[outside]
+
+
+def _read_images_bin(path: Path) -> tuple[list[tuple[Any, ...]], list[np.ndarray]]:
+    data = read_bytes(path)
+    b = _Bin(path, data)
+    records, kp_starts, kp_counts = [], [], []
+    head = struct.Struct("<I7dI")
+    for i in range(b.count("images", 64 + 1 + 8)):
+        at = b.pos
+        vals = b.unpack("<I7dI", f"image {i}")
+        try:
+            end = data.index(b"\0", b.pos)
+        except ValueError:
+            raise InputError(path, f"image {vals[0]}: name is not terminated",
+                             record=f"byte {b.pos}") from None
+        name = data[b.pos:end].decode("utf-8", errors="replace")
+        b.pos = end + 1
+        n = b.count(f"points2D of image {vals[0]}", 24)
+        kp_starts.append(b.pos)
+        kp_counts.append(n)
+        b.need(24 * n, f"points2D of image {vals[0]}")
+        b.pos += 24 * n
+        records.append((int(vals[0]), vals[1:5], vals[5:8], int(vals[8]), name, f"byte {at}"))
+    b.end()
+    assert head.size == 64
+    buf = np.frombuffer(data, dtype=np.uint8)
+    blocks = [buf[s:s + 24 * n].view(_P2D) for s, n in zip(kp_starts, kp_counts, strict=False)]
+    return records, blocks
+
+
+POINT_DTYPE = np.dtype([("id", "<u8"), ("xyz", "<f8", 3), ("rgb", "u1", 3),
+                        ("error", "<f8"), ("length", "<u8")])
+
+
+def _predicted_starts(data: bytes, n: int, lengths: I64 | None) -> I64 | None:
+    """Record offsets from predicted track lengths, if the file agrees with them.
+
+    COLMAP writes points sorted by id, and each point's track length is the number of
+    keypoints referencing it; where every predicted record header carries exactly that
+    length (checked vectorized) and the records end at the end of the file, the offsets are
+    known without walking the file.
+    """
+    if lengths is None or len(lengths) != n:
+        return None
+    starts = 8 + np.concatenate([[0], np.cumsum(POINT_DTYPE.itemsize + 8 * lengths)])
+    if starts[-1] != len(data):
+        return None
+    starts = starts[:-1]
+    buf = np.frombuffer(data, dtype=np.uint8)
+    stored = buf[(starts + 43)[:, None] + np.arange(8)].view("<u8")[:, 0]
+    return starts if np.array_equal(stored, lengths.astype(np.uint64)) else None
+
+
+def _read_points_bin(path: Path, lengths: I64 | None = None,
+                     ) -> tuple[np.ndarray, np.ndarray, I64]:
+    """Point records (structured, file order), their track elements, and byte offsets.
+
+    The record offsets are predicted from ``lengths`` (track lengths by ascending point id,
+    from the images) when the file agrees, else walked (:func:`colmap_fast.walk_records`);
+    headers and tracks are then cut out of the file with one vectorized pass.
+    """
+    data = read_bytes(path)
+    b = _Bin(path, data)
+    n = b.count("points3D", POINT_DTYPE.itemsize)
+    predicted = _predicted_starts(data, n, lengths)
+    if predicted is not None:
+        head, tracks = _split(data, predicted, np.full(n, POINT_DTYPE.itemsize))
+        return head.view(POINT_DTYPE), tracks.view(_TRACK), predicted
+    st, walked, pos = walk_records(data, n)
+    if walked < n:
+        if pos + POINT_DTYPE.itemsize > len(data):
+            b.pos = pos
+            b.need(POINT_DTYPE.itemsize, "a point3D record")
+        pid, length = struct.unpack_from("<Q", data, pos)[0], struct.unpack_from(
+            "<Q", data, pos + 43)[0]
+        raise InputError(path, f"point3D {pid}: track of {length} elements exceeds the "
+                         "file", record=f"byte {pos}")
+    if pos > len(data):
+        raise InputError(path, "truncated file: the last point3D's track runs past the end",
+                         record=f"byte {st[-1]}")
+    b.pos = pos
+    b.end()
+    head, tracks = _split(data, st, np.full(len(st), POINT_DTYPE.itemsize))
+    return head.view(POINT_DTYPE), tracks.view(_TRACK), st
+
+
+# ------------------------------------------------------------------------------ text
+
+
+def _data_lines(path: Path) -> list[tuple[int, str]]:
+    return [(n, ln) for n, ln in lines(decode(path, read_bytes(path)))
+            if ln and not ln.startswith("#")]
+
+
+def _nums(path: Path, line: int, tokens: list[str], what: str, dtype: type,
+          limit: int = 2**63 - 1, low: int = 0) -> np.ndarray:
+    """Tokens as float64 (finite) or int64 (within low..limit), with the bad token named."""
+    try:
+        out = np.array(tokens, dtype=np.float64 if dtype is float else np.int64)
+    except (ValueError, OverflowError):
+        for t in tokens:
+            try:
+                v = (float if dtype is float else int)(t)
+            except ValueError:
+                raise InputError(path, f"expected {what}, found {t!r}", line=line) from None
+            if dtype is int and not low <= v <= limit:
+                raise InputError(path, f"expected {what} in {low}..{limit}, found {t!r}",
+                                 line=line) from None
+        raise
+    if dtype is int and len(out) and (int(out.max()) > limit or int(out.min()) < low):
+        bad = tokens[int(np.argmax((out > limit) | (out < low)))]
+        raise InputError(path, f"expected {what} in {low}..{limit}, found {bad!r}", line=line)
+    if dtype is float and not np.isfinite(out).all():
+        bad = tokens[int(np.argmin(np.isfinite(out)))]
+        raise InputError(path, f"expected a finite number, found {bad!r}", line=line)
+    return out
+
+
+def _read_cameras_txt(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
+    out = []
+    for line, text in _data_lines(path):
+        tok = text.split()
+        if len(tok) < 4:
+            raise InputError(path, "expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS[], found "
+                             f"{len(tok)} tokens", line=line)
+        info = camera_models.model_by_name(tok[1])
+        if info is None:
+            raise InputError(path, f"unknown camera model {tok[1]!r} (known: "
+                             f"{', '.join(camera_models.model_names())})", line=line)
+        ids = _nums(path, line, [tok[0], tok[2], tok[3]], "an integer", int, 2**32 - 1)
+        if len(tok) - 4 != info.num_params:
+            raise InputError(path, f"camera model {info.name} takes {info.num_params} "
+                             f"parameters, found {len(tok) - 4}", line=line)
+        params = _nums(path, line, tok[4:], "a number", float)
+        out.append((int(ids[0]), info.model_id, int(ids[1]), int(ids[2]), params,
+                    f"line {line}"))
+    return out
+
+
+def _read_images_txt(path: Path) -> tuple[list[tuple[Any, ...]], list[np.ndarray]]:
+    raw = decode(path, read_bytes(path)).splitlines()
+    records, blocks = [], []
+    i = 0
+    while i < len(raw):
+        text = raw[i].strip()
+        i += 1
+        if not text or text.startswith("#"):
+            continue
+        line = i
+        tok = text.split(maxsplit=9)
+        if len(tok) < 10:
+            raise InputError(path, "expected IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME, "
+                             f"found {len(tok)} tokens", line=line)
+        vals = _nums(path, line, tok[1:8], "a number", float)
+        ids = _nums(path, line, [tok[0], tok[8]], "an integer", int, 2**32 - 1)
+        # The keypoint line follows directly and may be empty (COLMAP reads it verbatim).
+        pts = raw[i].split() if i < len(raw) else []
+        i += 1
+        if len(pts) % 3:
+            raise InputError(path, f"expected POINTS2D as X Y POINT3D_ID triples, found "
+                             f"{len(pts)} tokens", line=i)
+        block = np.zeros(len(pts) // 3, dtype=_P2D)
+        block["x"] = _nums(path, i, pts[0::3], "a number", float)
+        block["y"] = _nums(path, i, pts[1::3], "a number", float)
+        pid = _nums(path, i, pts[2::3], "a point3D id or -1", int, low=-1)
+        block["id"] = np.where(pid < 0, INVALID_ID, pid.astype(np.uint64))
+        blocks.append(block)
+        records.append((int(ids[0]), tuple(vals[:4]), tuple(vals[4:7]), int(ids[1]),
+                        tok[9], f"line {line}"))
+    return records, blocks
+
+
+def _read_points_txt(path: Path) -> tuple[np.ndarray, np.ndarray, I64]:
+    """Point records, track elements and line numbers, as :func:`_read_points_bin`.
+
+    A vectorized pass parses the whole file at once; if anything in it is off, the
+    line-by-line parser below runs instead and names the first bad line.
+    """
+    fast = _read_points_txt_fast(path)
+    return fast if fast is not None else _read_points_txt_lines(path)
+
+
+def _read_points_txt_fast(path: Path) -> tuple[np.ndarray, np.ndarray, I64] | None:
+    text = decode(path, read_bytes(path))
+    numbered = [(n, ln) for n, ln in enumerate(text.splitlines(), start=1)
+                if ln.strip() and not ln.lstrip().startswith("#")]
+    if not numbered:
+        return None
+    where = np.array([n for n, _ in numbered], dtype=np.int64)
+    body = [ln.split() for _, ln in numbered]
+    ntok = np.array([len(t) for t in body], dtype=np.int64)
+    if ((ntok < 8) | ((ntok - 8) % 2 == 1)).any():
+        return None
+    try:
+        flat = np.array([tok for t in body for tok in t], dtype=np.float64)
+    except ValueError:
+        return None
+    off = np.concatenate([[0], np.cumsum(ntok)[:-1]])
+    head = flat[off[:, None] + np.arange(8)]
+    length = (ntok - 8) // 2
+    starts = np.repeat(off + 8, 2 * length) + (np.arange(int(2 * length.sum())) -
+                                                np.repeat(np.cumsum(2 * length) - 2 * length,
+                                                          2 * length))
+    pairs = flat[starts]
+    ints = np.concatenate([head[:, [0, 4, 5, 6]].ravel(), pairs])
+    if not (np.isfinite(head).all() and (ints == np.round(ints)).all() and (ints >= 0).all()
+            and head[:, 0].max() < 2**53 and (head[:, 4:7] <= 255).all()
+            and (pairs < 2**32).all()):
+        return None
+    points = np.zeros(len(head), dtype=POINT_DTYPE)
+    points["id"] = head[:, 0].astype(np.uint64)
+    points["xyz"] = head[:, 1:4]
+    points["rgb"] = head[:, 4:7].astype(np.uint8)
+    points["error"] = head[:, 7]
+    points["length"] = length
+    tr = np.zeros(len(pairs) // 2, dtype=_TRACK)
+    tr["image"], tr["idx"] = pairs[0::2].astype(np.uint32), pairs[1::2].astype(np.uint32)
+    return points, tr, where
+
+
+def _read_points_txt_lines(path: Path) -> tuple[np.ndarray, np.ndarray, I64]:
+    rows, tracks, where = [], [], []
+    for line, text in _data_lines(path):
+        tok = text.split()
+        if len(tok) < 8 or (len(tok) - 8) % 2:
+            raise InputError(path, "expected POINT3D_ID X Y Z R G B ERROR and (IMAGE_ID "
+                             f"POINT2D_IDX) pairs, found {len(tok)} tokens", line=line)
+        xyz_err = _nums(path, line, tok[1:4] + tok[7:8], "a number", float)
+        ints = np.concatenate([_nums(path, line, [tok[0]], "an integer", int),
+                               _nums(path, line, tok[4:7] + tok[8:], "an integer", int,
+                                     2**32 - 1)])
+        if ((ints[1:4] < 0) | (ints[1:4] > 255)).any():
+            raise InputError(path, "expected R G B in 0..255", line=line)
+        if (ints[4:] < 0).any():
+            raise InputError(path, "expected non-negative IMAGE_ID and POINT2D_IDX",
+                             line=line)
+        tracks.append(ints[4:])
+        rows.append((ints[0], xyz_err[:3], ints[1:4], xyz_err[3], (len(tok) - 8) // 2))
+        where.append(line)
+    points = np.zeros(len(rows), dtype=POINT_DTYPE)
+    if rows:
+        points["id"] = [r[0] for r in rows]
+        points["xyz"] = [r[1] for r in rows]
+        points["rgb"] = [r[2] for r in rows]
+        points["error"] = [r[3] for r in rows]
+        points["length"] = [r[4] for r in rows]
+    flat = np.concatenate(tracks) if tracks else np.zeros(0, dtype=np.int64)
+    tr = np.zeros(len(flat) // 2, dtype=_TRACK)
+    tr["image"], tr["idx"] = flat[0::2], flat[1::2]
+    return points, tr, np.array(where, dtype=np.int64)
+
+
+# ------------------------------------------------------------------------------ assembling
+
+
+def _pos(path: Path, where: str) -> dict[str, Any]:
+    if where.startswith("line "):
+        return {"line": int(where[5:])}
+    return {"record": where}
+
+
+def _unique(path: Path, ids: I64, pos: Callable[[int], dict[str, Any]], what: str,
+            ) -> None:
+    order = np.argsort(ids, kind="stable")
+    dup = np.flatnonzero(np.diff(ids[order]) == 0)
+    if len(dup):
+        k = int(order[dup[0] + 1])
+        raise InputError(path, f"duplicate {what} id {ids[k]}", **pos(k))
+
+
+def _track_lengths(blocks: list[np.ndarray]) -> I64 | None:
+    """Keypoints referencing each point id, by ascending id (a guess at the track lengths)."""
+    ids = np.concatenate([b["id"] for b in blocks]) if blocks else np.zeros(0, np.uint64)
+    ids = ids[ids != INVALID_ID]
+    if not len(ids):
+        return None
+    if int(ids.max()) < 8 * len(ids) + 1024:  # dense ids: a histogram, no sort
+        counts = np.bincount(ids.astype(np.int64))
+        return counts[counts > 0].astype(np.int64)
+    _, counts = np.unique(ids, return_counts=True)
+    return counts.astype(np.int64)
+
+
+def read_model(path: str | Path) -> ColmapModel:
+    """Parse a COLMAP model into arrays, validating ids and cross references.
+
+    Raises
+    ------
+    InputError
+        With the file and the line (text) or byte offset (binary) of the first problem.
+    """
+    d = locate(path)
+    if d is None:
+        raise InputError(path, "no COLMAP model (cameras, images, points3D .bin or .txt) "
+                         "found")
+    found = _model_files(d)
+    assert found is not None
+    files, binary = found
+    if binary:
+        cams = _read_cameras_bin(files["cameras"])
+        imgs, blocks = _read_images_bin(files["images"])
+        pts, tracks, where = _read_points_bin(files["points3D"], _track_lengths(blocks))
+    else:
+        cams = _read_cameras_txt(files["cameras"])
+        imgs, blocks = _read_images_txt(files["images"])
+        pts, tracks, where = _read_points_txt(files["points3D"])
+    ext = ".bin" if binary else ".txt"
+    passthrough = {
+        f"{part}{ext}": read_bytes(d / f"{part}{ext}")
+        for part in EXTRA_PARTS
+        if (d / f"{part}{ext}").is_file()
+    }
+    cam_ids = np.array([c[0] for c in cams], dtype=np.int64)
+    _unique(files["cameras"], cam_ids, lambda k: _pos(files["cameras"], cams[k][5]), "camera")
+    img_ids = np.array([r[0] for r in imgs], dtype=np.int64)
+    _unique(files["images"], img_ids, lambda k: _pos(files["images"], imgs[k][5]), "image")
+    img_cam = np.array([r[3] for r in imgs], dtype=np.int64)
+    missing = ~np.isin(img_cam, cam_ids)
+    if missing.any():
+        k = int(np.argmax(missing))
+        raise InputError(files["images"], f"image {img_ids[k]} references camera "
+                         f"{img_cam[k]}, which is not in {files['cameras'].name}",
+                         **_pos(files["images"], imgs[k][5]))
+    pt_ids = pts["id"].astype(np.int64)
+
+    def pt_pos(k: int) -> dict[str, Any]:
+        return {"record": f"byte {where[k]}"} if binary else {"line": int(where[k])}
+
+    _unique(files["points3D"], pt_ids, pt_pos, "point3D")
+
+    # sort images and points by id; keypoint blocks follow their image
+    io = np.argsort(img_ids, kind="stable")
+    po = np.argsort(pt_ids, kind="stable")
+    counts = np.array([len(blocks[k]) for k in io], dtype=np.int64)
+    p2d = np.concatenate([blocks[k] for k in io]) if len(io) else np.zeros(0, _P2D)
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    raw_pid = p2d["id"]
+    p2d_pid = np.where(raw_pid == INVALID_ID, -1, raw_pid.astype(np.int64))
+    length = pts["length"].astype(np.int64)
+    if (np.diff(pt_ids) > 0).all():  # COLMAP writes points sorted by id
+        tlen, tr = length, tracks
+    else:
+        first = np.concatenate([[0], np.cumsum(length)])[:-1]
+        tlen = length[po]
+        starts = np.repeat(first[po] - (np.cumsum(tlen) - tlen), tlen)
+        tr = tracks[starts + np.arange(len(starts))]
+    model = ColmapModel(
+        camera_id=cam_ids,
+        camera_model=np.array([c[1] for c in cams], dtype=np.int64),
+        camera_width=np.array([c[2] for c in cams], dtype=np.int64),
+        camera_height=np.array([c[3] for c in cams], dtype=np.int64),
+        camera_params=tuple(c[4] for c in cams),
+        image_id=img_ids[io],
+        image_camera_id=img_cam[io],
+        image_qvec=np.array([imgs[k][1] for k in io], dtype=np.float64).reshape(-1, 4),
+        image_tvec=np.array([imgs[k][2] for k in io], dtype=np.float64).reshape(-1, 3),
+        image_name=tuple(imgs[k][4] for k in io),
+        p2d_offsets=offsets,
+        p2d_xy=np.stack([p2d["x"], p2d["y"]], axis=-1).astype(np.float64),
+        p2d_point_id=p2d_pid,
+        point_id=pt_ids[po],
+        point_xyz=pts["xyz"][po].astype(np.float64),
+        point_rgb=pts["rgb"][po].astype(np.uint8),
+        point_error=pts["error"][po].astype(np.float64),
+        track_offsets=np.concatenate([[0], np.cumsum(tlen)]),
+        track_image_id=tr["image"].astype(np.int64),
+        track_p2d_idx=tr["idx"].astype(np.int64),
+        passthrough=passthrough,
+        binary=binary,
+    )
+    if not (np.isfinite(model.point_xyz).all() and np.isfinite(model.point_error).all()):
+        k = int(po[np.argmax(~(np.isfinite(model.point_xyz).all(1)
+                                & np.isfinite(model.point_error)))])
+        raise InputError(files["points3D"], f"point3D {pt_ids[k]} has non-finite "
+                         "coordinates or error", **pt_pos(k))
+    _check_references(model, files, lambda k: pt_pos(int(po[k])),
+                      [imgs[k][5] for k in io])
+    return model
+
+
+def _check_references(
+    m: ColmapModel,
+    files: dict[str, Path],
+    pt_pos: Callable[[int], dict[str, Any]],
+    img_where: list[str],
+) -> None:
+    """Tracks point at existing keypoints that point back, and vice versa."""
+    pfile, ifile = files["points3D"], files["images"]
+    owner = np.repeat(np.arange(len(m.point_id)), np.diff(m.track_offsets))
+    view = index_of(m.image_id, m.track_image_id)
+    bad = view >= len(m.image_id)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise InputError(pfile, f"point3D {m.point_id[owner[k]]} references image "
+                         f"{m.track_image_id[k]}, which is not in {ifile.name}",
+                         **pt_pos(int(owner[k])))
+    nkp = np.diff(m.p2d_offsets)
+    bad = m.track_p2d_idx >= nkp[view]
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise InputError(pfile, f"point3D {m.point_id[owner[k]]} references point2D "
+                         f"{m.track_p2d_idx[k]} of image {m.track_image_id[k]}, which has "
+                         f"{nkp[view[k]]}", **pt_pos(int(owner[k])))
+    has = m.p2d_point_id >= 0
+    missing = has.copy()
+    missing[has] = index_of(m.point_id, m.p2d_point_id[has]) >= len(m.point_id)
+    if missing.any():
+        k = int(np.argmax(missing))
+        img = int(np.searchsorted(m.p2d_offsets, k, side="right") - 1)
+        raise InputError(ifile, f"image {m.image_id[img]}: point2D {k - m.p2d_offsets[img]} "
+                         f"references point3D {m.p2d_point_id[k]}, which is not in "
+                         f"{pfile.name}", **_pos(ifile, img_where[img]))
+    back = m.p2d_point_id[m.p2d_offsets[view] + m.track_p2d_idx]
+    bad = back != m.point_id[owner]
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise InputError(pfile, f"point3D {m.point_id[owner[k]]}: its track lists point2D "
+                         f"{m.track_p2d_idx[k]} of image {m.track_image_id[k]}, which "
+                         f"references point3D {back[k]}", **pt_pos(int(owner[k])))
+    if has.sum() != len(m.track_image_id):
+        # every referencing keypoint is in some track, else counts would differ
+        raise InputError(ifile, f"{has.sum()} keypoints reference points3D, but the tracks "
+                         f"hold {len(m.track_image_id)} elements")
+
+
+def rotation_from_qvec(q: F64) -> F64:
+    """Rotation matrices from (w, x, y, z) quaternions, normalized first; (N,4) -> (N,3,3)."""
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=-2,
+    )
+
+
+@dataclass(frozen=True)
+class ColmapSource:
+    """What a Scene read from COLMAP keeps to write COLMAP (``Scene.extra``).
+
+    Attributes
+    ----------
+    path : Path
+        The model folder.
+    binary : bool
+    passthrough : dict of str to bytes
+        ``rigs``/``frames`` files, verbatim, by file name.
+    point_rgb : ndarray of uint8, shape (T, 3)
+    parsed : ColmapModel, optional
+        The whole model, where it was parsed (else :meth:`model` parses it on demand).
+    """
+
+    path: Path
+    binary: bool
+    passthrough: dict[str, bytes]
+    point_rgb: NDArray[np.uint8]
+    parsed: ColmapModel | None = None
+
+    def model(self) -> ColmapModel:
+        """The whole model: every keypoint and track, as needed to write it back."""
+        return self.parsed if self.parsed is not None else read_model(self.path)
+
+
+def _views(cameras: list[tuple[int, int, int, int, F64, str]], image_id: I64,
+           image_camera_id: I64, qvec: F64, tvec: F64, path: str | Path,
+           ) -> tuple[F64, tuple[CameraModel, ...], F64]:
+    """Linear cameras ``K [R | t]`` (N, 3, 4), camera models and ``[R | t]`` of images."""
+    cam_index = {c[0]: i for i, c in enumerate(cameras)}
+    ks, models = [], []
+    for i, cid in enumerate(image_camera_id):
+        _, model_id, width, height, params, _ = cameras[cam_index[int(cid)]]
+        info = camera_models.model_by_id(model_id)
+        assert info is not None  # checked when parsing
+        k = camera_models.intrinsics(info, params)
+        if k is None:
+            raise InputError(path, f"image {image_id[i]}: camera model {info.name} has no "
+                             "focal length, so no linear camera")
+        ks.append(k)
+        models.append(CameraModel(info.name, width, height, tuple(float(x) for x in params),
+                                  int(cid)))
+    rot = rotation_from_qvec(qvec)
+    rt = np.concatenate([rot, tvec[:, :, None]], axis=2)
+    return np.array(ks).reshape(-1, 3, 3) @ rt, tuple(models), rt
+
+
+def _cameras_of(m: ColmapModel) -> list[tuple[int, int, int, int, F64, str]]:
+    return [(int(m.camera_id[i]), int(m.camera_model[i]), int(m.camera_width[i]),
+             int(m.camera_height[i]), m.camera_params[i], "") for i in range(len(m.camera_id))]
+
+
+def to_scene(m: ColmapModel, path: str | Path, folder: Path | None = None) -> Scene:
+    """The :class:`Scene` of a parsed model: one camera per registered image."""
+    cams, models, rt = _views(_cameras_of(m), m.image_id, m.image_camera_id, m.image_qvec,
+                              m.image_tvec, path)
+    view = index_of(m.image_id, m.track_image_id)
+    track = np.repeat(np.arange(len(m.point_id)), np.diff(m.track_offsets))
+    xy = m.p2d_xy[m.p2d_offsets[view] + m.track_p2d_idx]
+    source = ColmapSource(folder or Path(path), m.binary, m.passthrough, m.point_rgb, m)
+    return Scene(
+        cameras=cams,
+        names=m.image_name,
+        format=FORMAT,
+        path=str(path),
+        obs_track=track.astype(np.int64),
+        obs_view=view.astype(np.int64),
+        obs_xy=xy,
+        points=m.point_xyz,
+        point_ids=m.point_id,
+        point_errors=m.point_error,
+        camera_models=models,
+        cam_from_world=rt,
+        extra=source,
+    )
+
+
+def _read_streaming(d: Path, files: dict[str, Path], path: str | Path) -> Scene:
+    """A binary model through :mod:`lcfact.io.colmap.stream` (raises Fallback)."""
+    cams = _read_cameras_bin(files["cameras"])
+    cam_ids = [c[0] for c in cams]
+    a = read_arrays(files["images"], files["points3D"])
+    if len(set(cam_ids)) != len(cam_ids) or not np.isin(a.image_camera_id, cam_ids).all():
+        raise Fallback
+    cameras, models, rt = _views(cams, a.image_id, a.image_camera_id, a.image_qvec,
+                                 a.image_tvec, path)
+    passthrough = {f"{part}.bin": read_bytes(d / f"{part}.bin") for part in EXTRA_PARTS
+                   if (d / f"{part}.bin").is_file()}
+    return Scene(
+        cameras=cameras,
+        names=a.image_name,
+        format=FORMAT,
+        path=str(path),
+        obs_track=a.obs_track,
+        obs_view=a.obs_image,
+        obs_xy=a.obs_xy,
+        points=a.point_xyz,
+        point_ids=a.point_id,
+        point_errors=a.point_error,
+        camera_models=models,
+        cam_from_world=rt,
+        extra=ColmapSource(d, True, passthrough, a.point_rgb),
+    )
+
+
+def read(path: str | Path) -> Scene:
+    """Read a COLMAP model (binary or text); see the module docstring.
+
+    Binary models as COLMAP writes them are streamed (:mod:`lcfact.io.colmap.stream`);
+    any other layout, and every damaged file, goes through :func:`read_model`.
+    """
+    d = locate(path)
+    found = _model_files(d) if d is not None else None
+    if d is not None and found is not None and found[1]:
+        try:
+            return _read_streaming(d, found[0], path)
+        except Fallback:
+            pass
+    return to_scene(read_model(path), path, d)

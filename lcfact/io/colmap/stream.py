@@ -1,0 +1,392 @@
+"""Streaming reader of binary COLMAP models straight into a :class:`~lcfact.scene.Scene`.
+
+Memory stays a small multiple of the observation arrays: the files are memory-mapped and
+walked in blocks whose pages are released once parsed, only keypoints that observe a 3D point
+are kept, and the full keypoint tables of :class:`~lcfact.io.colmap.parse.ColmapModel` are
+never built. No Python loop runs per keypoint or per point (one runs per image).
+
+It handles models whose every track is consistent with the keypoints that reference it, in
+any record order. Anything else (a damaged or inconsistent file) raises :class:`Fallback`,
+and :mod:`lcfact.io.colmap.parse` parses the model with its exact whole-file parser instead,
+which names the first problem.
+"""
+
+from __future__ import annotations
+
+import mmap
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lcfact.kernels import factorize as _jit
+from lcfact.types import F64, I64
+
+INVALID_ID = 2**64 - 1
+POINT_HEADER = 51
+"""Bytes of a point3D record before its track: id, xyz, rgb, error, track length."""
+IMAGE_HEADER = struct.Struct("<I7dI")
+BLOCK_POINTS = 1 << 16
+"""Point records parsed per block."""
+RELEASE_BYTES = 1 << 25
+"""Mapped file pages are released in steps of this many parsed bytes."""
+
+_P2D = np.dtype([("x", "<f8"), ("y", "<f8"), ("id", "<u8")])
+
+
+class Fallback(Exception):  # noqa: N818 - a signal, not an error
+    """The model is not in the layout this reader handles; use the whole-file parser."""
+
+
+@dataclass(frozen=True)
+class Arrays:
+    """What a binary model holds for triangulation (images sorted by id).
+
+    Attributes
+    ----------
+    image_id, image_camera_id : ndarray of int, shape (I,)
+    image_qvec : ndarray, shape (I, 4)
+    image_tvec : ndarray, shape (I, 3)
+    image_name : tuple of str
+    point_id : ndarray of int, shape (T,)
+        Ascending.
+    point_xyz : ndarray, shape (T, 3)
+    point_rgb : ndarray of uint8, shape (T, 3)
+    point_error : ndarray, shape (T,)
+    obs_track : ndarray of int, shape (M,)
+        Point index of each observation, in the order of the points' tracks.
+    obs_image : ndarray of int, shape (M,)
+        Index into the image arrays.
+    obs_xy : ndarray, shape (M, 2)
+    """
+
+    image_id: I64
+    image_camera_id: I64
+    image_qvec: F64
+    image_tvec: F64
+    image_name: tuple[str, ...]
+    point_id: I64
+    point_xyz: F64
+    point_rgb: NDArray[np.uint8]
+    point_error: F64
+    obs_track: I64
+    obs_image: I64
+    obs_xy: F64
+
+
+class Mapped:
+    """A read-only memory map with unaligned little-endian views and page release."""
+
+    def __init__(self, path: Path) -> None:
+        with open(path, "rb") as f:
+            try:
+                self.mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+            except (ValueError, OSError):  # empty file, or not mappable
+                raise Fallback from None
+        self.size = len(self.mm)
+        self.released = 0
+
+    def view(self, dtype: str) -> np.ndarray:
+        """``view(d)[k]`` is the value of type ``d`` starting at byte k."""
+        item = np.dtype(dtype).itemsize
+        n = max(self.size - item + 1, 0)
+        return np.ndarray(shape=(n,), dtype=dtype, buffer=self.mm, strides=(1,))
+
+    def release(self, upto: int, force: bool = False) -> None:
+        """Drop the mapped pages before byte ``upto`` (they stay in the page cache)."""
+        start = self.released - self.released % mmap.PAGESIZE
+        if upto - start >= RELEASE_BYTES or (force and upto > start):
+            if hasattr(mmap, "MADV_DONTNEED"):  # not on Windows: the OS pages out itself
+                self.mm.madvise(mmap.MADV_DONTNEED, start, upto - start)
+            self.released = upto
+
+
+def _images(path: Path) -> tuple[list[tuple[int, tuple[float, ...], int, str]], I64, F64,
+                                 NDArray[np.uint32], np.ndarray]:
+    """Image headers, keypoint offsets (I + 1,), and the keypoints that observe a point.
+
+    Returns the headers (id, qvec + tvec, camera id, name), each image's first keypoint in
+    the file's keypoint numbering, the observing keypoints' pixels (M, 2) and point ids (M,
+    uint32: larger ids fall back) in file order, and ``slot`` (K,): each keypoint's row
+    among them, or -1.
+    """
+    f = Mapped(path)
+    mm = f.mm
+    if f.size < 8:
+        raise Fallback
+    (n_images,) = struct.unpack_from("<Q", mm, 0)
+    capacity = (f.size - 8) // _P2D.itemsize
+    if n_images > (f.size - 8) // (IMAGE_HEADER.size + 9):
+        raise Fallback
+    xy = np.empty((capacity, 2))
+    pid = np.empty(capacity, dtype=np.uint32)  # ids beyond 32 bits: the exact parser
+    slot = np.empty(capacity, dtype=np.int32 if capacity < 2**31 else np.int64)
+    heads = []
+    kp_first = np.zeros(n_images + 1, dtype=np.int64)
+    pos, k, m = 8, 0, 0
+    for i in range(n_images):
+        if pos + IMAGE_HEADER.size > f.size:
+            raise Fallback
+        vals = IMAGE_HEADER.unpack_from(mm, pos)
+        end = mm.find(b"\0", pos + IMAGE_HEADER.size)
+        if end < 0 or end + 9 > f.size:
+            raise Fallback
+        name = mm[pos + IMAGE_HEADER.size:end].decode("utf-8", errors="replace")
+        (n,) = struct.unpack_from("<Q", mm, end + 1)
+        pos = end + 9
+        if n > (f.size - pos) // _P2D.itemsize:
+            raise Fallback
+        block = np.frombuffer(mm, dtype=_P2D, count=n, offset=pos)
+        observes = block["id"] != INVALID_ID
+        rows = np.cumsum(observes) - 1 + m
+        nv = int(rows[-1] - m + 1) if n else 0
+        slot[k:k + n] = np.where(observes, rows, -1)
+        xy[m:m + nv, 0] = block["x"][observes]
+        xy[m:m + nv, 1] = block["y"][observes]
+        ids = block["id"][observes]
+        if nv and int(ids.max()) >= 2**32:
+            raise Fallback
+        pid[m:m + nv] = ids
+        del block
+        heads.append((int(vals[0]), vals[1:8], int(vals[8]), name))
+        pos += n * _P2D.itemsize
+        k += n
+        m += nv
+        kp_first[i + 1] = k
+        f.release(pos)
+    if pos != f.size:
+        raise Fallback
+    f.release(pos, force=True)
+    return heads, kp_first, xy[:m], pid[:m], slot[:k]
+
+
+def _lengths_by_id(pid: NDArray[np.uint32]) -> tuple[I64, I64] | None:
+    """Ascending point ids referenced by keypoints and how many reference each."""
+    if not len(pid):
+        return None
+    top = int(pid.max())
+    if top < 8 * len(pid) + 1024:  # dense ids: a histogram, no sort
+        counts = np.bincount(pid.astype(np.int64))
+        ids = np.flatnonzero(counts)
+        return ids, counts[ids]
+    ids, counts = np.unique(pid, return_counts=True)
+    return ids.astype(np.int64), counts.astype(np.int64)
+
+
+WALK_JIT_MIN = 4_000
+"""Point records from which the compiled walk pays (the Python walk takes ~2 us a record;
+until numba is loaded, :func:`lcfact.kernels.factorize.worth` asks for 50 times more)."""
+
+
+def _use_jit(n: int, jit: bool | None) -> bool:
+    return _jit.worth(n, WALK_JIT_MIN) if jit is None else (jit and _jit.AVAILABLE)
+
+
+def walk_records(buf: bytes | mmap.mmap, n: int, jit: bool | None = None,
+                 ) -> tuple[I64, int, int]:
+    """Offsets of ``n`` point3D records from byte 8 of ``buf``: one sequential walk,
+    compiled where it pays.
+
+    Returns
+    -------
+    starts : ndarray of int, shape (n,)
+        Valid for the records walked.
+    walked : int
+        Records walked: fewer than ``n`` where a header does not fit or a track is longer
+        than the rest of the file.
+    end : int
+        Offset after the last record walked (of the failing record, on a stop); beyond the
+        file if the last track runs past its end.
+    """
+    starts = np.empty(n, dtype=np.int64)
+    if _use_jit(n, jit):
+        from lcfact.kernels.colmap_records import compiled_walk
+
+        walked, end = compiled_walk()(np.frombuffer(buf, dtype=np.uint8), n, POINT_HEADER,
+                                      starts)
+        return starts, int(walked), int(end)
+    length_at = struct.Struct("<Q").unpack_from
+    size, end = len(buf), 8
+    for k in range(n):
+        if end + POINT_HEADER > size:
+            return starts, k, end
+        starts[k] = end
+        (length,) = length_at(buf, end + POINT_HEADER - 8)
+        if length > (size - end) // 8:
+            return starts, k, end
+        end += POINT_HEADER + 8 * length
+    return starts, n, end
+
+
+def record_starts(f: Mapped, n: int, jit: bool | None = None) -> I64:
+    """Offsets of the ``n`` point3D records of a mapped file (see :func:`walk_records`).
+
+    Raises
+    ------
+    Fallback
+        If a record runs past the end of the file or the records do not end with it.
+    """
+    starts, walked, end = walk_records(f.mm, n, jit)
+    if walked != n or end != f.size:
+        raise Fallback
+    return starts
+
+
+def _points(path: Path, ids: I64, lengths: I64, image_id: I64, kp_first: I64,
+            slot: np.ndarray, pid: NDArray[np.uint32], xy_in: F64,
+            jit: bool | None = None) -> tuple[F64, NDArray[np.uint8], F64, I64, F64]:
+    """Point records and the observations, checked against the keypoints.
+
+    ``ids``/``lengths``: the point ids the keypoints reference (ascending) and how many
+    reference each. Returns xyz (T, 3), rgb (T, 3), error (T,) by ascending id, and the image
+    index (M,) and pixel (M, 2) of each observation, point by point in track order.
+    ``jit``: use the compiled parser (default: where it pays and the ids are dense).
+    """
+    f = Mapped(path)
+    n_points = len(ids)
+    if f.size < 8 or struct.unpack_from("<Q", f.mm, 0)[0] != n_points:
+        raise Fallback
+    use_jit = _use_jit(n_points, jit)
+    starts = record_starts(f, n_points, use_jit)
+    u1, u4, u8, f8 = f.view("u1"), f.view("<u4"), f.view("<u8"), f.view("<f8")
+    m = int(lengths.sum())
+    xyz = np.empty((n_points, 3))
+    rgb = np.empty((n_points, 3), dtype=np.uint8)
+    err = np.empty(n_points)
+    obs_image = np.empty(m, dtype=np.int64)
+    obs_xy = np.empty((m, 2))
+    seen = np.zeros(m, dtype=bool)
+    order = np.argsort(image_id, kind="stable")  # images by id, as the Scene has them
+    sorted_id = image_id[order]
+    if (np.diff(sorted_id) == 0).any():
+        raise Fallback
+    track_first = np.concatenate([[0], np.cumsum(lengths)])
+    point_index, image_index = IdIndex(ids), IdIndex(sorted_id)
+    if use_jit and point_index.table is not None and image_index.table is not None:
+        from lcfact.kernels.colmap_records import compiled_points
+
+        bad = np.zeros(1, dtype=bool)
+        data = np.frombuffer(f.mm, dtype=np.uint8)
+        for a in range(0, n_points, 4 * BLOCK_POINTS):  # blocks: pages are released
+            b = min(a + 4 * BLOCK_POINTS, n_points)
+            compiled_points()(data, starts[a:b], point_index.table, lengths, track_first,
+                              image_index.table, order, kp_first, slot, pid, xy_in, xyz,
+                              rgb, err, obs_image, obs_xy, seen, bad)
+            f.release(int(starts[b]) if b < n_points else f.size, force=True)
+        del data
+        if bad[0] or not seen.all():
+            raise Fallback
+        return xyz, rgb, err, obs_image, obs_xy
+    pixels, pixels_in = obs_xy.view(np.complex128)[:, 0], xy_in.view(np.complex128)[:, 0]
+    for a in range(0, n_points, BLOCK_POINTS):
+        b = min(a + BLOCK_POINTS, n_points)
+        s = starts[a:b]
+        at_id = point_index(u8[s].astype(np.int64))  # where COLMAP sorted them: a..b
+        if (at_id == n_points).any():
+            raise Fallback
+        ln = lengths[at_id]
+        if not np.array_equal(u8[s + 43], ln.astype(np.uint64)):
+            raise Fallback
+        for c in range(3):
+            xyz[at_id, c] = f8[s + 8 + 8 * c]
+            rgb[at_id, c] = u1[s + 32 + c]
+        err[at_id] = f8[s + 35]
+        rank = np.arange(int(ln.sum())) - np.repeat(np.cumsum(ln) - ln, ln)
+        at = np.repeat(s + POINT_HEADER, ln) + 8 * rank
+        dst = np.repeat(track_first[at_id], ln) + rank
+        img = u4[at].astype(np.int64)
+        idx = u4[at + 4].astype(np.int64)
+        view = image_index(img)
+        if (view == len(sorted_id)).any():
+            raise Fallback
+        at_file = order[view]
+        first = kp_first[at_file]
+        if (idx >= kp_first[at_file + 1] - first).any():
+            raise Fallback
+        row = slot[first + idx].astype(np.int64)
+        owner = np.repeat(ids[at_id], ln)
+        if (row < 0).any() or not np.array_equal(pid[row].astype(np.int64), owner):
+            raise Fallback
+        seen[row] = True
+        obs_image[dst] = view
+        pixels[dst] = pixels_in[row]  # rows as one 16-byte item
+        f.release(int(starts[b]) if b < n_points else f.size, force=b == n_points)
+    # every keypoint that references a point is in a track, and every track element points
+    # at its own keypoint: the two sides describe the same observations
+    if not seen.all():
+        raise Fallback
+    return xyz, rgb, err, obs_image, obs_xy
+
+
+class IdIndex:
+    """Positions of ids in an ascending id array: ``IdIndex(ids)(query)``.
+
+    Dense ids (the usual case) get a lookup table, built once; others a binary search.
+    Absent ids map to ``len(ids)``.
+    """
+
+    def __init__(self, sorted_ids: I64) -> None:
+        self.ids = sorted_ids
+        n = len(sorted_ids)
+        self.table: I64 | None = None
+        if n and sorted_ids[0] >= 0 and sorted_ids[-1] < 8 * n + 1024:
+            self.table = np.full(int(sorted_ids[-1]) + 1, n, dtype=np.int64)
+            self.table[sorted_ids] = np.arange(n)
+
+    def __call__(self, query: I64) -> I64:
+        n = len(self.ids)
+        if self.table is not None and (not len(query) or (
+                query.min() >= 0 and query.max() < len(self.table))):
+            out: I64 = self.table[query]
+            return out
+        pos = np.searchsorted(self.ids, query)
+        found = pos < n
+        found[found] = self.ids[pos[found]] == query[found]
+        return np.where(found, pos, n)
+
+
+def index_of(sorted_ids: I64, query: I64) -> I64:
+    """Position of each ``query`` id in ``sorted_ids`` (len(sorted_ids) where absent)."""
+    return IdIndex(sorted_ids)(query)
+
+
+def read_arrays(images: Path, points: Path, jit: bool | None = None) -> Arrays:
+    """Images and observations of a binary model; see the module docstring.
+
+    ``jit``: walk and parse the point records compiled (numba); default: where it pays.
+
+    Raises
+    ------
+    Fallback
+        Where the files are not as COLMAP writes them (the caller parses them exactly).
+    """
+    heads, kp_first, xy, pid, slot = _images(images)
+    found = _lengths_by_id(pid)
+    if found is None:
+        raise Fallback
+    ids, lengths = found
+    image_id = np.array([h[0] for h in heads], dtype=np.int64)
+    xyz, rgb, err, obs_image, obs_xy = _points(points, ids, lengths, image_id, kp_first,
+                                               slot, pid, xy, jit)
+    del xy, pid, slot
+    if not (np.isfinite(xyz).all() and np.isfinite(err).all()):
+        raise Fallback
+    order = np.argsort(image_id, kind="stable")
+    heads = [heads[k] for k in order]
+    pose = np.array([h[1] for h in heads], dtype=np.float64).reshape(-1, 7)
+    return Arrays(
+        image_id=image_id[order],
+        image_camera_id=np.array([h[2] for h in heads], dtype=np.int64),
+        image_qvec=pose[:, :4],
+        image_tvec=pose[:, 4:],
+        image_name=tuple(h[3] for h in heads),
+        point_id=ids,
+        point_xyz=xyz,
+        point_rgb=rgb,
+        point_error=err,
+        obs_track=np.repeat(np.arange(len(ids)), lengths),
+        obs_image=obs_image,
+        obs_xy=obs_xy,
+    )

@@ -1,0 +1,2 @@
+"""Compiled twins of the numpy steps and the one module that chooses between them
+(ARCHITECTURE.md)."""

@@ -1,0 +1,301 @@
+"""Optional compiled refinement (numba): per-track Levenberg-Marquardt, analytic Jacobians.
+
+The same algorithm and step control as :func:`lcfact.geometry.refine.refine_points` (which is the
+general path, with numeric Jacobians through pycolmap, and the reference in the tests), for
+the camera models whose projection is written out here: a linear camera ``x ~ P X`` (VGG,
+camera lists), and COLMAP's SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL and OPENCV.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from functools import cache
+
+import numpy as np
+
+from lcfact.types import F64
+from lcfact.kernels.observations import Cheirality
+from lcfact.scene import Scene
+
+LINEAR, PINHOLE, RADIAL, OPENCV = 0, 1, 2, 3
+MODELS = {"SIMPLE_PINHOLE": PINHOLE, "PINHOLE": PINHOLE, "SIMPLE_RADIAL": RADIAL,
+          "RADIAL": RADIAL, "OPENCV": OPENCV}
+
+
+prange = range  # numba.prange once compiled (see _compiled)
+
+
+def view_models(scene: Scene) -> tuple[np.ndarray, F64, F64] | None:
+    """(model code, intrinsics [fx fy cx cy k1 k2 p1 p2], 3x4 transform) per view, or None
+    if some view's camera model is not written out here."""
+    n = len(scene.cameras)
+    if scene.camera_models is None or scene.cam_from_world is None:
+        return np.zeros(n, dtype=np.int64), np.zeros((n, 8)), scene.cameras.reshape(n, 12)
+    code = np.zeros(n, dtype=np.int64)
+    intr = np.zeros((n, 8))
+    for v, cm in enumerate(scene.camera_models):
+        if cm.model not in MODELS:
+            return None
+        code[v] = MODELS[cm.model]
+        p = cm.params
+        if cm.model == "SIMPLE_PINHOLE":
+            intr[v, :4] = p[0], p[0], p[1], p[2]
+        elif cm.model == "PINHOLE":
+            intr[v, :4] = p[:4]
+        elif cm.model == "SIMPLE_RADIAL":
+            intr[v, :5] = p[0], p[0], p[1], p[2], p[3]
+        elif cm.model == "RADIAL":
+            intr[v, :6] = p[0], p[0], p[1], p[2], p[3], p[4]
+        else:
+            intr[v, :8] = p[:8]
+    return code, intr, scene.cam_from_world.reshape(n, 12)
+
+
+def _distort(q: F64, u: float, v: float) -> tuple[float, float, float, float, float, float]:
+    """Distorted normalized coordinates and their Jacobian (radial k1, k2; tangential p1, p2;
+    COLMAP's formulas): ``(ud, vd, dud/du, dud/dv, dvd/du, dvd/dv)``."""
+    k1, k2, p1, p2 = q[4], q[5], q[6], q[7]
+    r2 = u * u + v * v
+    rad = 1.0 + k1 * r2 + k2 * r2 * r2
+    drad = 2.0 * k1 + 4.0 * k2 * r2  # d rad / d u = drad * u
+    ud = u * rad + 2.0 * p1 * u * v + p2 * (r2 + 2.0 * u * u)
+    vd = v * rad + p1 * (r2 + 2.0 * v * v) + 2.0 * p2 * u * v
+    du_u = rad + u * drad * u + 2.0 * p1 * v + 6.0 * p2 * u
+    du_v = u * drad * v + 2.0 * p1 * u + 2.0 * p2 * v
+    dv_u = v * drad * u + 2.0 * p1 * u + 2.0 * p2 * v
+    dv_v = rad + v * drad * v + 6.0 * p1 * v + 2.0 * p2 * u
+    return ud, vd, du_u, du_v, dv_u, dv_v
+
+
+def _undistort_kernel(view: np.ndarray, code: np.ndarray, intr: F64, xy: F64,
+                      out: F64) -> None:
+    """Observed pixels -> pixels of K alone, inverting the distortion as COLMAP does
+    (Newton, exact Jacobian, trust region max(0.1 |x|, 0.1), stop at |step|^2 < 1e-10)."""
+    for o in prange(len(view)):
+        v = view[o]
+        q = intr[v]
+        u0 = (xy[o, 0] - q[2]) / q[0]
+        v0 = (xy[o, 1] - q[3]) / q[1]
+        u, w = u0, v0
+        if code[v] != PINHOLE:
+            for _ in range(100):
+                ud, vd, j00, j01, j10, j11 = _distort(q, u, w)
+                f0, f1 = ud - u0, vd - v0
+                det = j00 * j11 - j01 * j10
+                if det == 0 or not math.isfinite(det):
+                    u = w = math.nan
+                    break
+                s0 = (j11 * f0 - j01 * f1) / det
+                s1 = (j00 * f1 - j10 * f0) / det
+                norm = math.sqrt(s0 * s0 + s1 * s1)
+                radius = max(0.1 * math.sqrt(u * u + w * w), 0.1)
+                if norm > radius:
+                    s0, s1 = s0 * radius / norm, s1 * radius / norm
+                u, w = u - s0, w - s1
+                if s0 * s0 + s1 * s1 < 1e-10:
+                    break
+        out[o, 0] = q[0] * u + q[2]
+        out[o, 1] = q[1] * w + q[3]
+
+
+def _project(code: int, q: F64, m: F64, x0: float, x1: float, x2: float,
+             ) -> tuple[float, float, float, float, float, float, float, float]:
+    """Pixel (px, py) of a world point and its 2x3 Jacobian (row-major)."""
+    c0 = m[0] * x0 + m[1] * x1 + m[2] * x2 + m[3]
+    c1 = m[4] * x0 + m[5] * x1 + m[6] * x2 + m[7]
+    c2 = m[8] * x0 + m[9] * x1 + m[10] * x2 + m[11]
+    iz = 1.0 / c2
+    u, v = c0 * iz, c1 * iz
+    # d(u, v)/d(c): [[iz, 0, -u iz], [0, iz, -v iz]]
+    if code == LINEAR:
+        du_u, du_v, dv_u, dv_v = 1.0, 0.0, 0.0, 1.0
+        px, py = u, v
+    else:
+        ud, vd, du_u, du_v, dv_u, dv_v = _distort(q, u, v)
+        px, py = q[0] * ud + q[2], q[1] * vd + q[3]
+        du_u, du_v, dv_u, dv_v = q[0] * du_u, q[0] * du_v, q[1] * dv_u, q[1] * dv_v
+    # chain: d(px,py)/d(u,v) @ d(u,v)/d(c) @ d(c)/d(X) with d(c)/d(X) = m[:, :3]
+    a0, a1, a2 = du_u * iz, du_v * iz, -(du_u * u + du_v * v) * iz
+    b0, b1, b2 = dv_u * iz, dv_v * iz, -(dv_u * u + dv_v * v) * iz
+    j0 = a0 * m[0] + a1 * m[4] + a2 * m[8]
+    j1 = a0 * m[1] + a1 * m[5] + a2 * m[9]
+    j2 = a0 * m[2] + a1 * m[6] + a2 * m[10]
+    j3 = b0 * m[0] + b1 * m[4] + b2 * m[8]
+    j4 = b0 * m[1] + b1 * m[5] + b2 * m[9]
+    j5 = b0 * m[2] + b1 * m[6] + b2 * m[10]
+    return px, py, j0, j1, j2, j3, j4, j5
+
+
+def _cost(first: int, last: int, view: np.ndarray, ox: F64, oy: F64, code: np.ndarray,
+          intr: F64, mats: F64, x0: float, x1: float, x2: float) -> float:
+    s = 0.0
+    for o in range(first, last):
+        v = view[o]
+        px, py, _, _, _, _, _, _ = _project(code[v], intr[v], mats[v], x0, x1, x2)
+        s += (px - ox[o]) ** 2 + (py - oy[o]) ** 2
+    return s
+
+
+def _kernel(first_obs: np.ndarray, view: np.ndarray, ox: F64, oy: F64, code: np.ndarray,
+            intr: F64, mats: F64, start: F64, max_iterations: int, rtol: float, xyz: F64,
+            cost_start: F64, cost_out: F64, converged: np.ndarray, used: np.ndarray) -> None:
+    for t in prange(len(first_obs) - 1):
+        a, b = first_obs[t], first_obs[t + 1]
+        x0, x1, x2 = start[t, 0], start[t, 1], start[t, 2]
+        xyz[t, 0], xyz[t, 1], xyz[t, 2] = x0, x1, x2
+        if not (math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x2)):
+            continue
+        cost = _cost(a, b, view, ox, oy, code, intr, mats, x0, x1, x2)
+        cost_start[t] = cost
+        lam = 1e-3
+        done = False
+        it = 0
+        while it < max_iterations and not done:
+            it += 1
+            h00 = h01 = h02 = h11 = h12 = h22 = g0 = g1 = g2 = 0.0
+            for o in range(a, b):
+                v = view[o]
+                px, py, j0, j1, j2, j3, j4, j5 = _project(code[v], intr[v], mats[v], x0, x1,
+                                                           x2)
+                r0, r1 = px - ox[o], py - oy[o]
+                h00 += j0 * j0 + j3 * j3
+                h01 += j0 * j1 + j3 * j4
+                h02 += j0 * j2 + j3 * j5
+                h11 += j1 * j1 + j4 * j4
+                h12 += j1 * j2 + j4 * j5
+                h22 += j2 * j2 + j5 * j5
+                g0 += j0 * r0 + j3 * r1
+                g1 += j1 * r0 + j4 * r1
+                g2 += j2 * r0 + j5 * r1
+            floor = 1e-12 * max(h00, h11, h22)
+            d00 = h00 + lam * max(h00, floor)
+            d11 = h11 + lam * max(h11, floor)
+            d22 = h22 + lam * max(h22, floor)
+            c00, c01, c02 = d11 * d22 - h12 * h12, h02 * h12 - h01 * d22, h01 * h12 - h02 * d11
+            c11, c12, c22 = d00 * d22 - h02 * h02, h01 * h02 - d00 * h12, d00 * d11 - h01 * h01
+            det = d00 * c00 + h01 * c01 + h02 * c02
+            if not (det != 0 and math.isfinite(det)):
+                break
+            e0 = -(c00 * g0 + c01 * g1 + c02 * g2) / det
+            e1 = -(c01 * g0 + c11 * g1 + c12 * g2) / det
+            e2 = -(c02 * g0 + c12 * g1 + c22 * g2) / det
+            n0, n1, n2 = x0 + e0, x1 + e1, x2 + e2
+            new = _cost(a, b, view, ox, oy, code, intr, mats, n0, n1, n2)
+            small = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) <= rtol * (
+                math.sqrt(x0 * x0 + x1 * x1 + x2 * x2) + 1e-300)
+            flat = abs(cost - new) <= rtol * max(cost, 1e-300)
+            if new < cost:
+                x0, x1, x2, cost = n0, n1, n2, new
+                lam *= 0.1
+                done = small or flat
+            else:
+                lam *= 10.0
+                done = small or lam > 1e12
+        xyz[t, 0], xyz[t, 1], xyz[t, 2] = x0, x1, x2
+        cost_out[t] = cost
+        converged[t] = done
+        used[t] = it
+
+
+def _error_kernel(track: np.ndarray, view: np.ndarray, code: np.ndarray, intr: F64,
+                  mats: F64, xyz: F64, observed: F64, err: F64, test: bool, front: float,
+                  pinhole: np.ndarray, view_size: F64, point_size: F64,
+                  behind: np.ndarray) -> None:
+    """Reprojection error per observation (as :func:`lcfact.kernels.observations.errors`) and, if
+    ``test``, the at-or-behind flag of :class:`lcfact.kernels.observations.Cheirality`."""
+    for o in prange(len(track)):
+        v = view[o]
+        t = track[o]
+        x0, x1, x2 = xyz[t, 0], xyz[t, 1], xyz[t, 2]
+        m = mats[v]
+        px, py, _, _, _, _, _, _ = _project(code[v], intr[v], m, x0, x1, x2)
+        dx, dy = px - observed[o, 0], py - observed[o, 1]
+        e = math.sqrt(dx * dx + dy * dy)
+        if not math.isfinite(e) and math.isfinite(dx) and math.isfinite(dy):
+            e = math.hypot(dx, dy)  # the squares overflowed
+        err[o] = e
+        if test:
+            depth = m[8] * x0 + m[9] * x1 + m[10] * x2 + m[11]
+            size = 1.0 + view_size[v] + point_size[t]
+            behind[o] = pinhole[v] and math.isfinite(depth) and depth * front <= 1e-12 * size
+
+
+@cache
+def _compiled_errors() -> Callable[..., None]:
+    import numba
+
+    _compiled()
+    kernel: Callable[..., None] = numba.njit(parallel=True, cache=True)(_error_kernel)
+    return kernel
+
+
+@cache
+def _compiled_undistortion() -> Callable[..., None]:
+    import numba
+
+    _compiled()
+    kernel: Callable[..., None] = numba.njit(parallel=True, cache=True)(_undistort_kernel)
+    return kernel
+
+
+def undistort_observations(view: np.ndarray, xy: F64, models: tuple[np.ndarray, F64, F64],
+                           ) -> F64:
+    """Pixels of each view's K (distortion removed), shape (M, 2)."""
+    out = np.empty_like(xy)
+    code, intr, _ = models
+    _compiled_undistortion()(np.ascontiguousarray(view), code, intr,
+                             np.ascontiguousarray(xy), out)
+    return out
+
+
+def reprojection_errors(track: np.ndarray, view: np.ndarray, xyz: F64, observed: F64,
+                        models: tuple[np.ndarray, F64, F64], cheirality: Cheirality | None,
+                        ) -> tuple[F64, np.ndarray | None]:
+    """Errors (M,) in pixels and, with a ``cheirality`` whose front is known, the
+    at-or-behind flags (M,)."""
+    m = len(track)
+    err = np.empty(m)
+    code, intr, mats = models
+    test = cheirality is not None
+    behind = np.empty(m if test else 0, dtype=np.bool_)
+    none = np.zeros(0)
+    _compiled_errors()(
+        np.ascontiguousarray(track), np.ascontiguousarray(view), code, intr,
+        np.ascontiguousarray(mats), np.ascontiguousarray(xyz), np.ascontiguousarray(observed),
+        err, test, float(cheirality.front or 1.0) if cheirality else 1.0,
+        cheirality.pinhole if cheirality else np.zeros(0, dtype=np.bool_),
+        cheirality.view_size if cheirality else none,
+        cheirality.point_size if cheirality else none, behind)
+    return err, (behind if test else None)
+
+
+@cache
+def _compiled() -> Callable[..., None]:
+    import numba
+
+    g = globals()
+    g["prange"] = numba.prange
+    g["_distort"] = numba.njit(cache=True, inline="always")(_distort)
+    g["_project"] = numba.njit(cache=True, inline="always")(_project)
+    g["_cost"] = numba.njit(cache=True)(_cost)
+    kernel: Callable[..., None] = numba.njit(parallel=True, cache=True)(_kernel)
+    return kernel
+
+
+def refine_tracks(first_obs: np.ndarray, view: np.ndarray, observed: F64, start: F64,
+                  models: tuple[np.ndarray, F64, F64], max_iterations: int, rtol: float,
+                  ) -> tuple[F64, F64, F64, np.ndarray, int]:
+    """Refined points, start and final costs, converged flags, and iterations run."""
+    t = len(first_obs) - 1
+    xyz = np.empty((t, 3))
+    cost_start = np.zeros(t)
+    cost = np.zeros(t)
+    converged = np.zeros(t, dtype=np.bool_)
+    used = np.zeros(t, dtype=np.int64)
+    code, intr, mats = models
+    _compiled()(first_obs, np.ascontiguousarray(view), np.ascontiguousarray(observed[:, 0]),
+                np.ascontiguousarray(observed[:, 1]), code, intr, np.ascontiguousarray(mats),
+                np.ascontiguousarray(start), max_iterations, rtol, xyz, cost_start, cost,
+                converged, used)
+    return xyz, cost_start, cost, converged, int(used.max(initial=0))

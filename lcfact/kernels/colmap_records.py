@@ -1,0 +1,126 @@
+"""Optional compiled reading of COLMAP's variable-length point3D records (numba).
+
+A record's size depends on its track length, so finding record starts is one sequential
+pass; compiled it costs nothing next to reading the file, in Python it is a loop per point
+(:func:`lcfact.io.colmap.stream.record_starts` picks). The records are then parsed and
+checked against the keypoints in one compiled pass, the same work as the block-wise numpy
+code of :func:`lcfact.io.colmap.stream._points`. The tests run both paths.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import cache
+
+import numpy as np
+
+
+def _walk(data: np.ndarray, n: int, header: int, starts: np.ndarray) -> tuple[int, int]:
+    """Fill ``starts`` (n,) with record offsets from byte 8 of ``data`` (uint8).
+
+    Returns the records walked and the offset after the last (on a stop: of the record
+    whose header does not fit or whose track is longer than the rest of the file)."""
+    size = len(data)
+    pos = 8
+    for k in range(n):
+        if pos + header > size:
+            return k, pos
+        starts[k] = pos
+        length = np.int64(0)
+        for b in range(8):
+            length |= np.int64(data[pos + header - 8 + b]) << (8 * b)
+        if length < 0 or length > (size - pos) // 8:
+            return k, pos
+        pos += header + 8 * int(length)
+    return n, pos
+
+
+@cache
+def compiled_walk() -> Callable[[np.ndarray, int, int, np.ndarray], tuple[int, int]]:
+    import numba
+
+    kernel: Callable[[np.ndarray, int, int, np.ndarray], tuple[int, int]] = numba.njit(
+        cache=True)(_walk)
+    return kernel
+
+
+def _u64(data: np.ndarray, at: int) -> np.uint64:
+    out = np.uint64(0)
+    for b in range(8):
+        out |= np.uint64(data[at + b]) << np.uint64(8 * b)
+    return out
+
+
+def _f64(data: np.ndarray, at: int) -> float:
+    bits: float = np.uint64(_u64(data, at)).view(np.float64)
+    return bits
+
+
+def _u32(data: np.ndarray, at: int) -> np.int64:
+    return (np.int64(data[at]) | (np.int64(data[at + 1]) << 8)
+            | (np.int64(data[at + 2]) << 16) | (np.int64(data[at + 3]) << 24))
+
+
+def _parse_points(data: np.ndarray, starts: np.ndarray, point_table: np.ndarray,
+                  lengths: np.ndarray, track_first: np.ndarray, image_table: np.ndarray,
+                  file_pos: np.ndarray, kp_first: np.ndarray, slot: np.ndarray,
+                  pid: np.ndarray, xy_in: np.ndarray, xyz: np.ndarray, rgb: np.ndarray,
+                  err: np.ndarray, obs_image: np.ndarray, obs_xy: np.ndarray,
+                  seen: np.ndarray, bad: np.ndarray) -> None:
+    """The loop of :func:`lcfact.io.colmap.stream._points`, one record per iteration.
+
+    ``point_table``/``image_table``: dense id -> index tables (the count where absent); sets
+    ``bad[0]`` where a record disagrees with the keypoints (the caller falls back)."""
+    for k in prange(len(starts)):
+        s = starts[k]
+        point = _u64(data, s)
+        t = point_table[point] if point < np.uint64(len(point_table)) else len(lengths)
+        if t >= len(lengths):
+            bad[0] = True
+            continue
+        n = lengths[t]
+        if _u64(data, s + 43) != np.uint64(n):
+            bad[0] = True
+            continue
+        for c in range(3):
+            xyz[t, c] = _f64(data, s + 8 + 8 * c)
+            rgb[t, c] = data[s + 32 + c]
+        err[t] = _f64(data, s + 35)
+        dst = track_first[t]
+        for j in range(n):
+            e = s + 51 + 8 * j
+            img = _u32(data, e)
+            idx = _u32(data, e + 4)
+            v = image_table[img] if img < len(image_table) else len(file_pos)
+            if v >= len(file_pos):
+                bad[0] = True
+                break
+            f = file_pos[v]
+            first = kp_first[f]
+            if idx >= kp_first[f + 1] - first:
+                bad[0] = True
+                break
+            r = slot[first + idx]
+            if r < 0 or np.uint64(pid[r]) != point:
+                bad[0] = True
+                break
+            seen[r] = True
+            obs_image[dst + j] = v
+            obs_xy[dst + j, 0] = xy_in[r, 0]
+            obs_xy[dst + j, 1] = xy_in[r, 1]
+
+
+prange = range  # numba.prange once compiled (see compiled_points)
+
+
+@cache
+def compiled_points() -> Callable[..., None]:
+    import numba
+
+    g = globals()
+    g["prange"] = numba.prange
+    g["_u64"] = numba.njit(cache=True)(_u64)
+    g["_u32"] = numba.njit(cache=True)(_u32)
+    g["_f64"] = numba.njit(cache=True)(_f64)
+    kernel: Callable[..., None] = numba.njit(parallel=True, cache=True)(_parse_points)
+    return kernel

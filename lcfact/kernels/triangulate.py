@@ -1,0 +1,209 @@
+"""Re-triangulate every track of a scene: rays from the LC factors, symmedian points, and
+optionally an L2 refinement; reprojection errors through the full camera model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lcfact.kernels import factorize as _jit
+from lcfact.kernels import camera_models as _jit_refine
+from lcfact.types import F64
+from lcfact.geometry.linalg import is_sorted
+from lcfact.geometry.factorize import Factorization
+from lcfact.kernels.observations import (
+    BLOCK,
+    Cheirality,
+    reproject,
+    reprojection_errors,
+    undistorted,
+)
+from lcfact.geometry.rays import view_geometry
+from lcfact.geometry.refine import Refinement, refine_points
+from lcfact.scene import Scene
+from lcfact.geometry.symmedian import STATUSES, track_chunks, triangulate_observations
+
+Step = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class Triangulation:
+    """Re-triangulated tracks of a scene.
+
+    Attributes
+    ----------
+    xyz : ndarray, shape (T, 3)
+        Symmedian points; NaN where the status is ``too_few_views`` or ``degenerate``.
+    code : ndarray of uint8, shape (T,)
+        Status of each track as an index into :data:`lcfact.geometry.symmedian.STATUSES` (see
+        :attr:`status`).
+    views : ndarray of int, shape (T,)
+        Projection lines per track (observations in factorized views).
+    cond : ndarray, shape (T,)
+    error : ndarray, shape (M,)
+        Reprojection error of the symmedian point per observation (px); NaN if untriangulated.
+    original_error : ndarray, shape (M,), optional
+        Same for the input's own points.
+    refined : Refinement, optional
+    refined_error : ndarray, shape (M,), optional
+    rayless : int
+        Observations without a projection line (view without factors, undistortion failed).
+    behind : ndarray of bool, shape (M,)
+        Observations whose symmedian point is at or behind their (pinhole) camera.
+    zero_baseline : ndarray of bool, shape (T,)
+        Tracks seen only from one centre (all views pinhole, centres within 1e-9): no depth.
+    """
+
+    xyz: F64
+    code: NDArray[np.uint8]
+    views: NDArray[np.int64]
+    cond: F64
+    error: F64
+    original_error: F64 | None
+    refined: Refinement | None
+    refined_error: F64 | None
+    rayless: int
+    behind: NDArray[np.bool_]
+    zero_baseline: NDArray[np.bool_]
+
+    @property
+    def status(self) -> NDArray[np.str_]:
+        """Status of each track, one of :data:`lcfact.geometry.symmedian.STATUSES`, shape (T,)."""
+        out: NDArray[np.str_] = np.asarray(STATUSES)[self.code]
+        return out
+
+    @property
+    def final_xyz(self) -> F64:
+        """Refined points if refined, else the symmedian points."""
+        return self.refined.xyz if self.refined is not None else self.xyz
+
+    @property
+    def final_error(self) -> F64:
+        return self.refined_error if self.refined_error is not None else self.error
+
+
+def triangulate(
+    scene: Scene,
+    fact: Factorization,
+    *,
+    refine: bool = False,
+    step: Step | None = None,
+    jit: bool | None = None,
+) -> Triangulation:
+    """Re-triangulate every track of ``scene`` with the LC factors ``fact`` of its cameras.
+
+    Parameters
+    ----------
+    scene : Scene
+    fact : Factorization
+        ``factorize(scene.cameras)``.
+    refine : bool
+        Also run the L2 refinement (:func:`lcfact.geometry.refine.refine_points`).
+    step : callable, optional
+        Called with the name of each step as it starts (for progress display).
+    jit : bool, optional
+        Use the compiled kernels (numba) where they apply; default: where they pay.
+    """
+    say = step or (lambda _name: None)
+    track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
+    say("undistorting and triangulating symmedian points")
+    geom = view_geometry(fact)
+    sym = triangulate_observations(
+        geom, track, view, lambda a, b: undistorted(scene, view[a:b], observed[a:b]),
+        scene.num_tracks)  # undistorted pixels exist one chunk at a time
+    rayless = int(scene.num_observations - sym.views.sum())
+    say("reprojecting")
+    # COLMAP views: in front is camera-frame z > 0; other inputs: the majority's side
+    front = 1.0 if scene.cam_from_world is not None else None
+    err, behind_obs = reprojection_errors(scene, sym.xyz, observed, cheirality=Cheirality(
+        front, geom.pinhole, np.nan_to_num(np.linalg.norm(geom.centre, axis=1)),
+        np.nan_to_num(np.linalg.norm(sym.xyz, axis=1))))
+    assert behind_obs is not None
+    behind = np.bincount(track[behind_obs], minlength=scene.num_tracks) > 0
+    zero = _zero_baseline(track, view, geom.centre, scene.num_tracks) & (sym.views >= 2)
+    sym.xyz[zero] = np.nan
+    code = np.zeros(scene.num_tracks, dtype=np.uint8)
+    code[behind] = STATUSES.index("behind_camera")
+    untriangulated = ~np.isfinite(sym.xyz).all(axis=1)
+    code[untriangulated & (sym.views >= 2)] = STATUSES.index("degenerate")
+    code[sym.views < 2] = STATUSES.index("too_few_views")
+    original_error = None
+    if scene.points is not None:
+        original_error = reprojection_errors(scene, scene.points, observed)[0]
+    refined = refined_error = None
+    if refine:
+        say("refining (L2)")
+        refined = refine_scene(scene, sym.xyz, jit=jit)
+        refined_error = reprojection_errors(scene, refined.xyz, observed)[0]
+    return Triangulation(sym.xyz, code, sym.views, sym.cond, err, original_error, refined,
+                         refined_error, rayless, behind_obs, zero)
+
+
+REFINE_ITERATIONS = 50
+REFINE_RTOL = 1e-12
+
+
+def refine_scene(scene: Scene, start: F64, *, max_iterations: int = REFINE_ITERATIONS,
+                 rtol: float = REFINE_RTOL, jit: bool | None = None) -> Refinement:
+    """L2 refinement of every track's point (T, 3), cameras fixed.
+
+    The compiled analytic-Jacobian kernel for the camera models it knows
+    (:mod:`lcfact.kernels.camera_models`), else :func:`lcfact.geometry.refine.refine_points` (numeric Jacobians
+    through pycolmap); both use the same per-point step control.
+    """
+    track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
+    models = _jit_refine.view_models(scene)
+    use_jit = models is not None and (
+        _jit.worth(len(track), MIN_REFINE_OBSERVATIONS) if jit is None else
+        (jit and _jit.AVAILABLE))
+    if not use_jit:
+        return refine_points(lambda x: reproject(scene, x, track, view)[0], observed, track,
+                             start, max_iterations=max_iterations, rtol=rtol)
+    assert models is not None
+    if not is_sorted(track):
+        order = np.argsort(track, kind="stable")
+        track, view, observed = track[order], view[order], observed[order]
+    first = np.searchsorted(track, np.arange(scene.num_tracks + 1))
+    xyz, c0, c1, conv, its = _jit_refine.refine_tracks(first, view, observed, start, models,
+                                                      max_iterations, rtol)
+    return Refinement(xyz, c0, c1, np.asarray(conv & np.isfinite(start).all(axis=1)), its)
+
+
+MIN_REFINE_OBSERVATIONS = 20_000
+"""Refinement with numeric Jacobians costs ~7 projections per iteration: the compiled
+kernel pays from small models on."""
+
+
+def _zero_baseline(track: NDArray[np.int64], view: NDArray[np.int64], centre: F64,
+                   num_tracks: int) -> NDArray[np.bool_]:
+    """Tracks whose lines all start from one centre (centres equal after rounding to 1e-9
+    of the largest centre's norm).
+
+    Views are grouped by centre first (few views), so the per-observation work is one
+    min/max of an integer label per track, in blocks of whole tracks. Tracks with a parallel
+    view never qualify.
+    """
+    finite = np.asarray(np.isfinite(centre).all(axis=1))
+    c = np.where(finite[:, None], centre, 0.0)
+    unit = 1e-9 * max(1.0, float(np.linalg.norm(c, axis=1).max(initial=0.0)))
+    _, label = np.unique(np.round(c / unit), axis=0, return_inverse=True)
+    label = np.where(finite, label.ravel(), -1 - np.arange(len(centre)))
+    if not is_sorted(track):
+        order = np.argsort(track, kind="stable")
+        track, view = track[order], view[order]
+    first = np.searchsorted(track, np.arange(num_tracks + 1))
+    out = np.zeros(num_tracks, dtype=bool)
+    for t0, t1 in track_chunks(first, len(track), BLOCK):
+        o0 = int(first[t0])
+        seen = np.flatnonzero(np.diff(first[t0:t1 + 1]) > 0)
+        if not len(seen):
+            continue
+        lab = label[view[o0:int(first[t1])]]
+        starts = first[t0 + seen] - o0
+        lo, hi = np.minimum.reduceat(lab, starts), np.maximum.reduceat(lab, starts)
+        out[t0 + seen] = (lo == hi) & (lo >= 0)
+    return out

@@ -1,0 +1,1 @@
+"""Reports: typed results, JSON documents, statistics, tables and plots (ARCHITECTURE.md)."""
