@@ -1,32 +1,32 @@
-"""The compiled kernel (numba) and the numpy path give the same factors."""
+"""The compiled kernels (numba) and the numpy paths give the same results, to roundoff.
+
+Not bit for bit: the two paths (and numpy on two CPUs) round transcendental functions
+differently; see ``assert_within`` and its neighbours in conftest.py for the tolerances.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import affine_cameras, general_cameras, pinhole_cameras
+from conftest import (
+    affine_cameras,
+    assert_factorizations_close,
+    assert_symmedians_close,
+    general_cameras,
+    pinhole_cameras,
+    symmedian_tolerance,
+)
 
 from lcfact import _jit, factorize
 from lcfact.factorize import PARAM_NAMES, rebuild
 
 pytestmark = pytest.mark.skipif(not _jit.AVAILABLE, reason="numba is not installed")
 
-
-def assert_same(a, b) -> None:
-    np.testing.assert_array_equal(a.kind, b.kind)
-    assert a.error == b.error
-    np.testing.assert_array_equal(a.in_front, b.in_front)
-    np.testing.assert_array_equal(a.perm, b.perm)
-    for k in a.values:
-        np.testing.assert_allclose(a.values[k], b.values[k], rtol=1e-14, atol=1e-14,
-                                   err_msg=k)
-    np.testing.assert_allclose(a.scale, b.scale, rtol=1e-14)
-    np.testing.assert_allclose(a.residual, b.residual, rtol=1e-6, atol=1e-17)
+ROUND_TRIP = 1e-12
+"""The project's standard: the product of the LC factors gives P back to this, relative."""
 
 
-@pytest.mark.parametrize("mirror", ["plus", "minus"])
-@pytest.mark.parametrize("f_sign", ["negative", "positive"])
-def test_jit_equals_numpy(rng, mirror, f_sign):
+def batch(rng) -> np.ndarray:
     p, *_ = pinhole_cameras(rng, 50_000)
     specials = np.array([
         [[800.0, 0, 320, 10], [0, 800, 240, 20], [0, 0, 1, 5]],      # r = 0 (minus: refused)
@@ -34,16 +34,72 @@ def test_jit_equals_numpy(rng, mirror, f_sign):
         [[1.0, 0, 0, 0], [0, 1, 0, 0], [1, 1, 0, 0]],                # invalid
         [[800.0, 0, 320, 10], [0, 800, 240, 20], [0, 0, -1, 5]],     # n = -e3
     ])
-    cams = np.concatenate([p[:100], specials, affine_cameras(rng, 50), general_cameras(rng, 50),
+    return np.concatenate([p[:100], specials, affine_cameras(rng, 50), general_cameras(rng, 50),
                            p[100:]])
+
+
+def round_trip_error(fact, cams: np.ndarray) -> np.ndarray:
+    ok = fact.ok & (fact.kind == "pinhole")
+    vals = {k: fact.values[k][ok] for k in PARAM_NAMES["pinhole"] + ("c",)}
+    back = rebuild("pinhole", vals, fact.scale[ok], mirror=fact.mirror)
+    return np.linalg.norm(back - cams[ok], axis=(1, 2)) / np.linalg.norm(cams[ok], axis=(1, 2))
+
+
+@pytest.mark.parametrize("mirror", ["plus", "minus"])
+@pytest.mark.parametrize("f_sign", ["negative", "positive"])
+def test_jit_equals_numpy(rng, mirror, f_sign):
+    cams = batch(rng)
     a = factorize(cams, mirror=mirror, f_sign=f_sign, jit=True)
     b = factorize(cams, mirror=mirror, f_sign=f_sign, jit=False)
-    assert_same(a, b)
-    ok = a.ok & (a.kind == "pinhole")
-    vals = {k: a.values[k][ok] for k in PARAM_NAMES["pinhole"] + ("c",)}
-    back = rebuild("pinhole", vals, a.scale[ok], mirror=mirror)
-    err = np.linalg.norm(back - cams[ok], axis=(1, 2)) / np.linalg.norm(cams[ok], axis=(1, 2))
-    assert err.max() <= 1e-12
+    assert_factorizations_close(a, b, cams)
+    assert round_trip_error(a, cams).max() <= ROUND_TRIP
+    assert round_trip_error(b, cams).max() <= ROUND_TRIP
+
+
+def altered(fact, name: str, how):
+    """``fact`` with ``how`` applied to one quantity (a parameter or ``scale``)."""
+    from lcfact.factorize import Factorization
+
+    values, scale = dict(fact.values), fact.scale
+    if name == "scale":
+        scale = how(scale)
+    else:
+        values[name] = how(values[name])
+    return Factorization(fact.kind, values, fact.perm, scale, fact.residual, fact.in_front,
+                         fact.error, fact.mirror, fact.f_sign)
+
+
+def test_comparison_catches_bugs(rng):
+    """The tolerances of test_jit_equals_numpy pass ulp-level noise in the transcendentals and
+    fail a sign error or a perturbation of 1e-8 in any single quantity."""
+    from lcfact.factorize import _compose_soa
+
+    cams = batch(rng)[:5000]
+    for mirror in ("plus", "minus"):
+        ref = factorize(cams, mirror=mirror, jit=False)
+        # what another CPU does: 4 ulp in every angle, and d, u_s, v_s recomposed from them
+        noisy = ref
+        for k in ("alpha", "theta"):
+            noisy = altered(noisy, k, lambda x: x + 4 * np.spacing(x) * rng.choice([-1, 1],
+                                                                                 len(x)))
+        pin = ref.ok & (ref.kind == "pinhole")
+        vals = {k: noisy.values[k][pin] for k in PARAM_NAMES["pinhole"] + ("c",)}
+        extra = _compose_soa("pinhole", vals, ref.mirror, full=False)[3]
+        for k in ("d", "u_s", "v_s"):
+            noisy = altered(noisy, k, np.copy)
+            noisy.values[k][pin] = extra[k]
+        assert_factorizations_close(noisy, ref, cams)
+        # ... which a fixed relative 1e-14 (the old test) would not pass: d cancels
+        d, d_ref = noisy.values["d"][pin], ref.values["d"][pin]
+        assert np.max(np.abs(d - d_ref) / np.abs(d_ref)) > 1e-14
+        for name in [*ref.values, "scale"]:
+            before = ref.scale if name == "scale" else ref.values[name]
+            for how in (lambda x: x * (1 + 1e-8), lambda x: -x):
+                bad = altered(ref, name, how)
+                after = bad.scale if name == "scale" else bad.values[name]
+                assert not np.array_equal(after, before, equal_nan=True), name
+                with pytest.raises(AssertionError, match=f"^{name}: "):
+                    assert_factorizations_close(bad, ref, cams)
 
 
 def test_default_uses_numpy_for_small_batches(monkeypatch, rng):
@@ -69,7 +125,7 @@ def test_symmedian_kernel_equals_numpy(rng):
     from test_triangulate import SETUPS, synthetic
 
     from lcfact.rays import view_geometry
-    from lcfact.symmedian import triangulate_observations
+    from lcfact.symmedian import Symmedian, triangulate_observations
 
     scene = synthetic(rng, SETUPS["mixed"], tracks=3000)
     xy = scene.obs_xy + rng.normal(0, 0.5, scene.obs_xy.shape)
@@ -78,9 +134,13 @@ def test_symmedian_kernel_equals_numpy(rng):
     args = (geom, scene.obs_track, scene.obs_view, xy, scene.num_tracks + 1)  # + empty track
     a = triangulate_observations(*args, jit=True)
     b = triangulate_observations(*args, jit=False)
-    np.testing.assert_array_equal(a.views, b.views)
-    np.testing.assert_allclose(a.xyz, b.xyz, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(a.cond, b.cond, rtol=1e-12)
+    tol = symmedian_tolerance(geom, scene.obs_track, scene.obs_view, xy, b)
+    assert_symmedians_close(a, b, tol)
+    # still a sharp test: a relative error of 1e-8 or a sign error in the points fails it
+    assert np.nanmedian(tol / np.linalg.norm(b.xyz, axis=1)) < 1e-9
+    for bad in (b.xyz * (1 + 1e-8), -b.xyz):
+        with pytest.raises(AssertionError):
+            assert_symmedians_close(Symmedian(bad, b.views, b.cond), b, tol)
     assert np.isnan(a.xyz[-1]).all()
 
 

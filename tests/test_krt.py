@@ -6,7 +6,7 @@ import numpy as np
 import pycolmap
 import pytest
 import scipy.linalg
-from conftest import COLMAP_MODELS, FIXTURES, HOUSE, pinhole_cameras
+from conftest import COLMAP_MODELS, EPS, FIXTURES, HOUSE, ULPS, pinhole_cameras, row_condition
 
 from lcfact import factorize, read_scene
 from lcfact.krt import by_rq, from_lc
@@ -32,11 +32,12 @@ def test_lc_krt_equals_scipy_rq(rng, mirror, f_sign):
     p, *_ = pinhole_cameras(rng, 2000)
     fact = factorize(p, mirror=mirror, f_sign=f_sign)
     lc = from_lc(fact.values, fact.scale, mirror)
+    tol = ULPS * EPS * row_condition(p)  # two backward-stable routes: roundoff times kappa
     for i in range(len(p)):
         k, r, scale = scipy_krt(p[i])
-        assert np.linalg.norm(lc.K[i] - k) / np.linalg.norm(k) <= 1e-10
-        assert np.abs(lc.R[i] - r).max() <= 1e-10
-        assert lc.scale[i] == pytest.approx(scale, rel=1e-10)
+        assert np.linalg.norm(lc.K[i] - k) / np.linalg.norm(k) <= tol[i]
+        assert np.abs(lc.R[i] - r).max() <= tol[i]
+        assert lc.scale[i] == pytest.approx(scale, rel=tol[i])
     assert np.allclose(np.linalg.det(lc.R), 1.0, atol=1e-12)
     rebuilt = lc.scale[:, None, None] * (lc.K @ np.concatenate([lc.R, lc.t[:, :, None]], 2))
     assert (np.linalg.norm(rebuilt - p, axis=(1, 2)) / np.linalg.norm(p, axis=(1, 2))
@@ -46,10 +47,11 @@ def test_lc_krt_equals_scipy_rq(rng, mirror, f_sign):
 def test_vectorized_rq_equals_scipy(rng):
     p, *_ = pinhole_cameras(rng, 500)
     rq = by_rq(p)
+    tol = ULPS * EPS * row_condition(p)  # numpy's QR and LAPACK's RQ: roundoff times kappa
     for i in range(len(p)):
         k, r, scale = scipy_krt(p[i])
-        np.testing.assert_allclose(rq.K[i], k, rtol=1e-12, atol=1e-12 * np.abs(k).max())
-        np.testing.assert_allclose(rq.R[i], r, atol=1e-12)
+        np.testing.assert_allclose(rq.K[i], k, rtol=0, atol=tol[i] * np.abs(k).max())
+        np.testing.assert_allclose(rq.R[i], r, rtol=0, atol=tol[i])
 
 
 @pytest.mark.parametrize("path", COLMAP_MODELS, ids=lambda p: str(p.relative_to(FIXTURES)))

@@ -1,4 +1,6 @@
-"""Bounded-memory statistics equal numpy's on the same entries, bit for bit."""
+"""Bounded-memory statistics equal numpy's on the same entries: percentiles bit for bit
+(the same order statistics and numpy's own interpolation formula, in correctly rounded
+arithmetic), sums to their roundoff bound (summation order differs)."""
 
 from __future__ import annotations
 
@@ -9,6 +11,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from lcfact import quantiles
+
+EPS = float(np.finfo(np.float64).eps)
 
 
 @settings(max_examples=120, deadline=None, derandomize=True)
@@ -30,8 +34,9 @@ def test_summary_equals_numpy(e, block, data):
     ref = np.percentile(x, [0, 50, 90, 99, 100])
     np.testing.assert_array_equal([got[k] for k in ("p0", "p50", "p90", "p99", "p100")], ref)
     assert got["n"] == len(x) and got["max"] == x.max()
-    scale = float(np.abs(x).max())
-    assert got["mean"] == pytest.approx(x.mean(), rel=1e-12, abs=1e-12 * scale)
+    # two summation orders: each within (n - 1) eps/2 * sum |x| of the exact sum
+    assert got["mean"] == pytest.approx(x.mean(), rel=2 * EPS,
+                                        abs=len(x) * EPS * float(np.abs(x).mean()))
 
 
 def test_summary_ties_and_large_blocks():
@@ -42,4 +47,6 @@ def test_summary_ties_and_large_blocks():
     x = e[np.isfinite(e)]
     np.testing.assert_array_equal([got["p50"], got["p90"], got["p99"]],
                                   np.percentile(x, [50, 90, 99]))
-    assert got["rms"] == pytest.approx(np.sqrt(np.mean(x * x)), rel=1e-13)
+    # positive terms, two summation orders (BLAS dot, numpy's pairwise sum): the sums agree to
+    # (n - 1) eps, the square roots to half that
+    assert got["rms"] == pytest.approx(np.sqrt(np.mean(x * x)), rel=len(x) * EPS)

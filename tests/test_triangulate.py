@@ -8,7 +8,16 @@ import numpy as np
 import pycolmap
 import pytest
 from click.testing import CliRunner
-from conftest import BARTOSZEK, COLMAP_MODELS, DINO, FIXTURES, HEXGP_BIN, HOUSE
+from conftest import (
+    BARTOSZEK,
+    COLMAP_MODELS,
+    DINO,
+    FIXTURES,
+    HEXGP_BIN,
+    HOUSE,
+    assert_symmedians_close,
+    symmedian_tolerance,
+)
 
 from lcfact import factorize, read_scene
 from lcfact.cli import cli
@@ -318,5 +327,6 @@ def test_fused_kernel_equals_rays_then_symmedian(rng, monkeypatch):
     perm = rng.permutation(scene.num_observations)  # tracks not grouped: sorted inside
     got = sm.triangulate_observations(geom, scene.obs_track[perm], scene.obs_view[perm],
                                       scene.obs_xy[perm], scene.num_tracks, jit=False)
-    np.testing.assert_allclose(got.xyz, ref.xyz, rtol=1e-12, atol=1e-12)
-    np.testing.assert_array_equal(got.views, ref.views)
+    # sums in another order: the same points to roundoff (see conftest.symmedian_tolerance)
+    tol = symmedian_tolerance(geom, scene.obs_track, scene.obs_view, scene.obs_xy, ref)
+    assert_symmedians_close(got, ref, tol)
