@@ -22,7 +22,7 @@ from conftest import (
 from lcfact import factorize, read_scene
 from lcfact.cli import cli
 from lcfact.geometry.rays import rays, view_geometry
-from lcfact.report.triangulation.triangulation import build_report
+from lcfact.report.triangulation import build_report
 from lcfact.scene import Scene
 from lcfact.kernels.triangulate import triangulate
 
