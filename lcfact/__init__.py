@@ -11,8 +11,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-__version__ = "0.1.0"
-
+from lcfact.conventions import VERSION as __version__  # noqa: E402
 from lcfact.geometry.factorize import (  # noqa: E402
     KINDS,
     PARAM_NAMES,
@@ -21,9 +20,9 @@ from lcfact.geometry.factorize import (  # noqa: E402
     Mirror,
     classify,
     compose,
-    factorize,
     rebuild,
 )
+from lcfact.kernels.factorize import factorize  # noqa: E402
 
 __all__ = [
     "KINDS",

@@ -17,9 +17,9 @@ from rich.console import Console
 
 from lcfact import __version__
 from lcfact.errors import LcfactError, UsageError
-from lcfact.geometry.factorize import factorize as lc_factorize
-from lcfact.io.jsonio import dumps, write_text_atomic
 from lcfact.io import FORMATS, input_paths, read_scene
+from lcfact.io.jsonio import dumps, write_text_atomic
+from lcfact.kernels.factorize import factorize as lc_factorize
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -249,8 +249,8 @@ def triangulate(
       lcfact triangulate model/ --refine --output model_refined/ --ply points.ply
       lcfact triangulate fixtures/vgg-house --refine --plot residuals.png
     """
-    from lcfact.report.triangulation import Gates, build_report, evaluate_gates, report_tables
     from lcfact.kernels.triangulate import triangulate as run_triangulation
+    from lcfact.report.triangulation import Gates, build_report, evaluate_gates, report_tables
 
     _guard(input, fmt, {"--report": report_file, "--ply": ply, "--p3d": p3d, "--plot": plot},
            output_dir, overwrite)
@@ -341,8 +341,8 @@ def info(input: str, fmt: str | None, as_json: bool) -> None:
       lcfact info project/sparse            # every model under sparse/
       lcfact info fixtures/vgg-house --json | jq .track_lengths
     """
-    from lcfact.report.info import info_document, info_tables, models_document
     from lcfact.io.colmap.parse import SeveralModels
+    from lcfact.report.info import info_document, info_tables, models_document
 
     try:
         doc = info_document(read_scene(input, fmt))

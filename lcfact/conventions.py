@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from enum import Enum
 
+VERSION = "0.1.0"
+"""lcfact's version, written into every JSON document and model marker it writes."""
+
 
 class Mirror(str, Enum):
     """Mirror plane of the reflection factor: the bisector ``pi + xoy`` or ``pi - xoy``."""

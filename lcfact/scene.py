@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from lcfact.types import F64, I64
-
 
 
 @dataclass(frozen=True)
@@ -32,6 +33,45 @@ class CameraModel:
     height: int
     params: tuple[float, ...]
     camera_id: int
+
+
+@dataclass(frozen=True)
+class Groups:
+    """Observations grouped CSR-style (by track or by view).
+
+    Attributes
+    ----------
+    order : ndarray of int, shape (M,), or None
+        The permutation that sorts the observations by group (stable); None where they are
+        sorted already (every reader writes them grouped by track).
+    offsets : ndarray of int, shape (G + 1,)
+        Group g is ``order[offsets[g]:offsets[g + 1]]`` (or that range itself).
+    """
+
+    order: I64 | None
+    offsets: I64
+
+    @classmethod
+    def of(cls, key: I64, count: int) -> Groups:
+        """Group the entries of ``key`` (values in 0..count-1)."""
+        order = None if is_sorted(key) else np.argsort(key, kind="stable")
+        sorted_key = key if order is None else key[order]
+        return cls(order, np.searchsorted(sorted_key, np.arange(count + 1)))
+
+    def sort(self, a: NDArray[Any]) -> NDArray[Any]:
+        """``a`` (M, ...) in group order."""
+        return a if self.order is None else a[self.order]
+
+    @property
+    def sizes(self) -> I64:
+        """Observations per group, shape (G,)."""
+        out: I64 = np.diff(self.offsets)
+        return out
+
+
+def is_sorted(a: I64, block: int = 1 << 20) -> bool:
+    """Whether ``a`` is non-decreasing, checked in blocks (no full-size temporaries)."""
+    return all(bool((np.diff(a[k:k + block + 1]) >= 0).all()) for k in range(0, len(a), block))
 
 
 @dataclass(frozen=True)
@@ -89,3 +129,13 @@ class Scene:
     def num_observations(self) -> int:
         """Number of observations M."""
         return len(self.obs_track)
+
+    @cached_property
+    def by_track(self) -> Groups:
+        """The observations grouped by track (computed once, on first use)."""
+        return Groups.of(self.obs_track, self.num_tracks)
+
+    @cached_property
+    def by_view(self) -> Groups:
+        """The observations grouped by view (computed once, on first use)."""
+        return Groups.of(self.obs_view, len(self.cameras))

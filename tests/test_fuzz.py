@@ -24,21 +24,20 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from lcfact import factorize
-from lcfact.report.factors import factors_document
 from lcfact.errors import InputError
-from lcfact.io.jsonio import dumps
 from lcfact.io import read_scene
 from lcfact.io.camlist import parse as parse_camlist
 from lcfact.io.factors_json import parse as parse_factors
+from lcfact.io.jsonio import dumps
 from lcfact.kernels.triangulate import triangulate
+from lcfact.report.factors import factors_document
 
 sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
 from synth import write_model  # noqa: E402
 
-from lcfact.kernels import factorize as _jit  # noqa: E402
-from lcfact.io.colmap import stream as colmap_fast  # noqa: E402
 from lcfact.io.colmap.parse import read_model  # noqa: E402
 from lcfact.io.colmap.write import write_colmap  # noqa: E402
+from lcfact.kernels import dispatch  # noqa: E402
 
 FAST = int(os.environ.get("LCFACT_FUZZ_EXAMPLES", "60"))
 LONG = 10_000
@@ -176,13 +175,13 @@ def _binary(data) -> None:
             if not raw:
                 break
         path.write_bytes(bytes(raw))
-        compiled = data.draw(st.booleans()) and _jit.AVAILABLE  # the streaming reader's paths
-        saved = colmap_fast._use_jit
-        colmap_fast._use_jit = lambda n, jit: compiled if jit is None else jit
+        compiled = data.draw(st.booleans()) and dispatch.AVAILABLE  # the reader's two paths
+        saved = dispatch.use_compiled
+        dispatch.use_compiled = lambda work, n, jit=None: compiled if jit is None else jit
         try:
             check(lambda: read_scene(str(root)))
         finally:
-            colmap_fast._use_jit = saved
+            dispatch.use_compiled = saved
 
 
 VGG_FILES = ["2D/house.nview-corners", "2D/house.000.corners", "3D/house.001.P",

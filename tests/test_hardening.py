@@ -12,13 +12,13 @@ import pytest
 from click.testing import CliRunner
 from conftest import BARTOSZEK, HOUSE, ROOT
 
-from lcfact.io.colmap import write as writers
 from lcfact import factorize
 from lcfact.cli import cli
+from lcfact.io.colmap import write as writers
+from lcfact.kernels.triangulate import triangulate
 from lcfact.report.factors import factors_document
 from lcfact.report.triangulation import build_report
 from lcfact.scene import Scene
-from lcfact.kernels.triangulate import triangulate
 
 K = np.array([[1000.0, 0, 320], [0, 1000, 240], [0, 0, 1]])
 

@@ -17,11 +17,11 @@ from conftest import (
     symmedian_tolerance,
 )
 
-from lcfact.kernels import factorize as _jit
 from lcfact import factorize
 from lcfact.geometry.factorize import PARAM_NAMES, rebuild
+from lcfact.kernels import dispatch
 
-pytestmark = pytest.mark.skipif(not _jit.AVAILABLE, reason="numba is not installed")
+pytestmark = pytest.mark.skipif(not dispatch.AVAILABLE, reason="numba is not installed")
 
 ROUND_TRIP = 1e-12
 """The project's standard: the product of the LC factors gives P back to this, relative."""
@@ -104,19 +104,22 @@ def test_comparison_catches_bugs(rng):
 
 
 def test_default_uses_numpy_for_small_batches(monkeypatch, rng):
+    from lcfact.kernels import numba_factorize
+
     calls = []
-    monkeypatch.setattr(_jit, "pinhole_factors", lambda *a: calls.append(1))
+    monkeypatch.setattr(numba_factorize, "pinhole_factors", lambda *a: calls.append(1))
     p, *_ = pinhole_cameras(rng, 10)
     factorize(p)
     assert calls == []
+    minimum = dispatch.MINIMUM["factorize"]
     monkeypatch.setenv("LCFACT_NO_JIT", "1")
-    p, *_ = pinhole_cameras(rng, _jit.MIN_CAMERAS)
+    p, *_ = pinhole_cameras(rng, minimum)
     factorize(p)
     assert calls == []
     monkeypatch.delenv("LCFACT_NO_JIT")
     monkeypatch.delitem(__import__("sys").modules, "numba", raising=False)
-    assert not _jit.worth(_jit.MIN_CAMERAS, _jit.MIN_CAMERAS)  # cold: not worth loading
-    assert _jit.worth(_jit.COLD_FACTOR * _jit.MIN_CAMERAS, _jit.MIN_CAMERAS)
+    assert not dispatch.use_compiled("factorize", minimum)  # cold: not worth loading
+    assert dispatch.use_compiled("factorize", dispatch.COLD_FACTOR * minimum)
 
 
 def test_symmedian_kernel_equals_numpy(rng):
@@ -126,7 +129,8 @@ def test_symmedian_kernel_equals_numpy(rng):
     from test_triangulate import SETUPS, synthetic
 
     from lcfact.geometry.rays import view_geometry
-    from lcfact.geometry.symmedian import Symmedian, triangulate_observations
+    from lcfact.geometry.symmedian import Symmedian
+    from lcfact.kernels.symmedian import triangulate_observations
 
     scene = synthetic(rng, SETUPS["mixed"], tracks=3000)
     xy = scene.obs_xy + rng.normal(0, 0.5, scene.obs_xy.shape)
@@ -195,6 +199,7 @@ def test_compiled_projection_equals_pycolmap(model, monkeypatch):
 
     import lcfact.kernels.observations as obs
     from lcfact import read_scene
+    from lcfact.geometry.camera_models import pack
 
     with tempfile.TemporaryDirectory() as tmp:
         scene = read_scene(str(write_model(f"{tmp}/m", 5000, model)))
@@ -205,14 +210,14 @@ def test_compiled_projection_equals_pycolmap(model, monkeypatch):
     n_views = len(scene.cameras)
     test = obs.Cheirality(1.0, np.ones(n_views, dtype=bool), np.full(n_views, 2.0),
                           np.linalg.norm(xyz, axis=1))
-    monkeypatch.setattr(obs, "_compiled_projection_pays", lambda s, m: False)
+    monkeypatch.setattr(obs, "_compiled_models", lambda s, m: None)
     ref_err, ref_behind = obs.reprojection_errors(scene, xyz, observed, cheirality=test)
     pred, depth = obs.reproject(scene, xyz, scene.obs_track, scene.obs_view)
     np.testing.assert_array_equal(obs.errors(pred, observed), ref_err)
     size = 3.0 + np.linalg.norm(xyz, axis=1)[scene.obs_track]
     np.testing.assert_array_equal(ref_behind, depth <= 1e-12 * size)
     assert 0 < ref_behind.sum() < len(ref_behind)
-    monkeypatch.setattr(obs, "_compiled_projection_pays", lambda s, m: True)
+    monkeypatch.setattr(obs, "_compiled_models", lambda s, m: pack(s))
     err, behind = obs.reprojection_errors(scene, xyz, observed, cheirality=test)
     np.testing.assert_allclose(err, ref_err, rtol=1e-12, atol=1e-9)
     assert err[::7].min() > 1e199
@@ -236,11 +241,12 @@ def test_compiled_undistortion_equals_pycolmap(model, monkeypatch):
 
     import lcfact.kernels.observations as obs
     from lcfact import read_scene
+    from lcfact.geometry.camera_models import pack
 
     with tempfile.TemporaryDirectory() as tmp:
         scene = read_scene(str(write_model(f"{tmp}/m", 5000, model)))
-    monkeypatch.setattr(obs, "_compiled_projection_pays", lambda s, m: False)
+    monkeypatch.setattr(obs, "_compiled_models", lambda s, m: None)
     ref = obs.undistorted(scene, scene.obs_view, scene.obs_xy)
-    monkeypatch.setattr(obs, "_compiled_projection_pays", lambda s, m: True)
+    monkeypatch.setattr(obs, "_compiled_models", lambda s, m: pack(s))
     got = obs.undistorted(scene, scene.obs_view, scene.obs_xy)
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-8)

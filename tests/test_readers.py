@@ -21,14 +21,14 @@ from conftest import (
     pinhole_cameras,
 )
 
-from lcfact.kernels import factorize as _jit
 from lcfact import factorize
-from lcfact.report.factors import factors_document
 from lcfact.errors import InputError
-from lcfact.io.jsonio import dumps
 from lcfact.io import detect, read_scene
 from lcfact.io.camlist import parse as parse_camlist
 from lcfact.io.factors_json import parse as parse_factors
+from lcfact.io.jsonio import dumps
+from lcfact.kernels import dispatch
+from lcfact.report.factors import factors_document
 
 
 @pytest.fixture(scope="module")
@@ -347,7 +347,7 @@ def test_colmap_points_in_any_order(tmp_path, binary):
 
 
 STREAMED = [p for p in COLMAP_MODELS if (p / "points3D.bin").is_file()]
-JIT = _jit.AVAILABLE
+JIT = dispatch.AVAILABLE
 
 
 @pytest.mark.parametrize("jit", [False, True], ids=["numpy", "compiled"])
@@ -421,7 +421,19 @@ def test_static_camera_models_are_pycolmaps():
     """The models lcfact knows without importing pycolmap are exactly pycolmap's."""
     from lcfact.geometry import camera_models
 
-    table = camera_models._table()
+    table = {}
+    model_id = 0
+    while True:
+        try:
+            cam = pycolmap.Camera.create_from_model_id(1, pycolmap.CameraModelId(model_id),
+                                                       1.0, 2, 2)
+        except Exception:  # pycolmap raises a plain error past the last model id
+            break
+        name = cam.model.name
+        table[model_id] = camera_models.ModelInfo(
+            model_id, name, len(cam.params), tuple(cam.focal_length_idxs()),
+            tuple(cam.principal_point_idxs()), name in ("SIMPLE_PINHOLE", "PINHOLE"))
+        model_id += 1
     for info in camera_models.KNOWN:
         assert table[info.model_id] == info
     assert {camera_models.model_by_id(i) for i in table} == set(table.values())

@@ -22,9 +22,9 @@ from conftest import (
 from lcfact import factorize, read_scene
 from lcfact.cli import cli
 from lcfact.geometry.rays import rays, view_geometry
+from lcfact.kernels.triangulate import triangulate
 from lcfact.report.triangulation import build_report
 from lcfact.scene import Scene
-from lcfact.kernels.triangulate import triangulate
 
 
 def look_at(rng, n: int, dist: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
@@ -317,6 +317,7 @@ def test_cli_cameras_only_input(tmp_path):
 
 def test_fused_kernel_equals_rays_then_symmedian(rng, monkeypatch):
     import lcfact.geometry.symmedian as sm
+    from lcfact.kernels.symmedian import triangulate_observations
 
     scene = synthetic(rng, SETUPS["mixed"], tracks=500)
     geom = view_geometry(factorize(scene.cameras))
@@ -325,8 +326,8 @@ def test_fused_kernel_equals_rays_then_symmedian(rng, monkeypatch):
     monkeypatch.setattr(sm, "CHUNK_OBS", 64)  # many chunks, threads, track-aligned cuts
     # (CHUNK_OBS sizes the numpy path only: asked for explicitly, whatever the JIT threshold)
     perm = rng.permutation(scene.num_observations)  # tracks not grouped: sorted inside
-    got = sm.triangulate_observations(geom, scene.obs_track[perm], scene.obs_view[perm],
-                                      scene.obs_xy[perm], scene.num_tracks, jit=False)
+    got = triangulate_observations(geom, scene.obs_track[perm], scene.obs_view[perm],
+                                   scene.obs_xy[perm], scene.num_tracks, jit=False)
     # sums in another order: the same points to roundoff (see conftest.symmedian_tolerance)
     tol = symmedian_tolerance(geom, scene.obs_track, scene.obs_view, scene.obs_xy, ref)
     assert_symmedians_close(got, ref, tol)

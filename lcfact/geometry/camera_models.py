@@ -1,24 +1,23 @@
-"""COLMAP camera models through pycolmap: the only module that imports pycolmap.
+"""COLMAP's camera models: the table of models, their linear cameras K, and their
+parameters packed for the compiled projection kernels.
 
 Models are identified by COLMAP's numeric id or name. Intrinsics of the linear camera
 ``K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` come from each model's focal-length and
-principal-point parameters; distortion is applied or removed through pycolmap's own
-vectorized ``img_from_cam`` / ``cam_from_img``.
+principal-point parameters. Distortion is applied or removed by the kernels
+(:mod:`lcfact.kernels.numba_camera_models` for the models packed here, pycolmap's own
+``img_from_cam`` / ``cam_from_img`` for the others: :mod:`lcfact.kernels.pycolmap`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cache
-from typing import TYPE_CHECKING
+from typing import NamedTuple
 
 import numpy as np
+from numpy.typing import NDArray
 
+from lcfact.scene import Scene
 from lcfact.types import F64
-from lcfact.scene import CameraModel
-
-if TYPE_CHECKING:
-    import pycolmap
 
 
 @dataclass(frozen=True)
@@ -46,57 +45,34 @@ KNOWN = (
     ModelInfo(8, "SIMPLE_RADIAL_FISHEYE", 4, (0,), (1, 2), False),
     ModelInfo(9, "RADIAL_FISHEYE", 5, (0,), (1, 2), False),
     ModelInfo(10, "THIN_PRISM_FISHEYE", 12, (0, 1), (2, 3), False),
+    ModelInfo(11, "RAD_TAN_THIN_PRISM_FISHEYE", 16, (0, 1), (2, 3), False),
+    ModelInfo(12, "SIMPLE_DIVISION", 4, (0,), (1, 2), False),
+    ModelInfo(13, "DIVISION", 5, (0, 1), (2, 3), False),
+    ModelInfo(14, "SIMPLE_FISHEYE", 3, (0,), (1, 2), False),
+    ModelInfo(15, "FISHEYE", 4, (0, 1), (2, 3), False),
+    ModelInfo(16, "EUCM", 6, (0, 1), (2, 3), False),
+    ModelInfo(17, "EQUIRECTANGULAR", 2, (), (), False),
 )
-"""COLMAP's long-standing models, so reading a model needs no pycolmap import (~60 MB and
-0.1 s); the tests check each against pycolmap. Newer ones come from pycolmap itself."""
+"""COLMAP's camera models by id, as pycolmap 4.2 has them, so that reading a model needs no
+pycolmap import (~60 MB and 0.1 s); the tests check the table against the installed
+pycolmap."""
 _KNOWN_BY_ID = {m.model_id: m for m in KNOWN}
 _KNOWN_BY_NAME = {m.name: m for m in KNOWN}
 
 
-@cache
-def _table() -> dict[int, ModelInfo]:
-    """Every model pycolmap knows, by id (asked of pycolmap)."""
-    import pycolmap
-
-    out: dict[int, ModelInfo] = {}
-    model_id = 0
-    while True:
-        try:
-            cam = pycolmap.Camera.create_from_model_id(1, pycolmap.CameraModelId(model_id),
-                                                       1.0, 2, 2)
-        except Exception:  # pycolmap raises a plain error past the last model id
-            break
-        name = cam.model.name
-        out[model_id] = ModelInfo(
-            model_id=model_id,
-            name=name,
-            num_params=len(cam.params),
-            focal_idxs=tuple(cam.focal_length_idxs()),
-            pp_idxs=tuple(cam.principal_point_idxs()),
-            linear=name in ("SIMPLE_PINHOLE", "PINHOLE"),
-        )
-        model_id += 1
-    return out
-
-
 def model_by_id(model_id: int) -> ModelInfo | None:
-    """The model with COLMAP id ``model_id``, or None if pycolmap does not know it."""
-    return _KNOWN_BY_ID.get(model_id) or _table().get(model_id)
+    """The model with COLMAP id ``model_id``, or None if COLMAP has none."""
+    return _KNOWN_BY_ID.get(model_id)
 
 
 def model_by_name(name: str) -> ModelInfo | None:
     """The model called ``name`` (e.g. ``"OPENCV"``), or None."""
-    if name in _KNOWN_BY_NAME:
-        return _KNOWN_BY_NAME[name]
-    for info in _table().values():
-        if info.name == name:
-            return info
-    return None
+    return _KNOWN_BY_NAME.get(name)
 
 
 def model_names() -> tuple[str, ...]:
-    """Every model name pycolmap knows, by id."""
-    return tuple(i.name for i in _table().values())
+    """Every model name, by id."""
+    return tuple(i.name for i in KNOWN)
 
 
 def intrinsics(info: ModelInfo, params: F64) -> F64 | None:
@@ -115,57 +91,52 @@ def intrinsics(info: ModelInfo, params: F64) -> F64 | None:
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
 
-def _camera(cm: CameraModel) -> pycolmap.Camera:
-    import pycolmap
-
-    info = model_by_name(cm.model)
-    if info is None:  # readers only build CameraModel for known models
-        raise ValueError(f"unknown camera model {cm.model!r}")
-    cam = pycolmap.Camera.create_from_model_id(
-        cm.camera_id, pycolmap.CameraModelId(info.model_id), 1.0, cm.width, cm.height
-    )
-    cam.params = [float(x) for x in cm.params]
-    return cam
+LINEAR, PINHOLE, RADIAL, OPENCV = 0, 1, 2, 3
+"""Codes of the projections the compiled kernels write out: a linear camera ``x ~ P X``
+(VGG, camera lists), K alone, K with radial k1 (k2), K with OpenCV's k1 k2 p1 p2."""
+PACKED = {"SIMPLE_PINHOLE": PINHOLE, "PINHOLE": PINHOLE, "SIMPLE_RADIAL": RADIAL,
+          "RADIAL": RADIAL, "OPENCV": OPENCV}
 
 
-def undistort(cm: CameraModel, xy: F64) -> F64:
-    """Observed pixels -> pixels of the model's linear camera K (distortion removed).
+class Packed(NamedTuple):
+    """Every view's camera model as arrays, for the compiled kernels.
 
-    Parameters
+    Attributes
     ----------
-    cm : CameraModel
-    xy : ndarray, shape (M, 2)
-
-    Returns
-    -------
-    ndarray, shape (M, 2)
-        NaN rows where the model cannot be inverted at that pixel.
+    code : ndarray of int, shape (V,)
+        :data:`LINEAR`, :data:`PINHOLE`, :data:`RADIAL` or :data:`OPENCV`.
+    intrinsics : ndarray, shape (V, 8)
+        ``fx fy cx cy k1 k2 p1 p2`` (zeros where a model has fewer).
+    transform : ndarray, shape (V, 12)
+        The 3x4 matrix row-major: ``[R | t]`` for COLMAP views, P for linear ones.
     """
-    info = model_by_name(cm.model)
-    if info is not None and info.linear:
-        return np.asarray(xy, dtype=np.float64).copy()
-    k = intrinsics(info, np.asarray(cm.params)) if info else None
-    if k is None:
-        raise ValueError(f"camera model {cm.model} has no linear camera")
-    norm = np.asarray(_camera(cm).cam_from_img(np.ascontiguousarray(xy, dtype=np.float64)))
-    return norm @ k[:2, :2].T + k[:2, 2]
+
+    code: NDArray[np.int64]
+    intrinsics: F64
+    transform: F64
 
 
-def project(cm: CameraModel, xyz_in_cam: F64) -> F64:
-    """Points in the camera frame -> observed pixels through the full model.
-
-    Parameters
-    ----------
-    cm : CameraModel
-    xyz_in_cam : ndarray, shape (M, 3)
-
-    Returns
-    -------
-    ndarray, shape (M, 2)
-        NaN rows for points the model cannot project (e.g. behind the camera).
-    """
-    cam = _camera(cm)
-    pts = np.ascontiguousarray(xyz_in_cam, dtype=np.float64)
-    # no cheirality check: points behind the camera get a number, flagged by the caller
-    out = np.asarray(cam.img_from_cam(pts, check_cheirality=False), dtype=np.float64)
-    return out
+def pack(scene: Scene) -> Packed | None:
+    """The scene's views as :class:`Packed` arrays, or None if some view's camera model is
+    not among :data:`PACKED`."""
+    n = len(scene.cameras)
+    if scene.camera_models is None or scene.cam_from_world is None:
+        return Packed(np.zeros(n, dtype=np.int64), np.zeros((n, 8)), scene.cameras.reshape(n, 12))
+    code = np.zeros(n, dtype=np.int64)
+    intr = np.zeros((n, 8))
+    for v, cm in enumerate(scene.camera_models):
+        if cm.model not in PACKED:
+            return None
+        code[v] = PACKED[cm.model]
+        p = cm.params
+        if cm.model == "SIMPLE_PINHOLE":
+            intr[v, :4] = p[0], p[0], p[1], p[2]
+        elif cm.model == "PINHOLE":
+            intr[v, :4] = p[:4]
+        elif cm.model == "SIMPLE_RADIAL":
+            intr[v, :5] = p[0], p[0], p[1], p[2], p[3]
+        elif cm.model == "RADIAL":
+            intr[v, :6] = p[0], p[0], p[1], p[2], p[3], p[4]
+        else:
+            intr[v, :8] = p[:8]
+    return Packed(code, intr, scene.cam_from_world.reshape(n, 12))

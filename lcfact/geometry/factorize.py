@@ -27,10 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact.kernels import factorize as _jit
-from lcfact.types import F64
-from lcfact.geometry.linalg import workers
 from lcfact.conventions import FSign, Mirror
+from lcfact.geometry.linalg import workers
+from lcfact.types import F64
 
 __all__ = [
     "DERIVED_NAMES",
@@ -75,7 +74,7 @@ RANK_TOL = 1e-12
 estimated in closed form from minors, to within a factor of 3 (see :func:`classify`).
 """
 
-_ALL_NAMES = tuple(dict.fromkeys(n for k in PARAM_NAMES.values() for n in k)) + (
+VALUE_NAMES = tuple(dict.fromkeys(n for k in PARAM_NAMES.values() for n in k)) + (
     "c", "d", "u_s", "v_s",
 )
 
@@ -746,7 +745,7 @@ def _residual(x: Soa, cam: Soa, scale: F64) -> F64:
     return out
 
 
-_REFUSED = (
+REFUSED = (
     "mirror 'minus' is undefined: the image plane is parallel to xoy (r = 0) and not through "
     "the origin (d != 0); use mirror 'plus'"
 )
@@ -757,9 +756,8 @@ def factorize(
     *,
     mirror: Mirror | str = Mirror.PLUS,
     f_sign: FSign | str = FSign.NEGATIVE,
-    jit: bool | None = None,
 ) -> Factorization:
-    """LC-factorize a stack of linear cameras.
+    """LC-factorize a stack of linear cameras, in numpy.
 
     Parameters
     ----------
@@ -770,10 +768,6 @@ def factorize(
         pinhole cameras whose image plane is parallel to xoy (r = 0) and not through the origin.
     f_sign : FSign or {"negative", "positive"}
         Sign of the oriented focal length of pinhole cameras.
-    jit : bool, optional
-        Use the compiled pinhole kernel (``lcfact[fast]``, numba). Default: when numba is
-        installed, ``LCFACT_NO_JIT`` is not 1 and the batch pays for the kernel (see
-        :func:`lcfact.kernels.factorize.worth`). The numpy path gives the same numbers.
 
     Returns
     -------
@@ -781,58 +775,20 @@ def factorize(
         Per-camera class, parameters, scale and round-trip residual. Invalid cameras carry a
         reason instead of parameters; nothing is raised for them.
 
+    See Also
+    --------
+    lcfact.kernels.factorize.factorize : the same, with the compiled pinhole kernel where it
+        pays.
+
     References
     ----------
-    (2.3), (2.4), (2.11), (2.18); ERRATA §2-§4.
+    (2.3), (2.4), (2.11), (2.18); docs/conventions.md §2-§4.
     """
-    mirror = Mirror(mirror)
-    f_sign = FSign(f_sign)
-    return _factorize_dispatch(as_camera_stack(cameras), mirror, f_sign, jit)
+    return factorize_stack(as_camera_stack(cameras), Mirror(mirror), FSign(f_sign))
 
 
-def _factorize_dispatch(p: F64, mirror: Mirror, f_sign: FSign, jit: bool | None,
-                        ) -> Factorization:
-    """The compiled kernel for pinhole cameras where it pays, the numpy path otherwise."""
-    use_jit = _jit.worth(len(p), _jit.MIN_CAMERAS) if jit is None else (jit and _jit.AVAILABLE)
-    if not use_jit:
-        return _factorize_numpy(p, mirror, f_sign)
-    out = _jit.pinhole_factors(p, mirror is Mirror.PLUS, f_sign is FSign.NEGATIVE, RANK_TOL)
-    cols = dict(zip(_jit.OUT_NAMES, out, strict=False))
-    status = cols["status"]
-    n = len(p)
-    ok = status == 0
-    bad = np.flatnonzero(~ok)
-    kind = np.full(n, "pinhole", dtype="<U7")
-    kind[status == 2] = "invalid"
-    values = {}
-    for name in _ALL_NAMES + ("scale", "residual"):
-        if name in cols:
-            values[name] = cols[name]  # a row of ``out``, which we own
-            values[name][bad] = np.nan
-        else:
-            values[name] = np.full(n, np.nan)
-    errors: list[str | None] = [None] * n
-    for i in np.flatnonzero(status == 1):
-        errors[i] = _REFUSED
-    perm = np.full(n, -1, dtype=np.int64)
-    scale, residual = values.pop("scale"), values.pop("residual")
-    in_front = np.where(ok, cols["in_front"], -1).astype(np.int8)
-    rest = np.flatnonzero(status == 2)
-    if len(rest):
-        sub = _factorize_numpy(p[rest], mirror, f_sign)
-        kind[rest] = sub.kind
-        for name in _ALL_NAMES:
-            values[name][rest] = sub.values[name]
-        perm[rest], scale[rest], residual[rest] = sub.perm, sub.scale, sub.residual
-        in_front[rest] = sub.in_front
-        for j, i in enumerate(rest):
-            errors[i] = sub.error[j]
-    return Factorization(kind=kind, values=values, perm=perm, scale=scale, residual=residual,
-                         in_front=in_front, error=tuple(errors), mirror=mirror, f_sign=f_sign)
-
-
-def _factorize_numpy(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
-    """The numpy path: cache-sized blocks of cameras, on threads."""
+def factorize_stack(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
+    """:func:`factorize` of an (N, 3, 4) stack: cache-sized blocks of cameras, on threads."""
     if len(p) <= CHUNK:
         return _factorize_block(p, mirror, f_sign)
     starts = range(0, len(p), CHUNK)
@@ -857,7 +813,7 @@ def _factorize_block(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
     n = len(p)
     x_all, big = _normalized_soa(p)
     kind, errors, aux_all = _classify_soa(x_all)
-    values = {name: np.full(n, np.nan) for name in _ALL_NAMES}
+    values = {name: np.full(n, np.nan) for name in VALUE_NAMES}
     perm = np.full(n, -1, dtype=np.int64)
     scale = np.full(n, np.nan)
     residual = np.full(n, np.nan)
@@ -894,7 +850,7 @@ def _factorize_block(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
                 if mirror is Mirror.MINUS:
                     ok = ~((vals["r"] == 0) & (vals["d"] != 0))
                     for i in idx[~ok]:
-                        errors[i] = _REFUSED
+                        errors[i] = REFUSED
                 in_front[idx[ok]] = front[ok]
             if len(idx) == n and ok.all():  # the common case: one class, all fine
                 values.update(vals)

@@ -16,8 +16,8 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact.types import F64
 from lcfact.conventions import Mirror
+from lcfact.types import F64
 
 
 def _stack33(rows: list[list[F64 | float]], n: int) -> F64:

@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lcfact.types import F64
-from lcfact.geometry.linalg import det3
 from lcfact.conventions import Mirror
 from lcfact.geometry.factors import _q_minus, _q_plus  # the reflection blocks Q, Q'
+from lcfact.geometry.linalg import det3
+from lcfact.types import F64
 
 _IR = np.array([[0.0, 0, 1], [0, 1, 0], [1, 0, 0]])
 

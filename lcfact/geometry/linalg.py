@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import os
 
-import numpy as np
-from numpy.typing import NDArray
-
 from lcfact.types import F64
 
 
@@ -34,8 +31,3 @@ def workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
         return max(1, os.cpu_count() or 1)
-
-
-def is_sorted(a: NDArray[np.int64], block: int = 1 << 20) -> bool:
-    """Whether ``a`` is non-decreasing, checked in blocks (no full-size temporaries)."""
-    return all(bool((np.diff(a[k:k + block + 1]) >= 0).all()) for k in range(0, len(a), block))

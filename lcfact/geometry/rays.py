@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact.types import F64
 from lcfact.geometry.factorize import PARAM_NAMES, Factorization, compose
+from lcfact.types import F64
 
 
 @dataclass(frozen=True)

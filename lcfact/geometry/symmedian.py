@@ -16,11 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact.kernels import factorize as _jit
-from lcfact.kernels import symmedian as _jit_tri
-from lcfact.types import F64
-from lcfact.geometry.linalg import is_sorted, workers
+from lcfact.geometry.linalg import workers
 from lcfact.geometry.rays import ViewGeometry, line_components
+from lcfact.scene import Groups
+from lcfact.types import F64
 
 DEGENERATE_COND = 1e10
 """Tracks whose normal matrix ``sum P_i`` has ``cond > DEGENERATE_COND`` are ``degenerate``.
@@ -163,62 +162,38 @@ def symmedian_points(
 
 
 CHUNK_OBS = 1 << 16
-"""Observations per chunk of :func:`triangulate_observations` (cache-sized), on threads."""
-JIT_CHUNK_OBS = 1 << 20
-"""Observations per call of the compiled kernel: bounds the pixels asked for at once."""
+"""Observations per chunk of :func:`symmedian_chunks` (cache-sized), on threads."""
 
 Pixels = Callable[[int, int], F64]
 """``pixels(a, b)``: the (b - a, 2) undistorted pixels of observations a..b-1."""
 
 
-def triangulate_observations(
-    geom: ViewGeometry, track: NDArray[np.int64], view: NDArray[np.int64],
-    xy: F64 | Pixels, num_tracks: int, *, jit: bool | None = None,
+def symmedian_chunks(
+    geom: ViewGeometry, view: NDArray[np.int64], pixels: Pixels, by_track: Groups,
 ) -> Symmedian:
     """Projection lines and symmedian points in one pass over cache-sized chunks.
 
-    The same result as :func:`lcfact.geometry.rays.rays` followed by :func:`symmedian_points`, but
-    chunks of whole tracks are processed start to finish while they are in cache, on all
+    The same result as :func:`lcfact.geometry.rays.rays` followed by :func:`symmedian_points`,
+    but chunks of whole tracks are processed start to finish while they are in cache, on all
     cores (numpy releases the GIL in its loops).
 
     Parameters
     ----------
     geom : ViewGeometry
-    track, view : ndarray of int, shape (M,)
-    xy : ndarray, shape (M, 2), or callable
-        Pixels of the views' linear cameras (undistorted), or a :data:`Pixels` function
-        giving them chunk by chunk (so they never exist for all observations at once).
-    num_tracks : int
-    jit : bool, optional
-        Use the compiled kernel (numba, ``lcfact[fast]``); default: where it pays (see
-        :func:`lcfact.kernels.factorize.worth`). Both give the same points.
+    view : ndarray of int, shape (M,)
+        In track order (``by_track.sort(obs_view)``).
+    pixels : callable
+        A :data:`Pixels` function giving the undistorted pixels of observations a..b-1 in
+        track order, chunk by chunk (so they never exist for all observations at once).
+    by_track : Groups
+        The observations grouped by track.
     """
-    if not is_sorted(track):
-        order = np.argsort(track, kind="stable")
-        xy = xy(0, len(track)) if callable(xy) else xy
-        track, view, xy = track[order], view[order], xy[order]
-    if callable(xy):
-        pixels = xy
-    else:
-        whole: F64 = xy
-
-        def pixels(a: int, b: int) -> F64:
-            return whole[a:b]
-
-    first_obs = np.searchsorted(track, np.arange(num_tracks + 1))
-    use_jit = _jit.worth(len(track), _jit_tri.MIN_OBSERVATIONS) if jit is None else (
-        jit and _jit_tri.AVAILABLE)
+    first_obs = by_track.offsets
+    num_tracks = len(first_obs) - 1
+    track = np.repeat(np.arange(num_tracks), by_track.sizes)
     xyz = np.full((num_tracks, 3), np.nan)
     views = np.zeros(num_tracks, dtype=np.int64)
     cond = np.full(num_tracks, np.inf)
-    if use_jit:
-        view = np.ascontiguousarray(view)
-        for t0, t1 in track_chunks(first_obs, len(track), JIT_CHUNK_OBS):
-            o0, o1 = int(first_obs[t0]), int(first_obs[t1])
-            xyz[t0:t1], views[t0:t1], cond[t0:t1] = _jit_tri.symmedian_tracks(
-                first_obs[t0:t1 + 1] - o0, view[o0:o1], pixels(o0, o1), geom.two2three,
-                geom.centre, geom.direction, geom.pinhole, DEGENERATE_COND)
-        return Symmedian(xyz, views, cond)
 
     def chunk(bounds: tuple[int, int]) -> None:
         t0, t1 = bounds
@@ -234,7 +209,7 @@ def triangulate_observations(
         views[t0:t1] = s[0]
 
     with ThreadPoolExecutor(max_workers=workers()) as pool:
-        list(pool.map(chunk, track_chunks(first_obs, len(track), CHUNK_OBS)))
+        list(pool.map(chunk, track_chunks(first_obs, int(first_obs[-1]), CHUNK_OBS)))
     return Symmedian(xyz, views, cond)
 
 

@@ -1,20 +1,23 @@
 """Observations through the full camera model: undistortion and reprojection.
 
-Views with a COLMAP camera model are handled through that model (pycolmap, vectorized per
-camera); other views are linear: ``x ~ P X``. Coordinates are never shifted: every pixel is in
-its input's own frame.
+Views with a COLMAP camera model are handled through that model: compiled
+(:mod:`lcfact.kernels.numba_camera_models`) where :mod:`lcfact.kernels.dispatch` says it
+pays and the models are among those it writes out, else through pycolmap
+(:mod:`lcfact.kernels.pycolmap`, vectorized per camera); other views are linear:
+``x ~ P X``. Coordinates are never shifted: every pixel is in its input's own frame.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact.types import F64
-from lcfact.geometry.linalg import det3
+from lcfact.geometry import camera_models
+from lcfact.geometry.cheirality import Cheirality
+from lcfact.geometry.projection import affine_apply, errors, project_linear
+from lcfact.kernels import dispatch
 from lcfact.scene import Scene
+from lcfact.types import F64
 
 
 def _model_groups(
@@ -35,8 +38,6 @@ def _model_groups(
 
 def has_distortion(scene: Scene) -> bool:
     """Whether any view's camera model is more than its linear K."""
-    from lcfact.geometry import camera_models
-
     if scene.camera_models is None:
         return False
     for cm in scene.camera_models:
@@ -62,13 +63,12 @@ def undistorted(scene: Scene, view: NDArray[np.int64], xy: F64) -> F64:
     """
     if not has_distortion(scene):
         return xy
-    if _compiled_projection_pays(scene, len(view)):
-        from lcfact.kernels import camera_models as _jit_refine
+    packed = _compiled_models(scene, len(view))
+    if packed is not None:
+        from lcfact.kernels import numba_camera_models
 
-        models = _jit_refine.view_models(scene)
-        assert models is not None
-        return _jit_refine.undistort_observations(view, xy, models)
-    from lcfact.geometry import camera_models
+        return numba_camera_models.undistort_observations(view, xy, packed)
+    from lcfact.kernels import pycolmap
 
     assert scene.camera_models is not None
     out = np.empty_like(xy)
@@ -76,7 +76,7 @@ def undistorted(scene: Scene, view: NDArray[np.int64], xy: F64) -> F64:
         b = min(a + BLOCK, len(view))
         part = out[a:b]
         for first, mask in _model_groups(scene, view[a:b]):
-            part[mask] = camera_models.undistort(scene.camera_models[first], xy[a:b][mask])
+            part[mask] = pycolmap.undistort(scene.camera_models[first], xy[a:b][mask])
     return out
 
 
@@ -115,39 +115,6 @@ def reproject(
     return pred, depth
 
 
-@dataclass(frozen=True)
-class Cheirality:
-    """The test for a point at or behind its observation's (pinhole) camera.
-
-    At or behind: ``depth * front <= 1e-12 (1 + view_size[v] + point_size[t])``, with the
-    signed depth of :func:`reproject` (the sizes bound the point's distance).
-
-    Attributes
-    ----------
-    front : float or None
-        +1 or -1: the sign of depth in front; None: the sign held by the majority of the
-        pinhole observations (inputs without an oriented camera model: H&Z's oriented depth
-        flips only when the whole reconstruction is mirrored).
-    pinhole : ndarray of bool, shape (V,)
-        Views with a centre (the test applies only to them).
-    view_size : ndarray, shape (V,)
-    point_size : ndarray, shape (T,)
-    """
-
-    front: float | None
-    pinhole: NDArray[np.bool_]
-    view_size: F64
-    point_size: F64
-
-    def behind(self, depth: F64, track: NDArray[np.int64], view: NDArray[np.int64],
-               front: float) -> NDArray[np.bool_]:
-        size = 1.0 + self.view_size[view] + self.point_size[track]
-        with np.errstate(invalid="ignore"):
-            out: NDArray[np.bool_] = self.pinhole[view] & np.isfinite(depth) & (
-                depth * front <= 1e-12 * size)
-        return out
-
-
 def reprojection_errors(
     scene: Scene,
     xyz: F64,
@@ -174,13 +141,13 @@ def reprojection_errors(
     """
     track, view = scene.obs_track, scene.obs_view
     m = len(track)
-    if (scene.cam_from_world is not None and _compiled_projection_pays(scene, m)
-            and (cheirality is None or cheirality.front is not None)):
-        from lcfact.kernels import camera_models as _jit_refine
+    packed = _compiled_models(scene, m) if scene.cam_from_world is not None and (
+        cheirality is None or cheirality.front is not None) else None
+    if packed is not None:
+        from lcfact.kernels import numba_camera_models
 
-        models = _jit_refine.view_models(scene)
-        assert models is not None
-        return _jit_refine.reprojection_errors(track, view, xyz, observed, models, cheirality)
+        return numba_camera_models.reprojection_errors(track, view, xyz, observed, packed,
+                                                       cheirality)
     err = np.empty(m)
     behind = np.empty(m, dtype=bool) if cheirality is not None else None
     depth = np.empty(m) if cheirality is not None and cheirality.front is None else None
@@ -201,15 +168,12 @@ def reprojection_errors(
     return err, behind
 
 
-JIT_MIN_OBSERVATIONS = 200_000
-
-
-def _compiled_projection_pays(scene: Scene, m: int) -> bool:
-    """COLMAP views whose models :mod:`lcfact.kernels.camera_models` writes out, in a large batch."""
-    from lcfact.kernels import factorize as _jit
-    from lcfact.kernels import camera_models as _jit_refine
-
-    return _jit.worth(m, JIT_MIN_OBSERVATIONS) and _jit_refine.view_models(scene) is not None
+def _compiled_models(scene: Scene, m: int) -> camera_models.Packed | None:
+    """The packed camera models where ``m`` observations go to the compiled kernels: the
+    work pays and every view's model is written out there."""
+    if not dispatch.use_compiled("camera_models", m):
+        return None
+    return camera_models.pack(scene)
 
 
 def _reproject_block(
@@ -217,40 +181,12 @@ def _reproject_block(
 ) -> tuple[F64, F64]:
     x = xyz[track]
     if scene.cam_from_world is not None and scene.camera_models is not None:
-        from lcfact.geometry import camera_models
+        from lcfact.kernels import pycolmap
 
-        xc = _affine_apply(scene.cam_from_world, view, x)
+        xc = affine_apply(scene.cam_from_world, view, x)
         pred = np.empty((len(track), 2))
         for first, mask in _model_groups(scene, view):
-            pred[mask] = camera_models.project(scene.camera_models[first], xc[mask])
+            pred[mask] = pycolmap.project(scene.camera_models[first], xc[mask])
         depth: F64 = xc[:, 2]
         return pred, depth
-    h = _affine_apply(scene.cameras, view, x)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        pred = h[:, :2] / h[:, 2:3]
-    m = scene.cameras[:, :, :3]
-    norm3 = np.linalg.norm(m[:, 2], axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        unit = np.where(norm3 > 0, np.sign(det3(m)) / norm3, 0.0)
-    depth = h[:, 2] * unit[view]
-    return pred, depth
-
-
-def _affine_apply(mats: F64, view: NDArray[np.int64], x: F64) -> F64:
-    """``mats[view] @ (x, 1)`` per observation by per-entry gathers; mats (V,3,4), x (M,3)."""
-    t = mats.reshape(-1, 12)
-    return np.stack([t[:, 4 * i][view] * x[:, 0] + t[:, 4 * i + 1][view] * x[:, 1]
-                     + t[:, 4 * i + 2][view] * x[:, 2] + t[:, 4 * i + 3][view]
-                     for i in range(3)], axis=1)
-
-
-def errors(predicted: F64, observed: F64) -> F64:
-    """Euclidean reprojection error per observation in pixels; shape (M,)."""
-    dx = predicted[:, 0] - observed[:, 0]
-    dy = predicted[:, 1] - observed[:, 1]
-    with np.errstate(over="ignore"):
-        out: F64 = np.sqrt(dx * dx + dy * dy)  # 10x faster than np.hypot ...
-    bad = ~np.isfinite(out) & np.isfinite(dx) & np.isfinite(dy)
-    if bad.any():  # ... which is exact where the squares overflow (absurd coordinates)
-        out[bad] = np.hypot(dx[bad], dy[bad])
-    return out
+    return project_linear(scene.cameras, view, x)

@@ -1,128 +1,72 @@
-"""Optional compiled symmedian kernel (numba): rays from two2three, normal sums, 3x3 solve.
-
-The same formulas as :func:`lcfact.geometry.symmedian.triangulate_observations` (which is the numpy
-fallback and the reference in the tests), one track per loop iteration on all cores. Needs
-observations grouped by track (``first_obs`` gives each track's range).
-"""
+"""Symmedian points of every track: the compiled kernel where it pays, numpy elsewhere."""
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable
-from functools import cache
-
 import numpy as np
+from numpy.typing import NDArray
 
+from lcfact.geometry.rays import ViewGeometry
+from lcfact.geometry.symmedian import (
+    DEGENERATE_COND,
+    Pixels,
+    Symmedian,
+    symmedian_chunks,
+    track_chunks,
+)
+from lcfact.kernels import dispatch
+from lcfact.scene import Groups
 from lcfact.types import F64
-from lcfact.kernels.factorize import AVAILABLE, enabled
 
-__all__ = ["AVAILABLE", "enabled", "symmedian_tracks"]
-
-MIN_OBSERVATIONS = 200_000
-"""Below this many observations the numpy path is as fast as loading the kernel."""
+CHUNK_OBS = 1 << 20
+"""Observations per call of the compiled kernel: bounds the pixels asked for at once."""
 
 
-prange = range  # numba.prange once compiled (see _compiled)
+def triangulate_observations(
+    geom: ViewGeometry, track: NDArray[np.int64], view: NDArray[np.int64],
+    xy: F64 | Pixels, num_tracks: int, *, by_track: Groups | None = None,
+    jit: bool | None = None,
+) -> Symmedian:
+    """Projection lines and symmedian points of every track, in one pass.
 
-
-def _eig_extremes(a11: float, a12: float, a13: float, a22: float, a23: float,
-                  a33: float) -> tuple[float, float]:
-    q = (a11 + a22 + a33) / 3.0
-    p1 = a12 * a12 + a13 * a13 + a23 * a23
-    b11, b22, b33 = a11 - q, a22 - q, a33 - q
-    p = math.sqrt((b11 * b11 + b22 * b22 + b33 * b33 + 2.0 * p1) / 6.0)
-    if p > 0:
-        det_b = (b11 * (b22 * b33 - a23 * a23) - a12 * (a12 * b33 - a23 * a13)
-                 + a13 * (a12 * a23 - b22 * a13))
-        r = min(1.0, max(-1.0, det_b / (2.0 * p ** 3)))
+    Parameters
+    ----------
+    geom : ViewGeometry
+    track, view : ndarray of int, shape (M,)
+    xy : ndarray, shape (M, 2), or callable
+        Pixels of the views' linear cameras (undistorted), or a :data:`Pixels` function
+        giving them chunk by chunk, in the observations' order.
+    num_tracks : int
+    by_track : Groups, optional
+        The observations grouped by track (``Scene.by_track``), if known.
+    jit : bool, optional
+        Use the compiled kernel (numba, ``lcfact[fast]``); default: where it pays
+        (:mod:`lcfact.kernels.dispatch`). Both give the same points within roundoff.
+    """
+    groups = by_track if by_track is not None else Groups.of(track, num_tracks)
+    if groups.order is not None:  # pixels in track order: the whole set at once
+        whole = xy(0, len(track)) if callable(xy) else xy
+        xy = whole[groups.order]
+    if callable(xy):
+        pixels = xy
     else:
-        r = 0.0
-    phi = math.acos(r) / 3.0
-    return q + 2.0 * p * math.cos(phi), q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+        sorted_xy: F64 = xy
 
+        def pixels(a: int, b: int) -> F64:
+            return sorted_xy[a:b]
 
-def _kernel(first_obs: np.ndarray, view: np.ndarray, xy: F64, two: F64,
-            centre: F64, direction: F64, pinhole: np.ndarray, max_cond: float,
-            xyz: F64, views: np.ndarray, cond: F64) -> None:
-    for t in prange(len(first_obs) - 1):
-        n = 0
-        s1 = s2 = s3 = s4 = s5 = s6 = b0 = b1 = b2 = 0.0
-        for o in range(first_obs[t], first_obs[t + 1]):
-            v = view[o]
-            xo, yo = xy[o, 0], xy[o, 1]
-            h0 = two[v, 0] * xo + two[v, 1] * yo + two[v, 2]
-            h1 = two[v, 3] * xo + two[v, 4] * yo + two[v, 5]
-            h2 = two[v, 6] * xo + two[v, 7] * yo + two[v, 8]
-            h3 = two[v, 9] * xo + two[v, 10] * yo + two[v, 11]
-            inv = 1.0 / h3
-            px, py, pz = h0 * inv, h1 * inv, h2 * inv
-            if pinhole[v]:
-                wx, wy, wz = centre[v, 0] - px, centre[v, 1] - py, centre[v, 2] - pz
-            else:
-                wx, wy, wz = direction[v, 0], direction[v, 1], direction[v, 2]
-            norm = 1.0 / math.sqrt(wx * wx + wy * wy + wz * wz)
-            wx, wy, wz = wx * norm, wy * norm, wz * norm
-            if not (math.isfinite(px) and math.isfinite(wx) and math.isfinite(py)
-                    and math.isfinite(pz) and math.isfinite(wy) and math.isfinite(wz)):
-                continue
-            n += 1
-            wp = wx * px + wy * py + wz * pz
-            s1 += wx * wx
-            s2 += wx * wy
-            s3 += wx * wz
-            s4 += wy * wy
-            s5 += wy * wz
-            s6 += wz * wz
-            b0 += px - wx * wp
-            b1 += py - wy * wp
-            b2 += pz - wz * wp
-        views[t] = n
-        fn = float(n)
-        a11, a12, a13, a22, a23, a33 = fn - s1, -s2, -s3, fn - s4, -s5, fn - s6
-        c11, c12, c13 = a22 * a33 - a23 * a23, a13 * a23 - a12 * a33, a12 * a23 - a13 * a22
-        c22, c23, c33 = a11 * a33 - a13 * a13, a12 * a13 - a11 * a23, a11 * a22 - a12 * a12
-        det = a11 * c11 + a12 * c12 + a13 * c13
-        # cond <= trace * (sum of principal 2x2 minors) / det for a PSD matrix
-        c = (a11 + a22 + a33) * (c11 + c22 + c33) / det if det > 0 else math.inf
-        if not c <= max_cond:
-            big, small = _eig_extremes(a11, a12, a13, a22, a23, a33)
-            c = big / small if small > 0 else math.inf
-        cond[t] = c
-        if n < 2 or not c <= max_cond:
-            continue
-        inv_det = 1.0 / det
-        x0 = (c11 * b0 + c12 * b1 + c13 * b2) * inv_det
-        x1 = (c12 * b0 + c22 * b1 + c23 * b2) * inv_det
-        x2 = (c13 * b0 + c23 * b1 + c33 * b2) * inv_det
-        r0 = b0 - (a11 * x0 + a12 * x1 + a13 * x2)
-        r1 = b1 - (a12 * x0 + a22 * x1 + a23 * x2)
-        r2 = b2 - (a13 * x0 + a23 * x1 + a33 * x2)
-        xyz[t, 0] = x0 + (c11 * r0 + c12 * r1 + c13 * r2) * inv_det
-        xyz[t, 1] = x1 + (c12 * r0 + c22 * r1 + c23 * r2) * inv_det
-        xyz[t, 2] = x2 + (c13 * r0 + c23 * r1 + c33 * r2) * inv_det
+    view = groups.sort(view)
+    if not dispatch.use_compiled("symmedian", len(track), jit):
+        return symmedian_chunks(geom, view, pixels, groups)
+    from lcfact.kernels import numba_symmedian
 
-
-@cache
-def _compiled() -> Callable[..., None]:
-    import numba
-
-    g = globals()
-    g["prange"] = numba.prange
-    g["_eig_extremes"] = numba.njit(cache=True)(_eig_extremes)
-    kernel: Callable[..., None] = numba.njit(parallel=True, cache=True)(_kernel)
-    return kernel
-
-
-def symmedian_tracks(first_obs: np.ndarray, view: np.ndarray, xy: F64, two: F64,
-                     centre: F64, direction: F64, pinhole: np.ndarray, max_cond: float,
-                     ) -> tuple[F64, np.ndarray, F64]:
-    """Points (T, 3; NaN if not solvable), line counts (T,) and condition numbers (T,)."""
-    t = len(first_obs) - 1
-    xyz = np.full((t, 3), np.nan)
-    views = np.zeros(t, dtype=np.int64)
-    cond = np.full(t, np.inf)
-    _compiled()(first_obs, view, np.ascontiguousarray(xy),
-                np.ascontiguousarray(two.reshape(-1, 12)),
-                np.nan_to_num(centre), np.nan_to_num(direction), pinhole, max_cond, xyz,
-                views, cond)
-    return xyz, views, cond
+    first_obs = groups.offsets
+    xyz = np.full((num_tracks, 3), np.nan)
+    views = np.zeros(num_tracks, dtype=np.int64)
+    cond = np.full(num_tracks, np.inf)
+    view = np.ascontiguousarray(view)
+    for t0, t1 in track_chunks(first_obs, len(track), CHUNK_OBS):
+        o0, o1 = int(first_obs[t0]), int(first_obs[t1])
+        xyz[t0:t1], views[t0:t1], cond[t0:t1] = numba_symmedian.symmedian_tracks(
+            first_obs[t0:t1 + 1] - o0, view[o0:o1], pixels(o0, o1), geom.two2three,
+            geom.centre, geom.direction, geom.pinhole, DEGENERATE_COND)
+    return Symmedian(xyz, views, cond)

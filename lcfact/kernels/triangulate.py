@@ -10,22 +10,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact.kernels import factorize as _jit
-from lcfact.kernels import camera_models as _jit_refine
-from lcfact.types import F64
-from lcfact.geometry.linalg import is_sorted
+from lcfact.geometry import camera_models
+from lcfact.geometry.cheirality import Cheirality
 from lcfact.geometry.factorize import Factorization
-from lcfact.kernels.observations import (
-    BLOCK,
-    Cheirality,
-    reproject,
-    reprojection_errors,
-    undistorted,
-)
 from lcfact.geometry.rays import view_geometry
 from lcfact.geometry.refine import Refinement, refine_points
-from lcfact.scene import Scene
-from lcfact.geometry.symmedian import STATUSES, track_chunks, triangulate_observations
+from lcfact.geometry.symmedian import STATUSES, track_chunks
+from lcfact.kernels import dispatch
+from lcfact.kernels.observations import BLOCK, reproject, reprojection_errors, undistorted
+from lcfact.kernels.symmedian import triangulate_observations
+from lcfact.scene import Groups, Scene
+from lcfact.types import F64
 
 Step = Callable[[str], None]
 
@@ -114,7 +109,7 @@ def triangulate(
     geom = view_geometry(fact)
     sym = triangulate_observations(
         geom, track, view, lambda a, b: undistorted(scene, view[a:b], observed[a:b]),
-        scene.num_tracks)  # undistorted pixels exist one chunk at a time
+        scene.num_tracks, by_track=scene.by_track)  # undistorted pixels: a chunk at a time
     rayless = int(scene.num_observations - sym.views.sum())
     say("reprojecting")
     # COLMAP views: in front is camera-frame z > 0; other inputs: the majority's side
@@ -124,7 +119,7 @@ def triangulate(
         np.nan_to_num(np.linalg.norm(sym.xyz, axis=1))))
     assert behind_obs is not None
     behind = np.bincount(track[behind_obs], minlength=scene.num_tracks) > 0
-    zero = _zero_baseline(track, view, geom.centre, scene.num_tracks) & (sym.views >= 2)
+    zero = _zero_baseline(scene.by_track, view, geom.centre) & (sym.views >= 2)
     sym.xyz[zero] = np.nan
     code = np.zeros(scene.num_tracks, dtype=np.uint8)
     code[behind] = STATUSES.index("behind_camera")
@@ -152,34 +147,26 @@ def refine_scene(scene: Scene, start: F64, *, max_iterations: int = REFINE_ITERA
     """L2 refinement of every track's point (T, 3), cameras fixed.
 
     The compiled analytic-Jacobian kernel for the camera models it knows
-    (:mod:`lcfact.kernels.camera_models`), else :func:`lcfact.geometry.refine.refine_points` (numeric Jacobians
-    through pycolmap); both use the same per-point step control.
+    (:mod:`lcfact.kernels.numba_camera_models`) where it pays, else
+    :func:`lcfact.geometry.refine.refine_points` (numeric Jacobians through pycolmap); both
+    use the same per-point step control.
     """
     track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
-    models = _jit_refine.view_models(scene)
-    use_jit = models is not None and (
-        _jit.worth(len(track), MIN_REFINE_OBSERVATIONS) if jit is None else
-        (jit and _jit.AVAILABLE))
-    if not use_jit:
+    packed = camera_models.pack(scene)
+    if packed is None or not dispatch.use_compiled("refine", len(track), jit):
         return refine_points(lambda x: reproject(scene, x, track, view)[0], observed, track,
                              start, max_iterations=max_iterations, rtol=rtol)
-    assert models is not None
-    if not is_sorted(track):
-        order = np.argsort(track, kind="stable")
-        track, view, observed = track[order], view[order], observed[order]
-    first = np.searchsorted(track, np.arange(scene.num_tracks + 1))
-    xyz, c0, c1, conv, its = _jit_refine.refine_tracks(first, view, observed, start, models,
-                                                      max_iterations, rtol)
+    from lcfact.kernels import numba_camera_models
+
+    groups = scene.by_track
+    xyz, c0, c1, conv, its = numba_camera_models.refine_tracks(
+        groups.offsets, groups.sort(view), groups.sort(observed), start, packed,
+        max_iterations, rtol)
     return Refinement(xyz, c0, c1, np.asarray(conv & np.isfinite(start).all(axis=1)), its)
 
 
-MIN_REFINE_OBSERVATIONS = 20_000
-"""Refinement with numeric Jacobians costs ~7 projections per iteration: the compiled
-kernel pays from small models on."""
-
-
-def _zero_baseline(track: NDArray[np.int64], view: NDArray[np.int64], centre: F64,
-                   num_tracks: int) -> NDArray[np.bool_]:
+def _zero_baseline(by_track: Groups, view: NDArray[np.int64], centre: F64,
+                   ) -> NDArray[np.bool_]:
     """Tracks whose lines all start from one centre (centres equal after rounding to 1e-9
     of the largest centre's norm).
 
@@ -192,12 +179,11 @@ def _zero_baseline(track: NDArray[np.int64], view: NDArray[np.int64], centre: F6
     unit = 1e-9 * max(1.0, float(np.linalg.norm(c, axis=1).max(initial=0.0)))
     _, label = np.unique(np.round(c / unit), axis=0, return_inverse=True)
     label = np.where(finite, label.ravel(), -1 - np.arange(len(centre)))
-    if not is_sorted(track):
-        order = np.argsort(track, kind="stable")
-        track, view = track[order], view[order]
-    first = np.searchsorted(track, np.arange(num_tracks + 1))
+    view = by_track.sort(view)
+    first = by_track.offsets
+    num_tracks = len(first) - 1
     out = np.zeros(num_tracks, dtype=bool)
-    for t0, t1 in track_chunks(first, len(track), BLOCK):
+    for t0, t1 in track_chunks(first, len(view), BLOCK):
         o0 = int(first[t0])
         seen = np.flatnonzero(np.diff(first[t0:t1 + 1]) > 0)
         if not len(seen):

@@ -6,7 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from lcfact import __version__, conventions
+from lcfact import conventions
+from lcfact.conventions import VERSION
 from lcfact.geometry.factorize import (
     DERIVED_NAMES,
     PARAM_NAMES,
@@ -140,7 +141,7 @@ def factors_document(
     counts["refused"] = int(np.sum((fact.kind != "invalid") & ~ok))
     return {
         "schema": SCHEMA,
-        "lcfact_version": __version__,
+        "lcfact_version": VERSION,
         "input": {"path": scene.path, "format": scene.format},
         "conventions": conventions_of(fact, scene),
         "summary": {

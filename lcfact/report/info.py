@@ -8,7 +8,7 @@ import numpy as np
 from rich.console import Group
 from rich.table import Table
 
-from lcfact import __version__
+from lcfact.conventions import VERSION
 from lcfact.geometry.factorize import classify
 from lcfact.scene import Scene
 
@@ -32,7 +32,7 @@ def info_document(scene: Scene) -> dict[str, Any]:
     extra = getattr(scene.extra, "passthrough", None)
     return {
         "schema": SCHEMA,
-        "lcfact_version": __version__,
+        "lcfact_version": VERSION,
         "input": {"path": scene.path, "format": scene.format},
         "cameras": {"total": len(scene.cameras),
                     **{k: int(np.sum(kind == k)) for k in ("pinhole", "affine", "general",
@@ -50,7 +50,7 @@ def info_document(scene: Scene) -> dict[str, Any]:
 
 def models_document(path: str, models: list[dict[str, Any]]) -> dict[str, Any]:
     """The info of a folder holding several COLMAP models: one info document per model."""
-    return {"schema": SCHEMA, "lcfact_version": __version__,
+    return {"schema": SCHEMA, "lcfact_version": VERSION,
             "input": {"path": path, "format": "colmap"}, "models": models}
 
 

@@ -18,11 +18,11 @@ from numpy.typing import NDArray
 
 from lcfact.errors import UsageError
 from lcfact.geometry.factorize import Factorization
-from lcfact.io.jsonio import write_atomic
 from lcfact.geometry.rays import view_geometry
+from lcfact.io.jsonio import write_atomic
+from lcfact.kernels.triangulate import Triangulation
 from lcfact.report.triangulation import track_mean
 from lcfact.scene import Scene
-from lcfact.kernels.triangulate import Triangulation
 
 FORMATS = (".png", ".svg", ".pdf")
 DPI = 100

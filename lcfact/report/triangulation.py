@@ -10,13 +10,14 @@ from numpy.typing import NDArray
 from rich.console import Group
 from rich.table import Table
 
-from lcfact.report import quantiles
-from lcfact import __version__, conventions
-from lcfact.types import F64
+from lcfact import conventions
+from lcfact.conventions import VERSION
 from lcfact.geometry.factorize import Factorization
-from lcfact.scene import Scene
 from lcfact.geometry.symmedian import DEGENERATE_COND, STATUSES
 from lcfact.kernels.triangulate import Triangulation
+from lcfact.report import quantiles
+from lcfact.scene import Scene
+from lcfact.types import F64
 
 SCHEMA = "lcfact.triangulation/1"
 STORED_ERROR_TOL = 1e-6
@@ -176,7 +177,7 @@ def build_report(
         }
     report: dict[str, Any] = {
         "schema": SCHEMA,
-        "lcfact_version": __version__,
+        "lcfact_version": VERSION,
         "input": {"path": scene.path, "format": scene.format},
         "conventions": {
             "pixel_origin": conventions.PIXEL_ORIGIN[scene.format],

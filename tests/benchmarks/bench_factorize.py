@@ -17,8 +17,8 @@ import cv2
 import numpy as np
 import scipy.linalg
 
-from lcfact.kernels import factorize as _jit
 from lcfact import factorize
+from lcfact.kernels import dispatch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import best_of  # noqa: E402
@@ -67,7 +67,7 @@ def main() -> None:
         for cam in p:
             scipy.linalg.rq(cam[:, :3])
 
-    factorize(p[:10], jit=True) if _jit.AVAILABLE else None  # compile (or load) the kernel
+    factorize(p[:10], jit=True) if dispatch.AVAILABLE else None  # compile (or load) the kernel
     results = {
         "lcfact.geometry.factorize (vectorized, with residual)": best_of(lc, args.repeat),
         "lcfact.geometry.factorize, numpy path (jit=False)": best_of(lc_numpy, args.repeat),
@@ -77,7 +77,7 @@ def main() -> None:
     base = results["lcfact.geometry.factorize (vectorized, with residual)"]
     print(f"{args.n} pinhole cameras, best of {args.repeat} (anchors: best of "
           f"{max(1, args.repeat - 2)}); compiled kernel: "
-          f"{'numba' if _jit.enabled() else 'not installed (numpy path)'}")
+          f"{'numba' if dispatch.enabled() else 'not installed (numpy path)'}")
     print(f"{'contender':48s} {'seconds':>9s} {'cameras/s':>12s} {'vs lcfact':>16s}")
     for name, t in results.items():
         print(f"{name:48s} {t:9.4f} {args.n / t:12.3e} {t / base:15.1f}x")

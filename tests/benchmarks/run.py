@@ -36,9 +36,9 @@ from common import anchor_rates, best_of  # noqa: E402
 from synth import write_model  # noqa: E402
 
 from lcfact import factorize, read_scene  # noqa: E402
-from lcfact.kernels.observations import undistorted  # noqa: E402
 from lcfact.geometry.rays import view_geometry  # noqa: E402
-from lcfact.geometry.symmedian import triangulate_observations  # noqa: E402
+from lcfact.kernels.observations import undistorted  # noqa: E402
+from lcfact.kernels.symmedian import triangulate_observations  # noqa: E402
 from lcfact.kernels.triangulate import refine_scene  # noqa: E402
 
 OBS_BYTES = 32

@@ -20,8 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from lcfact.geometry import camera_models
-from lcfact.scene import CameraModel
 from lcfact.io.colmap.write import point_records
+from lcfact.kernels import pycolmap
+from lcfact.scene import CameraModel
 
 MAX_RUN = 8
 PARAMS = {"SIMPLE_PINHOLE": [1200.0, 960, 540], "PINHOLE": [1200.0, 1190, 960, 540],
@@ -86,7 +87,7 @@ def _write_images(path: Path, lay: _Layout, cm: CameraModel) -> None:
                 xc = xyz[sel] @ lay.rot[v].T + lay.tvec[v]
                 noise = np.random.default_rng([lay.seed, g, d, 1]).normal(0, 0.5, (len(sel), 2))
                 b = np.zeros(len(sel), dtype=kp)
-                xy = camera_models.project(cm, xc) + noise
+                xy = pycolmap.project(cm, xc) + noise
                 b["x"], b["y"], b["id"] = xy[:, 0], xy[:, 1], lay.first_id[g] + sel
                 blocks.append(b)
             keypoints = np.concatenate(blocks)

@@ -27,12 +27,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact.geometry import camera_models
-from lcfact.types import F64, I64
 from lcfact.errors import InputError
+from lcfact.geometry import camera_models
 from lcfact.io.colmap.stream import Fallback, index_of, read_arrays, walk_records
 from lcfact.io.text import decode, lines, read_bytes
 from lcfact.scene import CameraModel, Scene
+from lcfact.types import F64, I64
 
 FORMAT = "colmap"
 PARTS = ("cameras", "images", "points3D")

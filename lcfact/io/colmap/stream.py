@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact.kernels import factorize as _jit
+from lcfact.kernels import dispatch
 from lcfact.types import F64, I64
 
 INVALID_ID = 2**64 - 1
@@ -175,15 +175,6 @@ def _lengths_by_id(pid: NDArray[np.uint32]) -> tuple[I64, I64] | None:
     return ids.astype(np.int64), counts.astype(np.int64)
 
 
-WALK_JIT_MIN = 4_000
-"""Point records from which the compiled walk pays (the Python walk takes ~2 us a record;
-until numba is loaded, :func:`lcfact.kernels.factorize.worth` asks for 50 times more)."""
-
-
-def _use_jit(n: int, jit: bool | None) -> bool:
-    return _jit.worth(n, WALK_JIT_MIN) if jit is None else (jit and _jit.AVAILABLE)
-
-
 def walk_records(buf: bytes | mmap.mmap, n: int, jit: bool | None = None,
                  ) -> tuple[I64, int, int]:
     """Offsets of ``n`` point3D records from byte 8 of ``buf``: one sequential walk,
@@ -201,10 +192,10 @@ def walk_records(buf: bytes | mmap.mmap, n: int, jit: bool | None = None,
         file if the last track runs past its end.
     """
     starts = np.empty(n, dtype=np.int64)
-    if _use_jit(n, jit):
-        from lcfact.kernels.colmap_records import compiled_walk
+    if dispatch.use_compiled("colmap_records", n, jit):
+        from lcfact.kernels.numba_colmap_records import walk
 
-        walked, end = compiled_walk()(np.frombuffer(buf, dtype=np.uint8), n, POINT_HEADER,
+        walked, end = walk(np.frombuffer(buf, dtype=np.uint8), n, POINT_HEADER,
                                       starts)
         return starts, int(walked), int(end)
     length_at = struct.Struct("<Q").unpack_from
@@ -248,7 +239,7 @@ def _points(path: Path, ids: I64, lengths: I64, image_id: I64, kp_first: I64,
     n_points = len(ids)
     if f.size < 8 or struct.unpack_from("<Q", f.mm, 0)[0] != n_points:
         raise Fallback
-    use_jit = _use_jit(n_points, jit)
+    use_jit = dispatch.use_compiled("colmap_records", n_points, jit)
     starts = record_starts(f, n_points, use_jit)
     u1, u4, u8, f8 = f.view("u1"), f.view("<u4"), f.view("<u8"), f.view("<f8")
     m = int(lengths.sum())
@@ -265,13 +256,13 @@ def _points(path: Path, ids: I64, lengths: I64, image_id: I64, kp_first: I64,
     track_first = np.concatenate([[0], np.cumsum(lengths)])
     point_index, image_index = IdIndex(ids), IdIndex(sorted_id)
     if use_jit and point_index.table is not None and image_index.table is not None:
-        from lcfact.kernels.colmap_records import compiled_points
+        from lcfact.kernels.numba_colmap_records import parse_points
 
         bad = np.zeros(1, dtype=bool)
         data = np.frombuffer(f.mm, dtype=np.uint8)
         for a in range(0, n_points, 4 * BLOCK_POINTS):  # blocks: pages are released
             b = min(a + 4 * BLOCK_POINTS, n_points)
-            compiled_points()(data, starts[a:b], point_index.table, lengths, track_first,
+            parse_points(data, starts[a:b], point_index.table, lengths, track_first,
                               image_index.table, order, kp_first, slot, pid, xy_in, xyz,
                               rgb, err, obs_image, obs_xy, seen, bad)
             f.release(int(starts[b]) if b < n_points else f.size, force=True)

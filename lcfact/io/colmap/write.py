@@ -17,14 +17,14 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact.geometry import camera_models
-from lcfact import __version__
-from lcfact.types import F64
+from lcfact.conventions import VERSION
 from lcfact.errors import LcfactError
-from lcfact.io.jsonio import dumps, write_atomic
-from lcfact.io.outputs import MARKER
+from lcfact.geometry import camera_models
 from lcfact.io.colmap.parse import POINT_DTYPE, ColmapModel
 from lcfact.io.colmap.stream import Fallback, IdIndex, Mapped, record_starts
+from lcfact.io.jsonio import dumps, write_atomic
+from lcfact.io.outputs import MARKER
+from lcfact.types import F64
 
 MODEL_SCHEMA = "lcfact.model/1"
 """Schema of the marker file that says a model folder is lcfact's own output."""
@@ -365,7 +365,7 @@ def _write_model_dir(target: Path, fill: Callable[[Path], None]) -> None:
     os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes 0700
     try:
         fill(tmp)
-        (tmp / MARKER).write_text(dumps({"schema": MODEL_SCHEMA, "lcfact_version": __version__}))
+        (tmp / MARKER).write_text(dumps({"schema": MODEL_SCHEMA, "lcfact_version": VERSION}))
         if target.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=parent))
             os.replace(target, old / "model")

@@ -9,49 +9,17 @@ camera lists), and COLMAP's SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL and O
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from functools import cache
 
+import numba
 import numpy as np
+from numba import prange
 
+from lcfact.geometry.camera_models import LINEAR, PINHOLE, Packed
+from lcfact.geometry.cheirality import Cheirality
 from lcfact.types import F64
-from lcfact.kernels.observations import Cheirality
-from lcfact.scene import Scene
-
-LINEAR, PINHOLE, RADIAL, OPENCV = 0, 1, 2, 3
-MODELS = {"SIMPLE_PINHOLE": PINHOLE, "PINHOLE": PINHOLE, "SIMPLE_RADIAL": RADIAL,
-          "RADIAL": RADIAL, "OPENCV": OPENCV}
 
 
-prange = range  # numba.prange once compiled (see _compiled)
-
-
-def view_models(scene: Scene) -> tuple[np.ndarray, F64, F64] | None:
-    """(model code, intrinsics [fx fy cx cy k1 k2 p1 p2], 3x4 transform) per view, or None
-    if some view's camera model is not written out here."""
-    n = len(scene.cameras)
-    if scene.camera_models is None or scene.cam_from_world is None:
-        return np.zeros(n, dtype=np.int64), np.zeros((n, 8)), scene.cameras.reshape(n, 12)
-    code = np.zeros(n, dtype=np.int64)
-    intr = np.zeros((n, 8))
-    for v, cm in enumerate(scene.camera_models):
-        if cm.model not in MODELS:
-            return None
-        code[v] = MODELS[cm.model]
-        p = cm.params
-        if cm.model == "SIMPLE_PINHOLE":
-            intr[v, :4] = p[0], p[0], p[1], p[2]
-        elif cm.model == "PINHOLE":
-            intr[v, :4] = p[:4]
-        elif cm.model == "SIMPLE_RADIAL":
-            intr[v, :5] = p[0], p[0], p[1], p[2], p[3]
-        elif cm.model == "RADIAL":
-            intr[v, :6] = p[0], p[0], p[1], p[2], p[3], p[4]
-        else:
-            intr[v, :8] = p[:8]
-    return code, intr, scene.cam_from_world.reshape(n, 12)
-
-
+@numba.njit(cache=True, inline="always")
 def _distort(q: F64, u: float, v: float) -> tuple[float, float, float, float, float, float]:
     """Distorted normalized coordinates and their Jacobian (radial k1, k2; tangential p1, p2;
     COLMAP's formulas): ``(ud, vd, dud/du, dud/dv, dvd/du, dvd/dv)``."""
@@ -68,6 +36,7 @@ def _distort(q: F64, u: float, v: float) -> tuple[float, float, float, float, fl
     return ud, vd, du_u, du_v, dv_u, dv_v
 
 
+@numba.njit(parallel=True, cache=True)
 def _undistort_kernel(view: np.ndarray, code: np.ndarray, intr: F64, xy: F64,
                       out: F64) -> None:
     """Observed pixels -> pixels of K alone, inverting the distortion as COLMAP does
@@ -99,6 +68,7 @@ def _undistort_kernel(view: np.ndarray, code: np.ndarray, intr: F64, xy: F64,
         out[o, 1] = q[1] * w + q[3]
 
 
+@numba.njit(cache=True, inline="always")
 def _project(code: int, q: F64, m: F64, x0: float, x1: float, x2: float,
              ) -> tuple[float, float, float, float, float, float, float, float]:
     """Pixel (px, py) of a world point and its 2x3 Jacobian (row-major)."""
@@ -127,6 +97,7 @@ def _project(code: int, q: F64, m: F64, x0: float, x1: float, x2: float,
     return px, py, j0, j1, j2, j3, j4, j5
 
 
+@numba.njit(cache=True)
 def _cost(first: int, last: int, view: np.ndarray, ox: F64, oy: F64, code: np.ndarray,
           intr: F64, mats: F64, x0: float, x1: float, x2: float) -> float:
     s = 0.0
@@ -137,6 +108,7 @@ def _cost(first: int, last: int, view: np.ndarray, ox: F64, oy: F64, code: np.nd
     return s
 
 
+@numba.njit(parallel=True, cache=True)
 def _kernel(first_obs: np.ndarray, view: np.ndarray, ox: F64, oy: F64, code: np.ndarray,
             intr: F64, mats: F64, start: F64, max_iterations: int, rtol: float, xyz: F64,
             cost_start: F64, cost_out: F64, converged: np.ndarray, used: np.ndarray) -> None:
@@ -198,6 +170,7 @@ def _kernel(first_obs: np.ndarray, view: np.ndarray, ox: F64, oy: F64, code: np.
         used[t] = it
 
 
+@numba.njit(parallel=True, cache=True)
 def _error_kernel(track: np.ndarray, view: np.ndarray, code: np.ndarray, intr: F64,
                   mats: F64, xyz: F64, observed: F64, err: F64, test: bool, front: float,
                   pinhole: np.ndarray, view_size: F64, point_size: F64,
@@ -221,36 +194,18 @@ def _error_kernel(track: np.ndarray, view: np.ndarray, code: np.ndarray, intr: F
             behind[o] = pinhole[v] and math.isfinite(depth) and depth * front <= 1e-12 * size
 
 
-@cache
-def _compiled_errors() -> Callable[..., None]:
-    import numba
-
-    _compiled()
-    kernel: Callable[..., None] = numba.njit(parallel=True, cache=True)(_error_kernel)
-    return kernel
-
-
-@cache
-def _compiled_undistortion() -> Callable[..., None]:
-    import numba
-
-    _compiled()
-    kernel: Callable[..., None] = numba.njit(parallel=True, cache=True)(_undistort_kernel)
-    return kernel
-
-
-def undistort_observations(view: np.ndarray, xy: F64, models: tuple[np.ndarray, F64, F64],
+def undistort_observations(view: np.ndarray, xy: F64, models: Packed,
                            ) -> F64:
     """Pixels of each view's K (distortion removed), shape (M, 2)."""
     out = np.empty_like(xy)
     code, intr, _ = models
-    _compiled_undistortion()(np.ascontiguousarray(view), code, intr,
+    _undistort_kernel(np.ascontiguousarray(view), code, intr,
                              np.ascontiguousarray(xy), out)
     return out
 
 
 def reprojection_errors(track: np.ndarray, view: np.ndarray, xyz: F64, observed: F64,
-                        models: tuple[np.ndarray, F64, F64], cheirality: Cheirality | None,
+                        models: Packed, cheirality: Cheirality | None,
                         ) -> tuple[F64, np.ndarray | None]:
     """Errors (M,) in pixels and, with a ``cheirality`` whose front is known, the
     at-or-behind flags (M,)."""
@@ -260,7 +215,7 @@ def reprojection_errors(track: np.ndarray, view: np.ndarray, xyz: F64, observed:
     test = cheirality is not None
     behind = np.empty(m if test else 0, dtype=np.bool_)
     none = np.zeros(0)
-    _compiled_errors()(
+    _error_kernel(
         np.ascontiguousarray(track), np.ascontiguousarray(view), code, intr,
         np.ascontiguousarray(mats), np.ascontiguousarray(xyz), np.ascontiguousarray(observed),
         err, test, float(cheirality.front or 1.0) if cheirality else 1.0,
@@ -270,21 +225,8 @@ def reprojection_errors(track: np.ndarray, view: np.ndarray, xyz: F64, observed:
     return err, (behind if test else None)
 
 
-@cache
-def _compiled() -> Callable[..., None]:
-    import numba
-
-    g = globals()
-    g["prange"] = numba.prange
-    g["_distort"] = numba.njit(cache=True, inline="always")(_distort)
-    g["_project"] = numba.njit(cache=True, inline="always")(_project)
-    g["_cost"] = numba.njit(cache=True)(_cost)
-    kernel: Callable[..., None] = numba.njit(parallel=True, cache=True)(_kernel)
-    return kernel
-
-
 def refine_tracks(first_obs: np.ndarray, view: np.ndarray, observed: F64, start: F64,
-                  models: tuple[np.ndarray, F64, F64], max_iterations: int, rtol: float,
+                  models: Packed, max_iterations: int, rtol: float,
                   ) -> tuple[F64, F64, F64, np.ndarray, int]:
     """Refined points, start and final costs, converged flags, and iterations run."""
     t = len(first_obs) - 1
@@ -294,7 +236,7 @@ def refine_tracks(first_obs: np.ndarray, view: np.ndarray, observed: F64, start:
     converged = np.zeros(t, dtype=np.bool_)
     used = np.zeros(t, dtype=np.int64)
     code, intr, mats = models
-    _compiled()(first_obs, np.ascontiguousarray(view), np.ascontiguousarray(observed[:, 0]),
+    _kernel(first_obs, np.ascontiguousarray(view), np.ascontiguousarray(observed[:, 0]),
                 np.ascontiguousarray(observed[:, 1]), code, intr, np.ascontiguousarray(mats),
                 np.ascontiguousarray(start), max_iterations, rtol, xyz, cost_start, cost,
                 converged, used)

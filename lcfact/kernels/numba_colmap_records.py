@@ -1,4 +1,4 @@
-"""Optional compiled reading of COLMAP's variable-length point3D records (numba).
+"""The compiled twin (numba) of the binary COLMAP reader's record walk and point parsing.
 
 A record's size depends on its track length, so finding record starts is one sequential
 pass; compiled it costs nothing next to reading the file, in Python it is a loop per point
@@ -9,13 +9,13 @@ code of :func:`lcfact.io.colmap.stream._points`. The tests run both paths.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from functools import cache
-
+import numba
 import numpy as np
+from numba import prange
 
 
-def _walk(data: np.ndarray, n: int, header: int, starts: np.ndarray) -> tuple[int, int]:
+@numba.njit(cache=True)
+def walk(data: np.ndarray, n: int, header: int, starts: np.ndarray) -> tuple[int, int]:
     """Fill ``starts`` (n,) with record offsets from byte 8 of ``data`` (uint8).
 
     Returns the records walked and the offset after the last (on a stop: of the record
@@ -35,15 +35,7 @@ def _walk(data: np.ndarray, n: int, header: int, starts: np.ndarray) -> tuple[in
     return n, pos
 
 
-@cache
-def compiled_walk() -> Callable[[np.ndarray, int, int, np.ndarray], tuple[int, int]]:
-    import numba
-
-    kernel: Callable[[np.ndarray, int, int, np.ndarray], tuple[int, int]] = numba.njit(
-        cache=True)(_walk)
-    return kernel
-
-
+@numba.njit(cache=True)
 def _u64(data: np.ndarray, at: int) -> np.uint64:
     out = np.uint64(0)
     for b in range(8):
@@ -51,17 +43,20 @@ def _u64(data: np.ndarray, at: int) -> np.uint64:
     return out
 
 
+@numba.njit(cache=True)
 def _f64(data: np.ndarray, at: int) -> float:
     bits: float = np.uint64(_u64(data, at)).view(np.float64)
     return bits
 
 
+@numba.njit(cache=True)
 def _u32(data: np.ndarray, at: int) -> np.int64:
     return (np.int64(data[at]) | (np.int64(data[at + 1]) << 8)
             | (np.int64(data[at + 2]) << 16) | (np.int64(data[at + 3]) << 24))
 
 
-def _parse_points(data: np.ndarray, starts: np.ndarray, point_table: np.ndarray,
+@numba.njit(parallel=True, cache=True)
+def parse_points(data: np.ndarray, starts: np.ndarray, point_table: np.ndarray,
                   lengths: np.ndarray, track_first: np.ndarray, image_table: np.ndarray,
                   file_pos: np.ndarray, kp_first: np.ndarray, slot: np.ndarray,
                   pid: np.ndarray, xy_in: np.ndarray, xyz: np.ndarray, rgb: np.ndarray,
@@ -108,19 +103,3 @@ def _parse_points(data: np.ndarray, starts: np.ndarray, point_table: np.ndarray,
             obs_image[dst + j] = v
             obs_xy[dst + j, 0] = xy_in[r, 0]
             obs_xy[dst + j, 1] = xy_in[r, 1]
-
-
-prange = range  # numba.prange once compiled (see compiled_points)
-
-
-@cache
-def compiled_points() -> Callable[..., None]:
-    import numba
-
-    g = globals()
-    g["prange"] = numba.prange
-    g["_u64"] = numba.njit(cache=True)(_u64)
-    g["_u32"] = numba.njit(cache=True)(_u32)
-    g["_f64"] = numba.njit(cache=True)(_f64)
-    kernel: Callable[..., None] = numba.njit(parallel=True, cache=True)(_parse_points)
-    return kernel
