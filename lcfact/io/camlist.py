@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from lcfact.errors import InputError
-from lcfact.io.text import STDIN, lines, number, numbers, read_text
+from lcfact.io.text import STDIN, lines, number, numbers
 from lcfact.scene import Scene
 
 FORMAT = "camlist"
@@ -126,8 +126,3 @@ def parse(path: str | Path, text: str, *, max_cameras: int | None = None) -> Sce
         format=FORMAT,
         path=str(path),
     )
-
-
-def read(path: str | Path) -> Scene:
-    """Read a camera-list file or standard input (``-``); see :func:`parse`."""
-    return parse(path, read_text(path))

@@ -15,13 +15,11 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from lcfact.errors import UsageError
-from lcfact.io.colmap.parse import EXTRA_PARTS, PARTS
+from lcfact.io.colmap.format import MODEL_FILES
 
 MARKER = ".lcfact-model.json"
 """The file lcfact writes into every COLMAP model folder it writes (schema and version)."""
 
-MODEL_FILES = frozenset(f"{part}{ext}" for part in PARTS + EXTRA_PARTS for ext in (".bin",
-                                                                                  ".txt"))
 
 
 def _identity(p: Path) -> tuple[int, int] | None:

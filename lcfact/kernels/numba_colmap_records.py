@@ -56,7 +56,8 @@ def _u32(data: np.ndarray, at: int) -> np.int64:
 
 
 @numba.njit(parallel=True, cache=True)
-def parse_points(data: np.ndarray, starts: np.ndarray, point_table: np.ndarray,
+def parse_points(data: np.ndarray, starts: np.ndarray, layout: tuple[int, int, int, int, int],
+                 point_table: np.ndarray,
                   lengths: np.ndarray, track_first: np.ndarray, image_table: np.ndarray,
                   file_pos: np.ndarray, kp_first: np.ndarray, slot: np.ndarray,
                   pid: np.ndarray, xy_in: np.ndarray, xyz: np.ndarray, rgb: np.ndarray,
@@ -64,8 +65,11 @@ def parse_points(data: np.ndarray, starts: np.ndarray, point_table: np.ndarray,
                   seen: np.ndarray, bad: np.ndarray) -> None:
     """The loop of :func:`lcfact.io.colmap.stream._points`, one record per iteration.
 
-    ``point_table``/``image_table``: dense id -> index tables (the count where absent); sets
+    ``layout``: byte offsets of xyz, rgb, error and track length in a record, and its head
+    size (:mod:`lcfact.io.colmap.format`). ``point_table``/``image_table``: dense id -> index
+    tables (the count where absent); sets
     ``bad[0]`` where a record disagrees with the keypoints (the caller falls back)."""
+    at_xyz, at_rgb, at_error, at_length, header = layout
     for k in prange(len(starts)):
         s = starts[k]
         point = _u64(data, s)
@@ -74,16 +78,16 @@ def parse_points(data: np.ndarray, starts: np.ndarray, point_table: np.ndarray,
             bad[0] = True
             continue
         n = lengths[t]
-        if _u64(data, s + 43) != np.uint64(n):
+        if _u64(data, s + at_length) != np.uint64(n):
             bad[0] = True
             continue
         for c in range(3):
-            xyz[t, c] = _f64(data, s + 8 + 8 * c)
-            rgb[t, c] = data[s + 32 + c]
-        err[t] = _f64(data, s + 35)
+            xyz[t, c] = _f64(data, s + at_xyz + 8 * c)
+            rgb[t, c] = data[s + at_rgb + c]
+        err[t] = _f64(data, s + at_error)
         dst = track_first[t]
         for j in range(n):
-            e = s + 51 + 8 * j
+            e = s + header + 8 * j
             img = _u32(data, e)
             idx = _u32(data, e + 4)
             v = image_table[img] if img < len(image_table) else len(file_pos)

@@ -29,15 +29,23 @@ from numpy.typing import NDArray
 
 from lcfact.errors import InputError
 from lcfact.geometry import camera_models
+from lcfact.io.colmap.format import (
+    EXTRA_PARTS,
+    IMAGE_HEADER,
+    INVALID_ID_U64,
+    KEYPOINT,
+    MAX_ID32,
+    PARTS,
+    POINT_LENGTH,
+    POINT_RECORD,
+    TRACK_ELEMENT,
+)
 from lcfact.io.colmap.stream import Fallback, index_of, read_arrays, walk_records
 from lcfact.io.text import decode, lines, read_bytes
 from lcfact.scene import CameraModel, Scene
 from lcfact.types import F64, I64
 
 FORMAT = "colmap"
-PARTS = ("cameras", "images", "points3D")
-EXTRA_PARTS = ("rigs", "frames")
-INVALID_ID = np.uint64(2**64 - 1)
 MAX_COUNT = 10**10
 """Largest element count a header may claim (checked against the file size as well)."""
 
@@ -224,8 +232,6 @@ class _Bin:
             )
 
 
-_P2D = np.dtype([("x", "<f8"), ("y", "<f8"), ("id", "<u8")])
-_TRACK = np.dtype([("image", "<u4"), ("idx", "<u4")])
 
 
 def _read_cameras_bin(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
@@ -268,10 +274,9 @@ def _read_images_bin(path: Path) -> tuple[list[tuple[Any, ...]], list[np.ndarray
     data = read_bytes(path)
     b = _Bin(path, data)
     records, kp_starts, kp_counts = [], [], []
-    head = struct.Struct("<I7dI")
-    for i in range(b.count("images", 64 + 1 + 8)):
+    for i in range(b.count("images", IMAGE_HEADER.size + 1 + 8)):
         at = b.pos
-        vals = b.unpack("<I7dI", f"image {i}")
+        vals = b.unpack(IMAGE_HEADER.format, f"image {i}")
         try:
             end = data.index(b"\0", b.pos)
         except ValueError:
@@ -279,21 +284,18 @@ def _read_images_bin(path: Path) -> tuple[list[tuple[Any, ...]], list[np.ndarray
                              record=f"byte {b.pos}") from None
         name = data[b.pos:end].decode("utf-8", errors="replace")
         b.pos = end + 1
-        n = b.count(f"points2D of image {vals[0]}", 24)
+        n = b.count(f"points2D of image {vals[0]}", KEYPOINT.itemsize)
         kp_starts.append(b.pos)
         kp_counts.append(n)
-        b.need(24 * n, f"points2D of image {vals[0]}")
-        b.pos += 24 * n
+        b.need(KEYPOINT.itemsize * n, f"points2D of image {vals[0]}")
+        b.pos += KEYPOINT.itemsize * n
         records.append((int(vals[0]), vals[1:5], vals[5:8], int(vals[8]), name, f"byte {at}"))
     b.end()
-    assert head.size == 64
     buf = np.frombuffer(data, dtype=np.uint8)
-    blocks = [buf[s:s + 24 * n].view(_P2D) for s, n in zip(kp_starts, kp_counts, strict=False)]
+    size = KEYPOINT.itemsize
+    blocks = [buf[s:s + size * n].view(KEYPOINT) for s, n in zip(kp_starts, kp_counts,
+                                                                  strict=False)]
     return records, blocks
-
-
-POINT_DTYPE = np.dtype([("id", "<u8"), ("xyz", "<f8", 3), ("rgb", "u1", 3),
-                        ("error", "<f8"), ("length", "<u8")])
 
 
 def _predicted_starts(data: bytes, n: int, lengths: I64 | None) -> I64 | None:
@@ -306,12 +308,12 @@ def _predicted_starts(data: bytes, n: int, lengths: I64 | None) -> I64 | None:
     """
     if lengths is None or len(lengths) != n:
         return None
-    starts = 8 + np.concatenate([[0], np.cumsum(POINT_DTYPE.itemsize + 8 * lengths)])
+    starts = 8 + np.concatenate([[0], np.cumsum(POINT_RECORD.itemsize + 8 * lengths)])
     if starts[-1] != len(data):
         return None
     starts = starts[:-1]
     buf = np.frombuffer(data, dtype=np.uint8)
-    stored = buf[(starts + 43)[:, None] + np.arange(8)].view("<u8")[:, 0]
+    stored = buf[(starts + POINT_LENGTH)[:, None] + np.arange(8)].view("<u8")[:, 0]
     return starts if np.array_equal(stored, lengths.astype(np.uint64)) else None
 
 
@@ -325,18 +327,18 @@ def _read_points_bin(path: Path, lengths: I64 | None = None,
     """
     data = read_bytes(path)
     b = _Bin(path, data)
-    n = b.count("points3D", POINT_DTYPE.itemsize)
+    n = b.count("points3D", POINT_RECORD.itemsize)
     predicted = _predicted_starts(data, n, lengths)
     if predicted is not None:
-        head, tracks = _split(data, predicted, np.full(n, POINT_DTYPE.itemsize))
-        return head.view(POINT_DTYPE), tracks.view(_TRACK), predicted
+        head, tracks = _split(data, predicted, np.full(n, POINT_RECORD.itemsize))
+        return head.view(POINT_RECORD), tracks.view(TRACK_ELEMENT), predicted
     st, walked, pos = walk_records(data, n)
     if walked < n:
-        if pos + POINT_DTYPE.itemsize > len(data):
+        if pos + POINT_RECORD.itemsize > len(data):
             b.pos = pos
-            b.need(POINT_DTYPE.itemsize, "a point3D record")
+            b.need(POINT_RECORD.itemsize, "a point3D record")
         pid, length = struct.unpack_from("<Q", data, pos)[0], struct.unpack_from(
-            "<Q", data, pos + 43)[0]
+            "<Q", data, pos + POINT_LENGTH)[0]
         raise InputError(path, f"point3D {pid}: track of {length} elements exceeds the "
                          "file", record=f"byte {pos}")
     if pos > len(data):
@@ -344,8 +346,8 @@ def _read_points_bin(path: Path, lengths: I64 | None = None,
                          record=f"byte {st[-1]}")
     b.pos = pos
     b.end()
-    head, tracks = _split(data, st, np.full(len(st), POINT_DTYPE.itemsize))
-    return head.view(POINT_DTYPE), tracks.view(_TRACK), st
+    head, tracks = _split(data, st, np.full(len(st), POINT_RECORD.itemsize))
+    return head.view(POINT_RECORD), tracks.view(TRACK_ELEMENT), st
 
 
 # ------------------------------------------------------------------------------ text
@@ -391,7 +393,7 @@ def _read_cameras_txt(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
         if info is None:
             raise InputError(path, f"unknown camera model {tok[1]!r} (known: "
                              f"{', '.join(camera_models.model_names())})", line=line)
-        ids = _nums(path, line, [tok[0], tok[2], tok[3]], "an integer", int, 2**32 - 1)
+        ids = _nums(path, line, [tok[0], tok[2], tok[3]], "an integer", int, MAX_ID32)
         if len(tok) - 4 != info.num_params:
             raise InputError(path, f"camera model {info.name} takes {info.num_params} "
                              f"parameters, found {len(tok) - 4}", line=line)
@@ -416,18 +418,18 @@ def _read_images_txt(path: Path) -> tuple[list[tuple[Any, ...]], list[np.ndarray
             raise InputError(path, "expected IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME, "
                              f"found {len(tok)} tokens", line=line)
         vals = _nums(path, line, tok[1:8], "a number", float)
-        ids = _nums(path, line, [tok[0], tok[8]], "an integer", int, 2**32 - 1)
+        ids = _nums(path, line, [tok[0], tok[8]], "an integer", int, MAX_ID32)
         # The keypoint line follows directly and may be empty (COLMAP reads it verbatim).
         pts = raw[i].split() if i < len(raw) else []
         i += 1
         if len(pts) % 3:
             raise InputError(path, f"expected POINTS2D as X Y POINT3D_ID triples, found "
                              f"{len(pts)} tokens", line=i)
-        block = np.zeros(len(pts) // 3, dtype=_P2D)
+        block = np.zeros(len(pts) // 3, dtype=KEYPOINT)
         block["x"] = _nums(path, i, pts[0::3], "a number", float)
         block["y"] = _nums(path, i, pts[1::3], "a number", float)
         pid = _nums(path, i, pts[2::3], "a point3D id or -1", int, low=-1)
-        block["id"] = np.where(pid < 0, INVALID_ID, pid.astype(np.uint64))
+        block["id"] = np.where(pid < 0, INVALID_ID_U64, pid.astype(np.uint64))
         blocks.append(block)
         records.append((int(ids[0]), tuple(vals[:4]), tuple(vals[4:7]), int(ids[1]),
                         tok[9], f"line {line}"))
@@ -471,13 +473,13 @@ def _read_points_txt_fast(path: Path) -> tuple[np.ndarray, np.ndarray, I64] | No
             and head[:, 0].max() < 2**53 and (head[:, 4:7] <= 255).all()
             and (pairs < 2**32).all()):
         return None
-    points = np.zeros(len(head), dtype=POINT_DTYPE)
+    points = np.zeros(len(head), dtype=POINT_RECORD)
     points["id"] = head[:, 0].astype(np.uint64)
     points["xyz"] = head[:, 1:4]
     points["rgb"] = head[:, 4:7].astype(np.uint8)
     points["error"] = head[:, 7]
     points["length"] = length
-    tr = np.zeros(len(pairs) // 2, dtype=_TRACK)
+    tr = np.zeros(len(pairs) // 2, dtype=TRACK_ELEMENT)
     tr["image"], tr["idx"] = pairs[0::2].astype(np.uint32), pairs[1::2].astype(np.uint32)
     return points, tr, where
 
@@ -492,7 +494,7 @@ def _read_points_txt_lines(path: Path) -> tuple[np.ndarray, np.ndarray, I64]:
         xyz_err = _nums(path, line, tok[1:4] + tok[7:8], "a number", float)
         ints = np.concatenate([_nums(path, line, [tok[0]], "an integer", int),
                                _nums(path, line, tok[4:7] + tok[8:], "an integer", int,
-                                     2**32 - 1)])
+                                     MAX_ID32)])
         if ((ints[1:4] < 0) | (ints[1:4] > 255)).any():
             raise InputError(path, "expected R G B in 0..255", line=line)
         if (ints[4:] < 0).any():
@@ -501,7 +503,7 @@ def _read_points_txt_lines(path: Path) -> tuple[np.ndarray, np.ndarray, I64]:
         tracks.append(ints[4:])
         rows.append((ints[0], xyz_err[:3], ints[1:4], xyz_err[3], (len(tok) - 8) // 2))
         where.append(line)
-    points = np.zeros(len(rows), dtype=POINT_DTYPE)
+    points = np.zeros(len(rows), dtype=POINT_RECORD)
     if rows:
         points["id"] = [r[0] for r in rows]
         points["xyz"] = [r[1] for r in rows]
@@ -509,7 +511,7 @@ def _read_points_txt_lines(path: Path) -> tuple[np.ndarray, np.ndarray, I64]:
         points["error"] = [r[3] for r in rows]
         points["length"] = [r[4] for r in rows]
     flat = np.concatenate(tracks) if tracks else np.zeros(0, dtype=np.int64)
-    tr = np.zeros(len(flat) // 2, dtype=_TRACK)
+    tr = np.zeros(len(flat) // 2, dtype=TRACK_ELEMENT)
     tr["image"], tr["idx"] = flat[0::2], flat[1::2]
     return points, tr, np.array(where, dtype=np.int64)
 
@@ -535,7 +537,7 @@ def _unique(path: Path, ids: I64, pos: Callable[[int], dict[str, Any]], what: st
 def _track_lengths(blocks: list[np.ndarray]) -> I64 | None:
     """Keypoints referencing each point id, by ascending id (a guess at the track lengths)."""
     ids = np.concatenate([b["id"] for b in blocks]) if blocks else np.zeros(0, np.uint64)
-    ids = ids[ids != INVALID_ID]
+    ids = ids[ids != INVALID_ID_U64]
     if not len(ids):
         return None
     if int(ids.max()) < 8 * len(ids) + 1024:  # dense ids: a histogram, no sort
@@ -596,10 +598,10 @@ def read_model(path: str | Path) -> ColmapModel:
     io = np.argsort(img_ids, kind="stable")
     po = np.argsort(pt_ids, kind="stable")
     counts = np.array([len(blocks[k]) for k in io], dtype=np.int64)
-    p2d = np.concatenate([blocks[k] for k in io]) if len(io) else np.zeros(0, _P2D)
+    p2d = np.concatenate([blocks[k] for k in io]) if len(io) else np.zeros(0, KEYPOINT)
     offsets = np.concatenate([[0], np.cumsum(counts)])
     raw_pid = p2d["id"]
-    p2d_pid = np.where(raw_pid == INVALID_ID, -1, raw_pid.astype(np.int64))
+    p2d_pid = np.where(raw_pid == INVALID_ID_U64, -1, raw_pid.astype(np.int64))
     length = pts["length"].astype(np.int64)
     if (np.diff(pt_ids) > 0).all():  # COLMAP writes points sorted by id
         tlen, tr = length, tracks

@@ -21,20 +21,26 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from lcfact.io.colmap.format import (
+    IMAGE_HEADER,
+    INVALID_ID,
+    KEYPOINT,
+    MAX_ID32,
+    POINT_ERROR,
+    POINT_HEADER,
+    POINT_LENGTH,
+    POINT_RGB,
+    POINT_XYZ,
+)
 from lcfact.kernels import dispatch
 from lcfact.types import F64, I64
 
-INVALID_ID = 2**64 - 1
-POINT_HEADER = 51
-"""Bytes of a point3D record before its track: id, xyz, rgb, error, track length."""
-IMAGE_HEADER = struct.Struct("<I7dI")
+LAYOUT = (POINT_XYZ, POINT_RGB, POINT_ERROR, POINT_LENGTH, POINT_HEADER)
+"""Offsets the compiled parser reads a point3D record with."""
 BLOCK_POINTS = 1 << 16
 """Point records parsed per block."""
 RELEASE_BYTES = 1 << 25
 """Mapped file pages are released in steps of this many parsed bytes."""
-
-_P2D = np.dtype([("x", "<f8"), ("y", "<f8"), ("id", "<u8")])
-
 
 class Fallback(Exception):  # noqa: N818 - a signal, not an error
     """The model is not in the layout this reader handles; use the whole-file parser."""
@@ -117,7 +123,7 @@ def _images(path: Path) -> tuple[list[tuple[int, tuple[float, ...], int, str]], 
     if f.size < 8:
         raise Fallback
     (n_images,) = struct.unpack_from("<Q", mm, 0)
-    capacity = (f.size - 8) // _P2D.itemsize
+    capacity = (f.size - 8) // KEYPOINT.itemsize
     if n_images > (f.size - 8) // (IMAGE_HEADER.size + 9):
         raise Fallback
     xy = np.empty((capacity, 2))
@@ -136,9 +142,9 @@ def _images(path: Path) -> tuple[list[tuple[int, tuple[float, ...], int, str]], 
         name = mm[pos + IMAGE_HEADER.size:end].decode("utf-8", errors="replace")
         (n,) = struct.unpack_from("<Q", mm, end + 1)
         pos = end + 9
-        if n > (f.size - pos) // _P2D.itemsize:
+        if n > (f.size - pos) // KEYPOINT.itemsize:
             raise Fallback
-        block = np.frombuffer(mm, dtype=_P2D, count=n, offset=pos)
+        block = np.frombuffer(mm, dtype=KEYPOINT, count=n, offset=pos)
         observes = block["id"] != INVALID_ID
         rows = np.cumsum(observes) - 1 + m
         nv = int(rows[-1] - m + 1) if n else 0
@@ -146,12 +152,12 @@ def _images(path: Path) -> tuple[list[tuple[int, tuple[float, ...], int, str]], 
         xy[m:m + nv, 0] = block["x"][observes]
         xy[m:m + nv, 1] = block["y"][observes]
         ids = block["id"][observes]
-        if nv and int(ids.max()) >= 2**32:
+        if nv and int(ids.max()) > MAX_ID32:
             raise Fallback
         pid[m:m + nv] = ids
         del block
         heads.append((int(vals[0]), vals[1:8], int(vals[8]), name))
-        pos += n * _P2D.itemsize
+        pos += n * KEYPOINT.itemsize
         k += n
         m += nv
         kp_first[i + 1] = k
@@ -262,7 +268,7 @@ def _points(path: Path, ids: I64, lengths: I64, image_id: I64, kp_first: I64,
         data = np.frombuffer(f.mm, dtype=np.uint8)
         for a in range(0, n_points, 4 * BLOCK_POINTS):  # blocks: pages are released
             b = min(a + 4 * BLOCK_POINTS, n_points)
-            parse_points(data, starts[a:b], point_index.table, lengths, track_first,
+            parse_points(data, starts[a:b], LAYOUT, point_index.table, lengths, track_first,
                               image_index.table, order, kp_first, slot, pid, xy_in, xyz,
                               rgb, err, obs_image, obs_xy, seen, bad)
             f.release(int(starts[b]) if b < n_points else f.size, force=True)
@@ -278,12 +284,12 @@ def _points(path: Path, ids: I64, lengths: I64, image_id: I64, kp_first: I64,
         if (at_id == n_points).any():
             raise Fallback
         ln = lengths[at_id]
-        if not np.array_equal(u8[s + 43], ln.astype(np.uint64)):
+        if not np.array_equal(u8[s + POINT_LENGTH], ln.astype(np.uint64)):
             raise Fallback
         for c in range(3):
-            xyz[at_id, c] = f8[s + 8 + 8 * c]
-            rgb[at_id, c] = u1[s + 32 + c]
-        err[at_id] = f8[s + 35]
+            xyz[at_id, c] = f8[s + POINT_XYZ + 8 * c]
+            rgb[at_id, c] = u1[s + POINT_RGB + c]
+        err[at_id] = f8[s + POINT_ERROR]
         rank = np.arange(int(ln.sum())) - np.repeat(np.cumsum(ln) - ln, ln)
         at = np.repeat(s + POINT_HEADER, ln) + 8 * rank
         dst = np.repeat(track_first[at_id], ln) + rank

@@ -20,7 +20,15 @@ from numpy.typing import NDArray
 from lcfact.conventions import VERSION
 from lcfact.errors import LcfactError
 from lcfact.geometry import camera_models
-from lcfact.io.colmap.parse import POINT_DTYPE, ColmapModel
+from lcfact.io.colmap.format import (
+    INVALID_ID_U64,
+    KEYPOINT,
+    POINT_ERROR,
+    POINT_RECORD,
+    POINT_XYZ,
+    TRACK_ELEMENT,
+)
+from lcfact.io.colmap.parse import ColmapModel
 from lcfact.io.colmap.stream import Fallback, IdIndex, Mapped, record_starts
 from lcfact.io.jsonio import dumps, write_atomic
 from lcfact.io.outputs import MARKER
@@ -160,9 +168,9 @@ def _images(m: ColmapModel, binary: bool) -> bytes:
     n = len(m.image_id)
     if binary:
         out = [struct.pack("<Q", n)]
-        kp = np.zeros(len(m.p2d_point_id), dtype=[("x", "<f8"), ("y", "<f8"), ("id", "<u8")])
+        kp = np.zeros(len(m.p2d_point_id), dtype=KEYPOINT)
         kp["x"], kp["y"] = m.p2d_xy[:, 0], m.p2d_xy[:, 1]
-        kp["id"] = np.where(m.p2d_point_id < 0, np.uint64(2**64 - 1),
+        kp["id"] = np.where(m.p2d_point_id < 0, INVALID_ID_U64,
                             m.p2d_point_id.astype(np.uint64))
         for i in range(n):
             a, b = m.p2d_offsets[i], m.p2d_offsets[i + 1]
@@ -206,7 +214,7 @@ def _interleave(*columns: list[str]) -> list[str]:
 
 def _points(m: ColmapModel, xyz: F64, err: F64, binary: bool) -> bytes:
     n = len(m.point_id)
-    tr = np.zeros(len(m.track_image_id), dtype=[("image", "<u4"), ("idx", "<u4")])
+    tr = np.zeros(len(m.track_image_id), dtype=TRACK_ELEMENT)
     tr["image"], tr["idx"] = m.track_image_id, m.track_p2d_idx
     if binary:
         out = [struct.pack("<Q", n)]
@@ -230,7 +238,6 @@ def _points(m: ColmapModel, xyz: F64, err: F64, binary: bool) -> bytes:
     return ("\n".join(lines) + "\n").encode()
 
 
-_POINT_HEAD = POINT_DTYPE
 RECORD_BLOCK = 1 << 16
 """Point records packed per block by :func:`point_records` callers (bounds temporaries)."""
 
@@ -247,13 +254,13 @@ def point_records(ids: NDArray[np.int64], xyz: F64, rgb: NDArray[np.uint8], err:
     track : ndarray, shape (sum(lengths),)
         Structured ``image`` (<u4), ``idx`` (<u4) elements, point by point.
     """
-    head = np.zeros(len(ids), dtype=_POINT_HEAD)
+    head = np.zeros(len(ids), dtype=POINT_RECORD)
     head["id"], head["xyz"], head["rgb"] = ids, xyz, rgb
     head["error"], head["length"] = err, lengths
-    starts = np.concatenate([[0], np.cumsum(_POINT_HEAD.itemsize + 8 * lengths)])
+    starts = np.concatenate([[0], np.cumsum(POINT_RECORD.itemsize + 8 * lengths)])
     out = np.empty(int(starts[-1]), dtype=np.uint8)
     in_head = np.zeros(len(out), dtype=bool)
-    in_head[(starts[:-1, None] + np.arange(_POINT_HEAD.itemsize)).ravel()] = True
+    in_head[(starts[:-1, None] + np.arange(POINT_RECORD.itemsize)).ravel()] = True
     out[in_head] = head.view(np.uint8)
     out[~in_head] = np.ascontiguousarray(track).view(np.uint8)
     return out.tobytes()
@@ -341,8 +348,8 @@ def _patch_points(src: Path, dst: Path, point_ids: NDArray[np.int64], xyz: F64,
             s = starts[a:b] - lo
             new_xyz = np.ascontiguousarray(xyz[k], dtype="<f8").view(np.uint8).ravel()
             new_err = np.ascontiguousarray(errors[k], dtype="<f8").view(np.uint8).ravel()
-            buf[(s[:, None] + 8 + np.arange(24)).ravel()] = new_xyz
-            buf[(s[:, None] + 35 + np.arange(8)).ravel()] = new_err
+            buf[(s[:, None] + POINT_XYZ + np.arange(24)).ravel()] = new_xyz
+            buf[(s[:, None] + POINT_ERROR + np.arange(8)).ravel()] = new_err
             out.write(buf.tobytes())
             f.release(hi)
 
