@@ -10,7 +10,7 @@ import math
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import replace
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 from rich.console import Console
@@ -20,6 +20,10 @@ from lcfact.errors import LcfactError, UsageError
 from lcfact.io import FORMATS, input_paths, read_scene
 from lcfact.io.jsonio import dumps, write_text_atomic
 from lcfact.kernels.factorize import factorize as lc_factorize
+
+if TYPE_CHECKING:
+    from lcfact.kernels.triangulate import Triangulation
+    from lcfact.scene import Scene, Source
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -266,8 +270,8 @@ def triangulate(
         # what writes the COLMAP model back at the end (a streamed copy, or a whole parse to
         # change the encoding) and the colours (PLY) are kept aside; the scene goes on
         # without them
-        source = scene.extra if output_dir is not None or ply is not None else None
-        scene = replace(scene, extra=None)
+        source = scene.source if output_dir is not None or ply is not None else None
+        scene = replace(scene, source=None)
         step("factorizing")
         fact = lc_factorize(scene.cameras)
         tri = run_triangulation(scene, fact, refine=refine, step=step)
@@ -301,30 +305,23 @@ def triangulate(
         sys.exit(1)
 
 
-def _write_points(scene: Any, tri: Any, source: Any, output_dir: str | None,
-                  output_type: str | None, ply: str | None, p3d: str | None) -> None:
+def _write_points(scene: Scene, triangulation: Triangulation, source: Source | None,
+                  output_dir: str | None, output_type: str | None, ply: str | None,
+                  p3d: str | None) -> None:
     """The requested point outputs; untriangulated tracks keep the input's own point."""
-    import numpy as np
+    from lcfact.io import points
+    from lcfact.io.colmap import ColmapSource, write
+    from lcfact.kernels.triangulate import output_points
 
-    from lcfact.io.colmap import write as writers
-    from lcfact.report.triangulation import track_mean
-
-    xyz = tri.final_xyz
-    done = np.isfinite(xyz).all(axis=1)
-    if scene.points is not None:
-        xyz = np.where(done[:, None], xyz, scene.points)
+    xyz, errors = output_points(scene, triangulation)
     if output_dir is not None:
-        err = track_mean(scene.obs_track, tri.final_error, scene.num_tracks)
-        err = np.where(done, err, scene.point_errors)
-        binary = source.binary if output_type is None else output_type == "bin"
-        if binary and source.binary:  # same encoding: a streamed copy with new points
-            writers.write_colmap_patched(source.path, scene.point_ids, xyz, err, output_dir)
-        else:
-            writers.write_colmap(source.model(), xyz, err, output_dir, binary=binary)
+        assert isinstance(source, ColmapSource)  # checked after reading
+        binary = None if output_type is None else output_type == "bin"
+        write.write_points(source, scene.point_ids, xyz, errors, output_dir, binary=binary)
     if ply is not None:
-        writers.write_ply(ply, xyz, getattr(source, "point_rgb", None))
+        points.write_ply(ply, xyz, source.point_rgb if isinstance(source, ColmapSource) else None)
     if p3d is not None:
-        writers.write_p3d(p3d, xyz)
+        points.write_p3d(p3d, xyz)
 
 
 @cli.command()

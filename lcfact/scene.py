@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -33,6 +34,19 @@ class CameraModel:
     height: int
     params: tuple[float, ...]
     camera_id: int
+
+
+@dataclass(frozen=True)
+class Source:
+    """Where a scene was read from; each format that can be written back subclasses it.
+
+    Attributes
+    ----------
+    path : Path
+        The folder or file read.
+    """
+
+    path: Path
 
 
 @dataclass(frozen=True)
@@ -102,8 +116,9 @@ class Scene:
         One per camera, for inputs with intrinsics and distortion (COLMAP).
     cam_from_world : ndarray, shape (N, 3, 4), optional
         ``[R | t]`` of each view, with ``cameras = K @ cam_from_world`` (COLMAP).
-    extra : object, optional
-        Format-specific data needed to write the input's format back (e.g. the COLMAP model).
+    source : Source, optional
+        Where the scene was read from, as a writer of the input's format needs it back
+        (a COLMAP model's folder, encoding, rig and frame files, colours).
     """
 
     cameras: F64
@@ -118,7 +133,7 @@ class Scene:
     point_errors: F64 | None = None
     camera_models: tuple[CameraModel, ...] | None = None
     cam_from_world: F64 | None = None
-    extra: object = None
+    source: Source | None = None
 
     @property
     def num_tracks(self) -> int:

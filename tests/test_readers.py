@@ -239,8 +239,8 @@ def test_colmap_text_equals_binary():
     np.testing.assert_array_equal(b.point_ids, t.point_ids)
     np.testing.assert_array_equal(b.point_errors, t.point_errors)
     np.testing.assert_array_equal(b.cam_from_world, t.cam_from_world)
-    assert set(b.extra.passthrough) == {"rigs.bin", "frames.bin"}
-    assert set(t.extra.passthrough) == {"rigs.txt", "frames.txt"}
+    assert set(b.source.passthrough) == {"rigs.bin", "frames.bin"}
+    assert set(t.source.passthrough) == {"rigs.txt", "frames.txt"}
 
 
 def test_colmap_incomplete_folder(tmp_path):
@@ -367,10 +367,10 @@ def test_colmap_streaming_equals_exact_parser(path, jit):
     np.testing.assert_array_equal(a.point_xyz, exact.points)
     np.testing.assert_array_equal(a.point_id, exact.point_ids)
     np.testing.assert_array_equal(a.point_error, exact.point_errors)
-    np.testing.assert_array_equal(a.point_rgb, exact.extra.point_rgb)
+    np.testing.assert_array_equal(a.point_rgb, exact.source.point_rgb)
     assert a.image_name == exact.names
     streamed = read_scene(str(path))
-    assert streamed.extra.parsed is None  # the streaming path was taken
+    assert streamed.source.parsed is None  # the streaming path was taken
     same_scene(streamed, exact)
     np.testing.assert_array_equal(streamed.cam_from_world, exact.cam_from_world)
     assert streamed.camera_models == exact.camera_models

@@ -138,6 +138,40 @@ def triangulate(
                          refined_error, rayless, behind_obs, zero)
 
 
+def output_points(scene: Scene, triangulation: Triangulation) -> tuple[F64, F64]:
+    """The points an output carries, and COLMAP's per-point ``ERROR`` for them.
+
+    Triangulated tracks get their final point (refined if refined) and its mean
+    reprojection error over the track; the others keep the input's own point and stored
+    error (NaN where the input has none).
+
+    Returns
+    -------
+    xyz : ndarray, shape (T, 3)
+    error : ndarray, shape (T,)
+    """
+    xyz = triangulation.final_xyz
+    done = np.asarray(np.isfinite(xyz).all(axis=1))
+    if scene.points is not None:
+        xyz = np.where(done[:, None], xyz, scene.points)
+    error = track_mean(scene.obs_track, triangulation.final_error, scene.num_tracks)
+    stored = scene.point_errors if scene.point_errors is not None else np.nan
+    return xyz, np.where(done, error, stored)
+
+
+def track_mean(track: NDArray[np.int64], e: F64, num_tracks: int,
+               counts: NDArray[np.int64] | None = None) -> F64:
+    """Mean of ``e`` (M,) per track, shape (T,) (NaN for tracks without observations).
+
+    ``counts``: ``np.bincount(track, minlength=num_tracks)``, if already known.
+    """
+    if counts is None:
+        counts = np.bincount(track, minlength=num_tracks)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out: F64 = np.bincount(track, e, num_tracks) / counts
+    return out
+
+
 REFINE_ITERATIONS = 50
 REFINE_RTOL = 1e-12
 

@@ -29,7 +29,7 @@ def info_document(scene: Scene) -> dict[str, Any]:
                 "height": cm.height, "params": list(cm.params), "images": 0})
             entry["images"] += 1
         models = [seen[k] for k in sorted(seen)]
-    extra = getattr(scene.extra, "passthrough", None)
+    extra = getattr(scene.source, "passthrough", None)
     return {
         "schema": SCHEMA,
         "lcfact_version": VERSION,

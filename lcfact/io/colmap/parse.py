@@ -42,7 +42,7 @@ from lcfact.io.colmap.format import (
 )
 from lcfact.io.colmap.stream import Fallback, index_of, read_arrays, walk_records
 from lcfact.io.text import decode, lines, read_bytes
-from lcfact.scene import CameraModel, Scene
+from lcfact.scene import CameraModel, Scene, Source
 from lcfact.types import F64, I64
 
 FORMAT = "colmap"
@@ -704,8 +704,8 @@ def rotation_from_qvec(q: F64) -> F64:
 
 
 @dataclass(frozen=True)
-class ColmapSource:
-    """What a Scene read from COLMAP keeps to write COLMAP (``Scene.extra``).
+class ColmapSource(Source):
+    """What a Scene read from COLMAP keeps to write COLMAP (``Scene.source``).
 
     Attributes
     ----------
@@ -719,7 +719,6 @@ class ColmapSource:
         The whole model, where it was parsed (else :meth:`model` parses it on demand).
     """
 
-    path: Path
     binary: bool
     passthrough: dict[str, bytes]
     point_rgb: NDArray[np.uint8]
@@ -778,7 +777,7 @@ def to_scene(m: ColmapModel, path: str | Path, folder: Path | None = None) -> Sc
         point_errors=m.point_error,
         camera_models=models,
         cam_from_world=rt,
-        extra=source,
+        source=source,
     )
 
 
@@ -806,7 +805,7 @@ def _read_streaming(d: Path, files: dict[str, Path], path: str | Path) -> Scene:
         point_errors=a.point_error,
         camera_models=models,
         cam_from_world=rt,
-        extra=ColmapSource(d, True, passthrough, a.point_rgb),
+        source=ColmapSource(d, True, passthrough, a.point_rgb),
     )
 
 

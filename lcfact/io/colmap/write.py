@@ -28,9 +28,9 @@ from lcfact.io.colmap.format import (
     POINT_XYZ,
     TRACK_ELEMENT,
 )
-from lcfact.io.colmap.parse import ColmapModel
+from lcfact.io.colmap.parse import ColmapModel, ColmapSource
 from lcfact.io.colmap.stream import Fallback, IdIndex, Mapped, record_starts
-from lcfact.io.jsonio import dumps, write_atomic
+from lcfact.io.jsonio import dumps
 from lcfact.io.outputs import MARKER
 from lcfact.types import F64
 
@@ -385,23 +385,26 @@ def _write_model_dir(target: Path, fill: Callable[[Path], None]) -> None:
         raise
 
 
-def write_ply(path: str | Path, xyz: F64, rgb: NDArray[np.uint8] | None = None) -> None:
-    """Binary little-endian PLY of the finite points (float64 xyz, optional uchar rgb)."""
-    keep = np.isfinite(xyz).all(axis=1)
-    fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
-    if rgb is not None:
-        fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
-    rec = np.zeros(int(keep.sum()), dtype=fields)
-    rec["x"], rec["y"], rec["z"] = xyz[keep].T
-    if rgb is not None:
-        rec["red"], rec["green"], rec["blue"] = rgb[keep].T
-    props = "".join(f"property {'double' if t == '<f8' else 'uchar'} {n}\n" for n, t in fields)
-    header = (f"ply\nformat binary_little_endian 1.0\ncomment written by lcfact\n"
-              f"element vertex {len(rec)}\n{props}end_header\n").encode()
-    write_atomic(path, lambda p: p.write_bytes(header + rec.tobytes()))
+def write_points(source: ColmapSource, point_ids: NDArray[np.int64], xyz: F64, errors: F64,
+                 directory: str | Path, *, binary: bool | None = None) -> None:
+    """Write the model read from ``source`` back with new points, into ``directory``.
 
-
-def write_p3d(path: str | Path, xyz: F64) -> None:
-    """VGG ``p3d``: one ``x y z`` line per track, in track order (``nan`` where untriangulated)."""
-    text = "".join(f"{_r(x)} {_r(y)} {_r(z)}\n" for x, y, z in xyz)
-    write_atomic(path, lambda p: p.write_text(text))
+    Parameters
+    ----------
+    source : ColmapSource
+        ``Scene.source`` of a COLMAP scene.
+    point_ids : ndarray of int, shape (T,)
+    xyz : ndarray, shape (T, 3)
+    errors : ndarray, shape (T,)
+        COLMAP's per-point ``ERROR`` (mean reprojection error over the track, px).
+    directory : str or Path
+    binary : bool, optional
+        The encoding to write; default: the input's. The same binary encoding is a streamed
+        copy with the new values patched in (:func:`write_colmap_patched`); anything else
+        parses the whole model and writes it (:func:`write_colmap`).
+    """
+    binary = source.binary if binary is None else binary
+    if binary and source.binary:
+        write_colmap_patched(source.path, point_ids, xyz, errors, directory)
+    else:
+        write_colmap(source.model(), xyz, errors, directory, binary=binary)
