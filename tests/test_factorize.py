@@ -51,10 +51,10 @@ def test_100k_parallel_round_trip(rng, kind, make, mirror):
     assert (fact.kind == kind).all()
     assert rel(rebuilt(fact, kind), p).max() <= TOL
     if kind == "affine":
-        assert (fact.values["sigma"] > 0).all()  # the paper's convention, ERRATA §2.3
+        assert (fact.values["sigma"] > 0).all()  # the paper's convention, docs/conventions.md §2.3
     else:
         assert set(np.unique(fact.perm)) == {0, 1, 2}
-        assert (np.abs(fact.values["lambda1"]) <= 1).all()  # pivoting, ERRATA §4
+        assert (np.abs(fact.values["lambda1"]) <= 1).all()  # pivoting, docs/conventions.md §4
         assert (np.abs(fact.values["lambda2"]) <= 1).all()
 
 
@@ -219,7 +219,7 @@ def test_literal_chain_equals_closed_form(rng, mirror):
             if kind == "general":
                 chain = fac["Pi"] @ np.linalg.inv(fac["E"]) @ chain
                 inv = inv @ fac["E"] @ fac["Pi"]
-        # r -> 0 makes the minus mirror's translation ill-conditioned (ERRATA §2.5)
+        # r -> 0 makes the minus mirror's translation ill-conditioned (docs/conventions.md §2.5)
         tol = 1e-9 if mirror == "minus" else 1e-12
         assert rel(fact.scale[:, None, None] * (chain @ proj), cams).max() <= tol
         assert rel(chain @ proj, comp.camera).max() <= tol
@@ -265,7 +265,7 @@ def test_minus_mirror_refused_per_camera_where_undefined():
     assert fact.error[0].startswith("mirror 'minus' is undefined")
     assert fact.error[1] is None
     assert factorize(r0, mirror="plus").ok.all()
-    # affine cameras with r = 0 use the r -> 0 limit of the minus reflection (ERRATA)
+    # affine cameras with r = 0 use the r -> 0 limit of the minus reflection (docs/conventions.md §2.5)
     aff = np.array([[1.0, 0, 0, 4], [0, 1, 0, 6], [0, 0, 0, 1]])
     fa = factorize(aff, mirror="minus")
     assert fa.ok.all() and fa.residual[0] <= 1e-15
@@ -294,7 +294,7 @@ def test_mixed_batch_keeps_order(rng):
 
 
 def test_near_unit_r_and_tiny_r(rng):
-    """r within 1e-15..1e-3 of 1 and of 0 (the ERRATA run's hardest modes)."""
+    """r within 1e-15..1e-3 of 1 and of 0 (the hardest modes of the errata's verification run)."""
     n = 5000
     k = np.diag([1000.0, 1000, 1])
     out = []

@@ -1,7 +1,7 @@
 """The golden files checked independently of lcfact, and against the code that writes them.
 
 * ``house_factors.json``: every camera rebuilt from its stored parameters with the paper's
-  equation (2.3), written out here factor by factor (mirror pi + xoy, ERRATA §2.1), and the
+  equation (2.3), written out here factor by factor (mirror pi + xoy, docs/conventions.md §2.1), and the
   parameters compared with what numpy's SVD and scipy's RQ say about the raw P files.
 * ``info_*.json``: COLMAP counts against pycolmap's own reading of the model; VGG counts by a
   plain-Python count of the raw nview-corners files, and against the fixtures' SOURCE.md.
@@ -84,8 +84,8 @@ def paper_pinhole(params: dict[str, float], c: float) -> tuple[np.ndarray, ...]:
 
 
 def rq_krt(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """scipy.linalg.rq with ERRATA §5's signs: M = scale * K R, K[2,2] = 1 with a positive
-    diagonal, det R = +1."""
+    """scipy.linalg.rq with the signs of docs/conventions.md §5: M = scale * K R, K[2,2] = 1
+    with a positive diagonal, det R = +1."""
     k, r = scipy.linalg.rq(m)
     sign = np.diag(np.sign(np.diag(k)))
     k, r = k @ sign, sign @ r
@@ -125,7 +125,7 @@ def test_house_camera_independently(index):
     tol = 10 * EPS * cond_m  # relative, for quantities a stable algorithm gets from M
     f = params["f"]
     centre = np.array([params["x_s"], params["y_s"], params["z_s"]])
-    size = max(1.0, float(np.linalg.norm(centre)), abs(f))  # ERRATA's scale for u_s, v_s
+    size = max(1.0, float(np.linalg.norm(centre)), abs(f))  # the scale of docs/conventions.md §1 for u_s, v_s
 
     # (2.3): P = scale * three2two @ C, rebuilt from the 11 parameters and c
     three2two, central, star, n, d = paper_pinhole(params, derived["c"])
@@ -133,7 +133,7 @@ def test_house_camera_independently(index):
     assert np.linalg.norm(rebuilt - p) / np.linalg.norm(p) <= 1e-12
     assert cam["residual"] <= 1e-12
     # derived values: d = f - n.S; (u_s, v_s) is the reflected centre, which lies at z = -f
-    # (ERRATA table, "u_s, v_s"); the paper's closed form of u_s, v_s agrees
+    # (docs/conventions.md §1, the (2.3) row); the paper's closed form of u_s, v_s agrees
     assert derived["d"] == pytest.approx(d, rel=tol, abs=tol * size)
     assert abs(star[2] + f) <= tol * size
     k = params["r"] * (f + centre[2]) / (1 + derived["c"])
@@ -142,13 +142,13 @@ def test_house_camera_independently(index):
         assert abs(derived[key] - got) <= tol * size, key
         assert abs(derived[key] - paper) <= tol * size, key
 
-    # (2.4), ERRATA §2.1: n is the third row of M, normalized with n_z >= 0
+    # (2.4), docs/conventions.md §2.1: n is the third row of M, normalized with n_z >= 0
     s = np.sign(m3[2])
     np.testing.assert_allclose(n, s * m3 / np.linalg.norm(m3), rtol=0, atol=1e-14)
     assert derived["c"] >= 0
     assert derived["c"] == pytest.approx(math.sqrt(1 - params["r"] ** 2), abs=1e-14 / derived[
         "c"])
-    # the scale of (2.3) is -s ||m3|| f (ERRATA §2.1)
+    # the scale of (2.3) is -s ||m3|| f (docs/conventions.md §2.1)
     assert cam["scale"] == pytest.approx(-s * np.linalg.norm(m3) * f, rel=tol)
 
     # the centre is the right null vector of P (numpy SVD). A null vector's direction errs by
@@ -158,7 +158,7 @@ def test_house_camera_independently(index):
     assert np.abs(null - centre).max() <= 10 * EPS * sv[0] / sv[2] * (
         1 + float(centre @ centre))
 
-    # f, sigma, tau, u, v, alpha against scipy's RQ of M_n = s M / ||m3|| (ERRATA §5):
+    # f, sigma, tau, u, v, alpha against scipy's RQ of M_n = s M / ||m3|| (docs/conventions.md §5):
     # M_n = lambda K R with K = [[|f sigma|, |f| tau, u], [0, |f|, v], [0, 0, 1]] and
     # R = (-sign sigma) diag(sign(f sigma), sign f, 1) diag(R_alpha, 1) Q (mirror plus)
     mn = s * m / np.linalg.norm(m3)
@@ -171,7 +171,7 @@ def test_house_camera_independently(index):
     assert abs(kk[0, 2] - params["u"]) <= tol * scale_k
     assert abs(kk[1, 2] - params["v"]) <= tol * scale_k
     det_mn = np.linalg.det(mn)
-    assert np.sign(params["sigma"]) == np.sign(det_mn)  # sigma = det(M_n) / f^2 (ERRATA §2.3)
+    assert np.sign(params["sigma"]) == np.sign(det_mn)  # sigma = det(M_n) / f^2 (docs/conventions.md §2.3)
     assert params["sigma"] == pytest.approx(det_mn / f**2, rel=tol)
     assert lam == pytest.approx(np.sign(det_mn), rel=tol)
     e3 = np.array([0.0, 0, 1])
@@ -183,7 +183,7 @@ def test_house_camera_independently(index):
                                atol=tol)
 
     # image_plane_in_front: the plane lies on the side the camera faces iff f sign(det M_n) < 0
-    # (ERRATA §2.2; det M_n > 0 means n points forward). The house reconstruction is mirrored:
+    # (docs/conventions.md §2.2; det M_n > 0 means n points forward). The house reconstruction is mirrored:
     # every house point is behind every camera in that oriented sense (n.(Y - S) sign(det M_n)
     # < 0), so "in front" is the camera's forward side, not the side the points are on.
     assert cam["image_plane_in_front"] is bool(f * np.sign(det_mn) < 0)

@@ -16,7 +16,7 @@ MODES = [("plus", "negative"), ("plus", "positive"), ("minus", "negative"),
 
 
 def scipy_krt(p: np.ndarray):
-    """scipy.linalg.rq with ERRATA §5's sign convention (positive diagonal, det R = +1)."""
+    """scipy.linalg.rq with the signs of docs/conventions.md §5 (positive diagonal, det R = 1)."""
     k, r = scipy.linalg.rq(p[:, :3])
     d = np.diag(np.sign(np.diag(k)))
     k, r = k @ d, d @ r

@@ -2,20 +2,20 @@
 
 Every camera is written ``P = scale * three2two @ C`` with ``C`` a 4x4 central (pinhole) or
 parallel (affine, general rank-2) projection and ``three2two`` the product of the paper's left
-2D factors. The construction is the direct one of ERRATA §3 (no Kruppa candidate search): an
+2D factors. The construction is the direct one of docs/conventions.md §3 (no Kruppa candidate search): an
 orthogonal transformation of the left 3x3 block followed by a 2x2 RQ in closed form.
 
 Internally every matrix entry is a contiguous (N,) array ("component-major"), so a batch of
 cameras costs a few hundred vectorized passes and no per-camera LAPACK call.
 
-Conventions (ERRATA §2, echoed in every JSON header): the normal is oriented to ``n_z >= 0``
+Conventions (docs/conventions.md §2, echoed in every JSON header): the normal is oriented to ``n_z >= 0``
 (tie-break ``n_y > 0``, then ``n_x > 0``); ``theta = 0`` when ``r = 0``; the mirror plane is
 ``pi + xoy`` unless asked otherwise; ``f < 0`` unless asked otherwise; angles in radians.
 
 References
 ----------
 Lu & Chen, "A New Way to Factorize Linear Cameras", eqs. (2.3), (2.4), (2.11), (2.18), (3.7),
-(3.8); ``ERRATA.md`` §2-§4, §7.
+(3.8); docs/conventions.md §2-§4, §7.
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ PARAM_NAMES: Mapping[str, tuple[str, ...]] = {
         "u", "v", "sigma", "tau", "rho", "alpha", "theta", "r", "lambda1", "lambda2",
     ),
 }
-"""Continuous parameters of each class, named and ordered as in ERRATA §7."""
+"""Continuous parameters of each class, named and ordered as in docs/conventions.md §7."""
 
 DERIVED_NAMES: Mapping[str, tuple[str, ...]] = {
     "pinhole": ("c", "d", "u_s", "v_s"),
@@ -283,7 +283,7 @@ def _hypot(a: F64, b: F64) -> F64:
 
 
 def _theta(nx: F64, ny: F64) -> tuple[F64, F64]:
-    """r and theta of a unit normal, with theta := 0 at r = 0 (ERRATA §2.1)."""
+    """r and theta of a unit normal, with theta := 0 at r = 0 (docs/conventions.md §2.1)."""
     r = _hypot(nx, ny)  # squaring would underflow for r < 1e-154
     theta = np.arctan2(ny, nx)
     if not r.all():  # atan2(+-0, -0) would give +-pi
@@ -298,7 +298,7 @@ def _reflection(
 
     ``plus``: ``Q = I - (n+e3)(n+e3)^T/(1+n_z)``, ``Q n = -e3``. ``minus``: the theta form of
     ``I - (n-e3)(n-e3)^T/(1-n_z)``, ``Q n = +e3``, which is cancellation-free and tends to
-    ``I - 2 e_theta e_theta^T`` at r = 0 (ERRATA §1, §2.1, §3.1).
+    ``I - 2 e_theta e_theta^T`` at r = 0 (docs/conventions.md §1, §2.1, §3.1).
     """
     nx, ny = r * ct, r * st
     if mirror is Mirror.PLUS:
@@ -470,7 +470,7 @@ def classify(cameras: F64) -> tuple[NDArray[np.str_], tuple[str | None, ...]]:
 def _pinhole_params(
     x: Soa, aux: _Aux, mirror: Mirror, f_sign: FSign
 ) -> tuple[dict[str, F64], F64]:
-    """Direct construction (ERRATA §3.1) on pinhole cameras; returns parameters and scale."""
+    """Direct construction (docs/conventions.md §3.1) on pinhole cameras; returns parameters and scale."""
     norm3 = np.sqrt(x[8] * x[8] + x[9] * x[9] + x[10] * x[10])
     s = _orient(x[8], x[9], x[10])
     k = s / norm3
@@ -511,7 +511,7 @@ def _pinhole_params(
 
 
 def _affine_params(x: Soa, mirror: Mirror) -> dict[str, F64]:
-    """Direct construction (ERRATA §3.2) on affine cameras normalized to ``P[2,3] = 1``."""
+    """Direct construction (docs/conventions.md §3.2) on affine cameras normalized to ``P[2,3] = 1``."""
     nv = _cross((x[0], x[1], x[2]), (x[4], x[5], x[6]))
     big = np.maximum(np.maximum(np.abs(nv[0]), np.abs(nv[1])), np.abs(nv[2]))
     nv = (nv[0] / big, nv[1] / big, nv[2] / big)  # no under/overflow when squaring
@@ -541,7 +541,7 @@ def _affine_params(x: Soa, mirror: Mirror) -> dict[str, F64]:
 
 
 def _eliminate(p: F64) -> tuple[F64, F64, F64, F64, NDArray[np.int64]]:
-    """ERRATA §4 steps 1-4 on general cameras (N,3,4): pivot and eliminate the third row.
+    """docs/conventions.md §4 steps 1-4 on general cameras (N,3,4): pivot and eliminate the third row.
 
     Returns the affine camera ``A`` (N,3,4) with ``P = w Pi inv(E) A``, then ``w``, ``lambda1``,
     ``lambda2`` and the permutation index.
@@ -634,7 +634,7 @@ def _compose_soa(
         k = d / (1.0 + nz)
         t = (-nx * k, -ny * k, -d)
     else:
-        # u_s, v_s of the minus mirror grow without bound as r -> 0 (ERRATA §2.5)
+        # u_s, v_s of the minus mirror grow without bound as r -> 0 (docs/conventions.md §2.5)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             k = np.where(d == 0, 0.0, d * (1.0 + nz) / v["r"])
         t = (-ct * k, -st * k, d)
@@ -647,7 +647,7 @@ def _compose_soa(
 
 
 def _general_left(m: F64, v: Mapping[str, F64], perm: NDArray[np.int64]) -> F64:
-    """``Pi @ inv(E) @ m`` for general cameras; m (N,3,k) (ERRATA §4)."""
+    """``Pi @ inv(E) @ m`` for general cameras; m (N,3,k) (docs/conventions.md §4)."""
     m = m.copy()
     m[:, 2] -= v["lambda1"][:, None] * m[:, 0] + v["lambda2"][:, None] * m[:, 1]
     out: F64 = _PERMS[perm] @ m
@@ -690,7 +690,7 @@ def compose(
     Equal to the products of the literal factors of :func:`lcfact.geometry.factors.build_factors`
     (tested). For pinhole cameras ``three2two @ (S, 1) = (u, v, 1)``, hence
     ``three2two @ C = three2two - (u, v, 1)(n, d)^T / f``; for affine cameras the parallel
-    projection factor can be omitted (ERRATA §1), so ``three2two @ C = three2two``.
+    projection factor can be omitted (docs/conventions.md §1), so ``three2two @ C = three2two``.
 
     References
     ----------
@@ -843,7 +843,7 @@ def _factorize_block(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
             ok = np.ones(len(idx), dtype=bool)
             if name == "pinhole":
                 vals.update(d=extra["d"], u_s=extra["u_s"], v_s=extra["v_s"])
-                # pi is on the scene side iff f * sign(det Mn) < 0 (ERRATA §2.2);
+                # pi is on the scene side iff f * sign(det Mn) < 0 (docs/conventions.md §2.2);
                 # det Mn has the sign of s * det M.
                 det_sign = np.sign(aux.det) * _orient(x[8], x[9], x[10])
                 front = (vals["f"] * det_sign < 0).astype(np.int8)

@@ -1,12 +1,12 @@
 """The paper's LC factor matrices, literally: one (N, k, k) stack per numbered factor.
 
-This is the chain of (2.3), (2.11) and (2.18) as printed (with ERRATA's corrections), used by
+This is the chain of (2.3), (2.11) and (2.18) as printed (with the corrections of docs/conventions.md §1), used by
 ``--matrices`` and by the tests that check it against the closed forms of
 :mod:`lcfact.geometry.factorize`. Nothing in a hot path uses it.
 
 References
 ----------
-(2.3), (2.11), (2.12), (2.13), (2.18), (3.7), (3.8); ERRATA §3, §4.
+(2.3), (2.11), (2.12), (2.13), (2.18), (3.7), (3.8); docs/conventions.md §3, §4.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ def _stack33(rows: list[list[F64 | float]], n: int) -> F64:
 def _q_plus(nrm: F64) -> F64:
     """Reflection ``I - (n+e3)(n+e3)^T/(1+n_z)`` mapping n to -e3; (N,3) -> (N,3,3).
 
-    References: ERRATA §3.1 (Q), (2.13).
+    References: docs/conventions.md §3.1 (Q), (2.13).
     """
     nx, ny, nz = nrm[:, 0], nrm[:, 1], nrm[:, 2]
     a = 1.0 / (1.0 + nz)
@@ -48,7 +48,7 @@ def _q_minus(r: F64, theta: F64, nz: F64) -> F64:
     """Reflection ``I - (n-e3)(n-e3)^T/(1-n_z)`` mapping n to +e3, in the theta form.
 
     The theta form is cancellation-free and has the limit ``I - 2 e_theta e_theta^T`` at
-    ``r = 0`` (ERRATA §1, note after (4.5)); shapes (N,) -> (N,3,3).
+    ``r = 0`` (docs/conventions.md §1, note after (4.5)); shapes (N,) -> (N,3,3).
     """
     ct, st = np.cos(theta), np.sin(theta)
     b = 1.0 + nz
@@ -199,7 +199,7 @@ def _affine_factors(v: Mapping[str, F64], mirror: Mirror) -> dict[str, F64]:
 def _general_factors(
     v: Mapping[str, F64], perm: NDArray[np.int64], mirror: Mirror
 ) -> dict[str, F64]:
-    """Factors of general rank-2 cameras: ``P = w * Pi @ inv(E) @ A`` (ERRATA §4)."""
+    """Factors of general rank-2 cameras: ``P = w * Pi @ inv(E) @ A`` (docs/conventions.md §4)."""
     out = _affine_factors(v, mirror)
     n = len(perm)
     e = _stack33([[1, 0, 0], [0, 1, 0], [v["lambda1"], v["lambda2"], 1]], n)

@@ -2,7 +2,7 @@
 
 References
 ----------
-ERRATA §5 (closed form from the LC parameters, sign conventions of the RQ route);
+docs/conventions.md §5 (closed form from the LC parameters, sign conventions of the RQ route);
 paper (4.1)-(4.3) (RQ through QR of the reversed transpose).
 """
 
@@ -45,7 +45,7 @@ class KRt:
 
 
 def from_lc(values: Mapping[str, F64], scale_lc: F64, mirror: Mirror | str) -> KRt:
-    """KRt of pinhole cameras from their LC parameters (ERRATA §5).
+    """KRt of pinhole cameras from their LC parameters (docs/conventions.md §5).
 
     Parameters
     ----------
@@ -86,8 +86,8 @@ def from_lc(values: Mapping[str, F64], scale_lc: F64, mirror: Mirror | str) -> K
     rot = -np.sign(sig)[:, None, None] * (diag @ rot_a @ q)
     centre = np.stack([values["x_s"], values["y_s"], values["z_s"]], axis=-1)
     t = -np.einsum("nij,nj->ni", rot, centre)
-    # P = scale_lc * three2two @ C = -scale_lc / f * Pn (ERRATA §2.1), Pn = lam K [R | t],
-    # lam = sign det Mn = +-sign sigma (sigma = +-det Mn / f^2, ERRATA §2.3)
+    # P = scale_lc * three2two @ C = -scale_lc / f * Pn (docs/conventions.md §2.1), Pn = lam K [R | t],
+    # lam = sign det Mn = +-sign sigma (sigma = +-det Mn / f^2, docs/conventions.md §2.3)
     lam = sgn * np.sign(sig)
     return KRt(k, rot, t, centre, -scale_lc / f * lam)
 
@@ -95,8 +95,8 @@ def from_lc(values: Mapping[str, F64], scale_lc: F64, mirror: Mirror | str) -> K
 def by_rq(cameras: F64) -> KRt:
     """KRt of pinhole cameras by RQ of the left 3x3 block, vectorized.
 
-    The paper's (4.1)-(4.3): QR of ``Ir M^T Ir`` (batched), reversed back; then ERRATA §5's
-    sign fix: ``D = diag(sign diag K)``, ``K <- K D / (K D)_33``, ``R <- D R``, and
+    The paper's (4.1)-(4.3): QR of ``Ir M^T Ir`` (batched), reversed back; then the sign fix
+    of docs/conventions.md §5: ``D = diag(sign diag K)``, ``K <- K D / (K D)_33``, ``R <- D R``, and
     ``R, scale <- -R, -scale`` if ``det R < 0``.
 
     Parameters

@@ -2,7 +2,7 @@
 
 For an observation u_i of view v, the 3D image ``X_i = two2three_v (u_i, 1)`` lies on the
 view's image plane; the line's direction is ``W_i = unit(S_v - X_i)`` for a pinhole view and
-the projection direction ``n_v`` for affine and general views (ERRATA §4, §6).
+the projection direction ``n_v`` for affine and general views (docs/conventions.md §4, §6).
 """
 
 from __future__ import annotations
@@ -103,7 +103,7 @@ def rays(geom: ViewGeometry, view: NDArray[np.int64], xy: F64) -> tuple[F64, F64
 
     References
     ----------
-    (3.1), (3.7), (3.8); ERRATA §4 (general cameras), §6.
+    (3.1), (3.7), (3.8); docs/conventions.md §4 (general cameras), §6.
     """
     px, py, pz, wx, wy, wz = line_components(geom, view, np.ascontiguousarray(xy[:, 0]),
                                              np.ascontiguousarray(xy[:, 1]))

@@ -4,7 +4,7 @@ For lines ``l_i = <X_i, W_i>`` with unit ``W_i``, the symmedian point solves
 ``(sum_i P_i) X = sum_i P_i X_i`` with ``P_i = I - W_i W_i^T`` (paper (3.2)-(3.4)). Sums run
 over flat observation arrays with ``np.bincount`` (no loop per track); the 3x3 systems are
 solved in closed form with one step of iterative refinement, after a conditioning test:
-``solve`` does not fail on a singular system, it returns garbage (ERRATA §6).
+``solve`` does not fail on a singular system, it returns garbage (docs/conventions.md §6).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ DEGENERATE_COND = 1e10
 """Tracks whose normal matrix ``sum P_i`` has ``cond > DEGENERATE_COND`` are ``degenerate``.
 
 For two lines at angle delta, ``cond ~ 4 / delta^2``, so the threshold is a triangulation
-angle of about 2e-5 rad (0.001 deg); beyond it the noise-free error measured in ERRATA §6 grows
+angle of about 2e-5 rad (0.001 deg); beyond it the noise-free error of docs/conventions.md §6 grows
 past 1e-4 of the scene scale and the point is not reported.
 """
 
@@ -150,7 +150,7 @@ def symmedian_points(
 
     References
     ----------
-    (3.2)-(3.6); ERRATA §6.
+    (3.2)-(3.6); docs/conventions.md §6.
     """
     use = np.isfinite(point).all(axis=1) & np.isfinite(direction).all(axis=1)
     t, x, w = (track, point, direction) if use.all() else (track[use], point[use],
