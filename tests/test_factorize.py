@@ -265,7 +265,8 @@ def test_minus_mirror_refused_per_camera_where_undefined():
     assert fact.error[0].startswith("mirror 'minus' is undefined")
     assert fact.error[1] is None
     assert factorize(r0, mirror="plus").ok.all()
-    # affine cameras with r = 0 use the r -> 0 limit of the minus reflection (docs/conventions.md §2.5)
+    # affine cameras with r = 0 use the r -> 0 limit of the minus reflection
+    # (docs/conventions.md §2.5)
     aff = np.array([[1.0, 0, 0, 4], [0, 1, 0, 6], [0, 0, 0, 1]])
     fa = factorize(aff, mirror="minus")
     assert fa.ok.all() and fa.residual[0] <= 1e-15

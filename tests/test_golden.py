@@ -1,8 +1,8 @@
 """The golden files checked independently of lcfact, and against the code that writes them.
 
 * ``house_factors.json``: every camera rebuilt from its stored parameters with the paper's
-  equation (2.3), written out here factor by factor (mirror pi + xoy, docs/conventions.md §2.1), and the
-  parameters compared with what numpy's SVD and scipy's RQ say about the raw P files.
+  equation (2.3), written out here factor by factor (mirror pi + xoy, docs/conventions.md
+  §2.1), and the parameters compared with what numpy's SVD and scipy's RQ say about the raw P files.
 * ``info_*.json``: COLMAP counts against pycolmap's own reading of the model; VGG counts by a
   plain-Python count of the raw nview-corners files, and against the fixtures' SOURCE.md.
 * ``tests/golden/regenerate.py`` reproduces every golden from the CLI (so they cannot drift from
@@ -125,7 +125,8 @@ def test_house_camera_independently(index):
     tol = 10 * EPS * cond_m  # relative, for quantities a stable algorithm gets from M
     f = params["f"]
     centre = np.array([params["x_s"], params["y_s"], params["z_s"]])
-    size = max(1.0, float(np.linalg.norm(centre)), abs(f))  # the scale of docs/conventions.md §1 for u_s, v_s
+    # the scale of u_s, v_s (docs/conventions.md §1)
+    size = max(1.0, float(np.linalg.norm(centre)), abs(f))
 
     # (2.3): P = scale * three2two @ C, rebuilt from the 11 parameters and c
     three2two, central, star, n, d = paper_pinhole(params, derived["c"])
@@ -171,7 +172,8 @@ def test_house_camera_independently(index):
     assert abs(kk[0, 2] - params["u"]) <= tol * scale_k
     assert abs(kk[1, 2] - params["v"]) <= tol * scale_k
     det_mn = np.linalg.det(mn)
-    assert np.sign(params["sigma"]) == np.sign(det_mn)  # sigma = det(M_n) / f^2 (docs/conventions.md §2.3)
+    # sigma = det(M_n) / f^2 (docs/conventions.md §2.3)
+    assert np.sign(params["sigma"]) == np.sign(det_mn)
     assert params["sigma"] == pytest.approx(det_mn / f**2, rel=tol)
     assert lam == pytest.approx(np.sign(det_mn), rel=tol)
     e3 = np.array([0.0, 0, 1])
@@ -183,9 +185,10 @@ def test_house_camera_independently(index):
                                atol=tol)
 
     # image_plane_in_front: the plane lies on the side the camera faces iff f sign(det M_n) < 0
-    # (docs/conventions.md §2.2; det M_n > 0 means n points forward). The house reconstruction is mirrored:
-    # every house point is behind every camera in that oriented sense (n.(Y - S) sign(det M_n)
-    # < 0), so "in front" is the camera's forward side, not the side the points are on.
+    # (docs/conventions.md §2.2; det M_n > 0 means n points forward). The house reconstruction
+    # is mirrored: every house point is behind every camera in that oriented sense
+    # (n.(Y - S) sign(det M_n) < 0), so "in front" is the camera's forward side, not the side
+    # the points are on.
     assert cam["image_plane_in_front"] is bool(f * np.sign(det_mn) < 0)
     points = np.loadtxt(HOUSE / "3D" / "house.p3d")
     assert ((points - centre) @ n * np.sign(det_mn) < 0).all()

@@ -2,15 +2,17 @@
 
 Every camera is written ``P = scale * three2two @ C`` with ``C`` a 4x4 central (pinhole) or
 parallel (affine, general rank-2) projection and ``three2two`` the product of the paper's left
-2D factors. The construction is the direct one of docs/conventions.md §3 (no Kruppa candidate search): an
-orthogonal transformation of the left 3x3 block followed by a 2x2 RQ in closed form.
+2D factors. The construction is the direct one of docs/conventions.md §3 (no Kruppa
+candidate search): an orthogonal transformation of the left 3x3 block followed by a 2x2 RQ in
+closed form.
 
 Internally every matrix entry is a contiguous (N,) array ("component-major"), so a batch of
 cameras costs a few hundred vectorized passes and no per-camera LAPACK call.
 
-Conventions (docs/conventions.md §2, echoed in every JSON header): the normal is oriented to ``n_z >= 0``
-(tie-break ``n_y > 0``, then ``n_x > 0``); ``theta = 0`` when ``r = 0``; the mirror plane is
-``pi + xoy`` unless asked otherwise; ``f < 0`` unless asked otherwise; angles in radians.
+Conventions (docs/conventions.md §2, echoed in every JSON header): the normal is oriented to
+``n_z >= 0`` (tie-break ``n_y > 0``, then ``n_x > 0``); ``theta = 0`` when ``r = 0``; the
+mirror plane is ``pi + xoy`` unless asked otherwise; ``f < 0`` unless asked otherwise; angles
+in radians.
 
 References
 ----------
@@ -470,7 +472,7 @@ def classify(cameras: F64) -> tuple[NDArray[np.str_], tuple[str | None, ...]]:
 def _pinhole_params(
     x: Soa, aux: _Aux, mirror: Mirror, f_sign: FSign
 ) -> tuple[dict[str, F64], F64]:
-    """Direct construction (docs/conventions.md §3.1) on pinhole cameras; returns parameters and scale."""
+    """Direct construction (docs/conventions.md §3.1) on pinhole cameras: parameters, scale."""
     norm3 = np.sqrt(x[8] * x[8] + x[9] * x[9] + x[10] * x[10])
     s = _orient(x[8], x[9], x[10])
     k = s / norm3
@@ -511,7 +513,7 @@ def _pinhole_params(
 
 
 def _affine_params(x: Soa, mirror: Mirror) -> dict[str, F64]:
-    """Direct construction (docs/conventions.md §3.2) on affine cameras normalized to ``P[2,3] = 1``."""
+    """Direct construction (docs/conventions.md §3.2) of affine cameras with ``P[2,3] = 1``."""
     nv = _cross((x[0], x[1], x[2]), (x[4], x[5], x[6]))
     big = np.maximum(np.maximum(np.abs(nv[0]), np.abs(nv[1])), np.abs(nv[2]))
     nv = (nv[0] / big, nv[1] / big, nv[2] / big)  # no under/overflow when squaring
@@ -541,7 +543,7 @@ def _affine_params(x: Soa, mirror: Mirror) -> dict[str, F64]:
 
 
 def _eliminate(p: F64) -> tuple[F64, F64, F64, F64, NDArray[np.int64]]:
-    """docs/conventions.md §4 steps 1-4 on general cameras (N,3,4): pivot and eliminate the third row.
+    """docs/conventions.md §4 on general cameras (N,3,4): pivot and eliminate the third row.
 
     Returns the affine camera ``A`` (N,3,4) with ``P = w Pi inv(E) A``, then ``w``, ``lambda1``,
     ``lambda2`` and the permutation index.

@@ -1,8 +1,8 @@
 """The paper's LC factor matrices, literally: one (N, k, k) stack per numbered factor.
 
-This is the chain of (2.3), (2.11) and (2.18) as printed (with the corrections of docs/conventions.md §1), used by
-``--matrices`` and by the tests that check it against the closed forms of
-:mod:`lcfact.geometry.factorize`. Nothing in a hot path uses it.
+This is the chain of (2.3), (2.11) and (2.18) as printed (with the corrections of
+docs/conventions.md §1), used by ``--matrices`` and by the tests that check it against the
+closed forms of :mod:`lcfact.geometry.factorize`. Nothing in a hot path uses it.
 
 References
 ----------

@@ -86,7 +86,8 @@ def from_lc(values: Mapping[str, F64], scale_lc: F64, mirror: Mirror | str) -> K
     rot = -np.sign(sig)[:, None, None] * (diag @ rot_a @ q)
     centre = np.stack([values["x_s"], values["y_s"], values["z_s"]], axis=-1)
     t = -np.einsum("nij,nj->ni", rot, centre)
-    # P = scale_lc * three2two @ C = -scale_lc / f * Pn (docs/conventions.md §2.1), Pn = lam K [R | t],
+    # P = scale_lc * three2two @ C = -scale_lc / f * Pn (docs/conventions.md §2.1),
+    # Pn = lam K [R | t],
     # lam = sign det Mn = +-sign sigma (sigma = +-det Mn / f^2, docs/conventions.md §2.3)
     lam = sgn * np.sign(sig)
     return KRt(k, rot, t, centre, -scale_lc / f * lam)
