@@ -7,6 +7,15 @@ from enum import Enum
 VERSION = "0.1.0"
 """lcfact's version, written into every JSON document and model marker it writes."""
 
+FACTORS_SCHEMA = "lcfact.factors/1"
+"""``lcfact factorize``'s JSON (read back by the ``factors`` reader)."""
+TRIANGULATION_SCHEMA = "lcfact.triangulation/1"
+"""``lcfact triangulate``'s JSON report."""
+INFO_SCHEMA = "lcfact.info/1"
+"""``lcfact info``'s JSON."""
+MODEL_SCHEMA = "lcfact.model/1"
+"""The marker file in every COLMAP model folder lcfact writes."""
+
 
 class Mirror(str, Enum):
     """Mirror plane of the reflection factor: the bisector ``pi + xoy`` or ``pi - xoy``."""

@@ -52,6 +52,16 @@ __all__ = [
 KINDS = ("pinhole", "affine", "general", "invalid")
 """Camera classes: rank M = 3; M's third row zero; rank M = 2 otherwise; rank P < 3."""
 
+
+def class_counts(kind: NDArray[np.str_], ok: NDArray[np.bool_] | None = None) -> dict[str, int]:
+    """How many cameras of each class in :data:`KINDS`, plus ``refused`` (cameras of a class
+    whose factors were refused) where ``ok`` is given; ``kind``, ``ok`` shape (N,)."""
+    out = {k: int(np.sum(kind == k)) for k in KINDS}
+    if ok is not None:
+        out["refused"] = int(np.sum((kind != "invalid") & ~ok))
+    return out
+
+
 PARAM_NAMES: Mapping[str, tuple[str, ...]] = {
     "pinhole": ("f", "sigma", "tau", "u", "v", "alpha", "x_s", "y_s", "z_s", "r", "theta"),
     "affine": ("u", "v", "sigma", "tau", "rho", "alpha", "theta", "r"),
@@ -87,9 +97,10 @@ CHUNK = 16384
 Soa = list[F64]
 """A matrix stack as its entries, row-major, each a contiguous (N,) array."""
 
-_PERMS = np.array(
+PERMS = np.array(
     [np.eye(3), [[1.0, 0, 0], [0, 0, 1], [0, 1, 0]], [[0.0, 0, 1], [0, 1, 0], [1, 0, 0]]]
 )
+"""The row permutations Pi of general cameras, by ``perm`` (docs/conventions.md §4)."""
 
 
 @dataclass(frozen=True)
@@ -312,6 +323,19 @@ def _reflection(
         q12 = -b * ct * st
         q = [1 - b * ct * ct, q12, nx, q12, 1 - b * st * st, ny, nx, ny, c]
     return q, nx, ny, c
+
+
+def reflection_matrix(r: F64, theta: F64, c: F64, mirror: Mirror) -> F64:
+    """The mirror's reflection block Q from r, theta and ``c = n_z``; shapes (N,) -> (N, 3, 3).
+
+    The matrix form of :func:`_reflection`, for the literal factors and KRt.
+
+    References
+    ----------
+    (2.13); docs/conventions.md §3.1.
+    """
+    q, *_ = _reflection(r, np.cos(theta), np.sin(theta), c, mirror)
+    return _aos(q, 3, 3)
 
 
 def _cos_sin(r: F64, nx: F64, ny: F64) -> tuple[F64, F64]:
@@ -557,7 +581,7 @@ def _eliminate(p: F64) -> tuple[F64, F64, F64, F64, NDArray[np.int64]]:
     ell = rows[np.arange(len(p)), best]
     k = np.argmax(np.abs(ell), axis=1)
     perm = np.select([k == 2, k == 1], [0, 1], 2).astype(np.int64)
-    pi = _PERMS[perm]
+    pi = PERMS[perm]
     ell_p = np.einsum("nij,nj->ni", pi, ell)
     lam1, lam2 = ell_p[:, 0] / ell_p[:, 2], ell_p[:, 1] / ell_p[:, 2]
     a = pi @ p
@@ -652,7 +676,7 @@ def _general_left(m: F64, v: Mapping[str, F64], perm: NDArray[np.int64]) -> F64:
     """``Pi @ inv(E) @ m`` for general cameras; m (N,3,k) (docs/conventions.md §4)."""
     m = m.copy()
     m[:, 2] -= v["lambda1"][:, None] * m[:, 0] + v["lambda2"][:, None] * m[:, 1]
-    out: F64 = _PERMS[perm] @ m
+    out: F64 = PERMS[perm] @ m
     return out
 
 
@@ -661,7 +685,7 @@ def _general_right(two: F64, v: Mapping[str, F64], perm: NDArray[np.int64]) -> F
     two = two.copy()
     two[:, :, 0] += two[:, :, 2] * v["lambda1"][:, None]
     two[:, :, 1] += two[:, :, 2] * v["lambda2"][:, None]
-    out: F64 = two @ _PERMS[perm]
+    out: F64 = two @ PERMS[perm]
     return out
 
 

@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lcfact.conventions import Mirror
+from lcfact.geometry.factorize import PERMS, reflection_matrix
 from lcfact.types import F64
 
 
@@ -26,37 +27,6 @@ def _stack33(rows: list[list[F64 | float]], n: int) -> F64:
         [np.stack([np.broadcast_to(np.asarray(e, dtype=np.float64), (n,)) for e in row], -1)
          for row in rows],
         axis=-2,
-    )
-
-
-def _q_plus(nrm: F64) -> F64:
-    """Reflection ``I - (n+e3)(n+e3)^T/(1+n_z)`` mapping n to -e3; (N,3) -> (N,3,3).
-
-    References: docs/conventions.md §3.1 (Q), (2.13).
-    """
-    nx, ny, nz = nrm[:, 0], nrm[:, 1], nrm[:, 2]
-    a = 1.0 / (1.0 + nz)
-    return _stack33(
-        [[1 - nx * nx * a, -nx * ny * a, -nx],
-         [-nx * ny * a, 1 - ny * ny * a, -ny],
-         [-nx, -ny, -nz]],
-        len(nz),
-    )
-
-
-def _q_minus(r: F64, theta: F64, nz: F64) -> F64:
-    """Reflection ``I - (n-e3)(n-e3)^T/(1-n_z)`` mapping n to +e3, in the theta form.
-
-    The theta form is cancellation-free and has the limit ``I - 2 e_theta e_theta^T`` at
-    ``r = 0`` (docs/conventions.md §1, note after (4.5)); shapes (N,) -> (N,3,3).
-    """
-    ct, st = np.cos(theta), np.sin(theta)
-    b = 1.0 + nz
-    return _stack33(
-        [[1 - b * ct * ct, -b * ct * st, r * ct],
-         [-b * ct * st, 1 - b * st * st, r * st],
-         [r * ct, r * st, nz]],
-        len(nz),
     )
 
 
@@ -95,7 +65,7 @@ def _reflection_parts(
     r, theta, c = v["r"], v["theta"], v["c"]
     nrm = _normal(r, theta, c)
     n = len(c)
-    q = _q_plus(nrm) if mirror is Mirror.PLUS else _q_minus(r, theta, c)
+    q = reflection_matrix(r, theta, c, mirror)
     if d is None:
         return nrm, q, np.zeros((n, 3))
     if mirror is Mirror.PLUS:
@@ -110,9 +80,6 @@ def _reflection_parts(
 
 _CUT = np.array([[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
 _AUG = _CUT.T.copy()
-PERMS = np.array(
-    [np.eye(3), [[1.0, 0, 0], [0, 0, 1], [0, 1, 0]], [[0.0, 0, 1], [0, 1, 0], [1, 0, 0]]]
-)
 
 
 def _pinhole_factors(v: Mapping[str, F64], mirror: Mirror) -> dict[str, F64]:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lcfact.conventions import Mirror
-from lcfact.geometry.factors import _q_minus, _q_plus  # the reflection blocks Q, Q'
+from lcfact.geometry.factorize import reflection_matrix
 from lcfact.geometry.linalg import det3
 from lcfact.types import F64
 
@@ -72,8 +72,7 @@ def from_lc(values: Mapping[str, F64], scale_lc: F64, mirror: Mirror | str) -> K
     k[:, 1, 2] = values["v"]
     k[:, 2, 2] = 1.0
     r, theta, c = values["r"], values["theta"], values["c"]
-    nrm = np.stack([r * np.cos(theta), r * np.sin(theta), c], axis=-1)
-    q = _q_plus(nrm) if mirror is Mirror.PLUS else _q_minus(r, theta, c)
+    q = reflection_matrix(r, theta, c, mirror)
     ca, sa = np.cos(values["alpha"]), np.sin(values["alpha"])
     rot_a = np.zeros((n, 3, 3))
     rot_a[:, 0, 0], rot_a[:, 0, 1], rot_a[:, 1, 0], rot_a[:, 1, 1] = ca, sa, -sa, ca

@@ -9,13 +9,12 @@ from typing import Any
 
 import numpy as np
 
-from lcfact.conventions import Mirror
+from lcfact.conventions import FACTORS_SCHEMA, Mirror
 from lcfact.errors import InputError
 from lcfact.geometry.factorize import KINDS, PARAM_NAMES, rebuild
 from lcfact.scene import Scene
 
 FORMAT = "factors"
-SCHEMA = "lcfact.factors/1"
 
 
 def _num(path: str | Path, where: str, value: Any, what: str) -> float:
@@ -49,9 +48,9 @@ def parse(path: str | Path, text: str) -> Scene:
     except json.JSONDecodeError as exc:
         raise InputError(path, f"invalid JSON: {exc.msg} (column {exc.colno})",
                          line=exc.lineno) from None
-    if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
+    if not isinstance(doc, dict) or doc.get("schema") != FACTORS_SCHEMA:
         found = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
-        raise InputError(path, f"expected a JSON document with schema {SCHEMA!r}, found "
+        raise InputError(path, f"expected a JSON document with schema {FACTORS_SCHEMA!r}, found "
                          f"{json.dumps(found)}")
     conv = doc.get("conventions") or {}
     try:

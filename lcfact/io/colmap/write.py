@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact.conventions import VERSION
+from lcfact.conventions import MODEL_SCHEMA, VERSION
 from lcfact.errors import LcfactError
 from lcfact.geometry import camera_models
 from lcfact.io.colmap.format import (
@@ -33,9 +33,6 @@ from lcfact.io.colmap.stream import Fallback, IdIndex, Mapped, record_starts
 from lcfact.io.jsonio import dumps
 from lcfact.io.outputs import MARKER
 from lcfact.types import F64
-
-MODEL_SCHEMA = "lcfact.model/1"
-"""Schema of the marker file that says a model folder is lcfact's own output."""
 
 _SENSOR_NAMES = {-1: "INVALID", 0: "CAMERA", 1: "IMU"}
 _SENSOR_IDS = {v: k for k, v in _SENSOR_NAMES.items()}
