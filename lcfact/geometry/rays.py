@@ -38,58 +38,58 @@ class ViewGeometry:
     valid: NDArray[np.bool_]
 
 
-def view_geometry(fact: Factorization) -> ViewGeometry:
+def view_geometry(factors: Factorization) -> ViewGeometry:
     """Compose every factorized view's two2three, centre and direction."""
-    n = len(fact)
+    n = len(factors)
     two = np.full((n, 4, 3), np.nan)
     centre = np.full((n, 3), np.nan)
     direction = np.full((n, 3), np.nan)
-    ok = fact.ok
+    ok = factors.ok
     for kind in ("pinhole", "affine", "general"):
-        idx = np.flatnonzero(ok & (fact.kind == kind))
+        idx = np.flatnonzero(ok & (factors.kind == kind))
         if not len(idx):
             continue
-        vals = {k: fact.values[k][idx] for k in PARAM_NAMES[kind] + ("c",)}
-        comp = compose(kind, vals, perm=fact.perm[idx], mirror=fact.mirror)
+        vals = {k: factors.values[k][idx] for k in PARAM_NAMES[kind] + ("c",)}
+        comp = compose(kind, vals, perm=factors.perm[idx], mirror=factors.mirror)
         two[idx] = comp.two2three
         if kind == "pinhole":
             centre[idx] = comp.centre
         else:
             direction[idx] = comp.normal
-    return ViewGeometry(two, centre, direction, ok & (fact.kind == "pinhole"), ok)
+    return ViewGeometry(two, centre, direction, ok & (factors.kind == "pinhole"), ok)
 
 
 def line_components(
-    geom: ViewGeometry, view: NDArray[np.int64], x: F64, y: F64
+    geometry: ViewGeometry, view: NDArray[np.int64], x: F64, y: F64
 ) -> tuple[F64, F64, F64, F64, F64, F64]:
     """:func:`rays` as six contiguous (M,) arrays: X_i (px, py, pz) and unit W_i (wx, wy, wz).
 
     Component-major, so that callers working in cache-sized chunks touch each value once.
     """
-    t = geom.two2three.reshape(-1, 12)
+    t = geometry.two2three.reshape(-1, 12)
     h = [t[:, 3 * i][view] * x + t[:, 3 * i + 1][view] * y + t[:, 3 * i + 2][view]
          for i in range(4)]
     inv = 1.0 / h[3]
     px, py, pz = h[0] * inv, h[1] * inv, h[2] * inv
-    c, d = geom.centre, geom.direction
-    if geom.pinhole.all():
+    c, d = geometry.centre, geometry.direction
+    if geometry.pinhole.all():
         w = [c[:, 0][view] - px, c[:, 1][view] - py, c[:, 2][view] - pz]
-    elif not geom.pinhole.any():
+    elif not geometry.pinhole.any():
         w = [d[:, 0][view], d[:, 1][view], d[:, 2][view]]
     else:
-        pin = geom.pinhole[view]
+        pin = geometry.pinhole[view]
         w = [np.where(pin, c[:, i][view] - p, d[:, i][view]) for i, p in
              enumerate((px, py, pz))]
     norm = 1.0 / np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
     return px, py, pz, w[0] * norm, w[1] * norm, w[2] * norm
 
 
-def rays(geom: ViewGeometry, view: NDArray[np.int64], xy: F64) -> tuple[F64, F64]:
+def rays(geometry: ViewGeometry, view: NDArray[np.int64], xy: F64) -> tuple[F64, F64]:
     """Projection lines of observations.
 
     Parameters
     ----------
-    geom : ViewGeometry
+    geometry : ViewGeometry
     view : ndarray of int, shape (M,)
     xy : ndarray, shape (M, 2)
         Pixels in the frame of the views' linear cameras (distortion removed).
@@ -105,6 +105,6 @@ def rays(geom: ViewGeometry, view: NDArray[np.int64], xy: F64) -> tuple[F64, F64
     ----------
     (3.1), (3.7), (3.8); docs/conventions.md §4 (general cameras), §6.
     """
-    px, py, pz, wx, wy, wz = line_components(geom, view, np.ascontiguousarray(xy[:, 0]),
+    px, py, pz, wx, wy, wz = line_components(geometry, view, np.ascontiguousarray(xy[:, 0]),
                                              np.ascontiguousarray(xy[:, 1]))
     return np.stack([px, py, pz], axis=1), np.stack([wx, wy, wz], axis=1)

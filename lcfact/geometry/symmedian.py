@@ -169,7 +169,7 @@ Pixels = Callable[[int, int], F64]
 
 
 def symmedian_chunks(
-    geom: ViewGeometry, view: NDArray[np.int64], pixels: Pixels, by_track: Groups,
+    geometry: ViewGeometry, view: NDArray[np.int64], pixels: Pixels, by_track: Groups,
 ) -> Symmedian:
     """Projection lines and symmedian points in one pass over cache-sized chunks.
 
@@ -179,7 +179,7 @@ def symmedian_chunks(
 
     Parameters
     ----------
-    geom : ViewGeometry
+    geometry : ViewGeometry
     view : ndarray of int, shape (M,)
         In track order (``by_track.sort(obs_view)``).
     pixels : callable
@@ -199,7 +199,7 @@ def symmedian_chunks(
         t0, t1 = bounds
         o0, o1 = int(first_obs[t0]), int(first_obs[t1])
         p = pixels(o0, o1)
-        comps: tuple[F64, ...] = line_components(geom, view[o0:o1], p[:, 0], p[:, 1])
+        comps: tuple[F64, ...] = line_components(geometry, view[o0:o1], p[:, 0], p[:, 1])
         tl = track[o0:o1] - t0
         ok = np.isfinite(comps[0]) & np.isfinite(comps[3])
         if not ok.all():

@@ -22,7 +22,7 @@ CHUNK_OBS = 1 << 20
 
 
 def triangulate_observations(
-    geom: ViewGeometry, track: NDArray[np.int64], view: NDArray[np.int64],
+    geometry: ViewGeometry, track: NDArray[np.int64], view: NDArray[np.int64],
     xy: F64 | Pixels, num_tracks: int, *, by_track: Groups | None = None,
     jit: bool | None = None,
 ) -> Symmedian:
@@ -30,7 +30,7 @@ def triangulate_observations(
 
     Parameters
     ----------
-    geom : ViewGeometry
+    geometry : ViewGeometry
     track, view : ndarray of int, shape (M,)
     xy : ndarray, shape (M, 2), or callable
         Pixels of the views' linear cameras (undistorted), or a :data:`Pixels` function
@@ -56,7 +56,7 @@ def triangulate_observations(
 
     view = groups.sort(view)
     if not dispatch.use_compiled("symmedian", len(track), jit):
-        return symmedian_chunks(geom, view, pixels, groups)
+        return symmedian_chunks(geometry, view, pixels, groups)
     from lcfact.kernels import numba_symmedian
 
     first_obs = groups.offsets
@@ -67,6 +67,6 @@ def triangulate_observations(
     for t0, t1 in track_chunks(first_obs, len(track), CHUNK_OBS):
         o0, o1 = int(first_obs[t0]), int(first_obs[t1])
         xyz[t0:t1], views[t0:t1], cond[t0:t1] = numba_symmedian.symmedian_tracks(
-            first_obs[t0:t1 + 1] - o0, view[o0:o1], pixels(o0, o1), geom.two2three,
-            geom.centre, geom.direction, geom.pinhole, DEGENERATE_COND)
+            first_obs[t0:t1 + 1] - o0, view[o0:o1], pixels(o0, o1), geometry.two2three,
+            geometry.centre, geometry.direction, geometry.pinhole, DEGENERATE_COND)
     return Symmedian(xyz, views, cond)

@@ -83,18 +83,18 @@ class Triangulation:
 
 def triangulate(
     scene: Scene,
-    fact: Factorization,
+    factors: Factorization,
     *,
     refine: bool = False,
     step: Step | None = None,
     jit: bool | None = None,
 ) -> Triangulation:
-    """Re-triangulate every track of ``scene`` with the LC factors ``fact`` of its cameras.
+    """Re-triangulate every track of ``scene`` with the LC factors ``factors`` of its cameras.
 
     Parameters
     ----------
     scene : Scene
-    fact : Factorization
+    factors : Factorization
         ``factorize(scene.cameras)``.
     refine : bool
         Also run the L2 refinement (:func:`lcfact.geometry.refine.refine_points`).
@@ -106,35 +106,35 @@ def triangulate(
     say = step or (lambda _name: None)
     track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
     say("undistorting and triangulating symmedian points")
-    geom = view_geometry(fact)
-    sym = triangulate_observations(
-        geom, track, view, lambda a, b: undistorted(scene, view[a:b], observed[a:b]),
+    geometry = view_geometry(factors)
+    points = triangulate_observations(
+        geometry, track, view, lambda a, b: undistorted(scene, view[a:b], observed[a:b]),
         scene.num_tracks, by_track=scene.by_track)  # undistorted pixels: a chunk at a time
-    rayless = int(scene.num_observations - sym.views.sum())
+    rayless = int(scene.num_observations - points.views.sum())
     say("reprojecting")
     # COLMAP views: in front is camera-frame z > 0; other inputs: the majority's side
     front = 1.0 if scene.cam_from_world is not None else None
-    err, behind_obs = reprojection_errors(scene, sym.xyz, observed, cheirality=Cheirality(
-        front, geom.pinhole, np.nan_to_num(np.linalg.norm(geom.centre, axis=1)),
-        np.nan_to_num(np.linalg.norm(sym.xyz, axis=1))))
+    err, behind_obs = reprojection_errors(scene, points.xyz, observed, cheirality=Cheirality(
+        front, geometry.pinhole, np.nan_to_num(np.linalg.norm(geometry.centre, axis=1)),
+        np.nan_to_num(np.linalg.norm(points.xyz, axis=1))))
     assert behind_obs is not None
     behind = np.bincount(track[behind_obs], minlength=scene.num_tracks) > 0
-    zero = _zero_baseline(scene.by_track, view, geom.centre) & (sym.views >= 2)
-    sym.xyz[zero] = np.nan
+    zero = _zero_baseline(scene.by_track, view, geometry.centre) & (points.views >= 2)
+    points.xyz[zero] = np.nan
     code = np.zeros(scene.num_tracks, dtype=np.uint8)
     code[behind] = STATUSES.index("behind_camera")
-    untriangulated = ~np.isfinite(sym.xyz).all(axis=1)
-    code[untriangulated & (sym.views >= 2)] = STATUSES.index("degenerate")
-    code[sym.views < 2] = STATUSES.index("too_few_views")
+    untriangulated = ~np.isfinite(points.xyz).all(axis=1)
+    code[untriangulated & (points.views >= 2)] = STATUSES.index("degenerate")
+    code[points.views < 2] = STATUSES.index("too_few_views")
     original_error = None
     if scene.points is not None:
         original_error = reprojection_errors(scene, scene.points, observed)[0]
     refined = refined_error = None
     if refine:
         say("refining (L2)")
-        refined = refine_scene(scene, sym.xyz, jit=jit)
+        refined = refine_scene(scene, points.xyz, jit=jit)
         refined_error = reprojection_errors(scene, refined.xyz, observed)[0]
-    return Triangulation(sym.xyz, code, sym.views, sym.cond, err, original_error, refined,
+    return Triangulation(points.xyz, code, points.views, points.cond, err, original_error, refined,
                          refined_error, rayless, behind_obs, zero)
 
 
