@@ -13,7 +13,6 @@ from dataclasses import replace
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
-from rich.console import Console
 
 from lcfact import __version__
 from lcfact.errors import LcfactError, UsageError
@@ -76,11 +75,6 @@ def _guard(input: str, fmt: str | None, files: dict[str, str | None],
     from lcfact.io.outputs import check_outputs
 
     check_outputs(*input_paths(input, fmt), files, ("--output", folder), overwrite=overwrite)
-
-
-def _console() -> Console:
-    """stdout console: the terminal's width, or 160 columns when piped (plain text)."""
-    return Console(width=None if sys.stdout.isatty() else 160)
 
 
 def _emit(text: str, output: str | None) -> None:
@@ -147,9 +141,9 @@ def factorize(
 
         plots.plot_cameras(scene, fact, plot)
     if table:
-        from lcfact.report.render import factors_table
+        from lcfact.report.render import console, factors_table
 
-        _console().print(factors_table(scene, fact))
+        console().print(factors_table(scene, fact))
     else:
         from lcfact.report.factors import factors_document
 
@@ -157,36 +151,6 @@ def factorize(
         _emit(dumps(doc), output)
     if not fact.ok.all():
         sys.exit(1)
-
-
-class _Steps:
-    """Progress on stderr, only when stderr is a terminal: one line per step with a pulsing
-    bar and its elapsed time, cleared when the command ends."""
-
-    def __init__(self) -> None:
-        from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
-
-        console = Console(stderr=True)
-        self.progress = Progress(SpinnerColumn(), TextColumn("lcfact: {task.description}"),
-                                 BarColumn(), TimeElapsedColumn(), console=console,
-                                 transient=True) if console.is_terminal else None
-        self.task: Any = None
-
-    def __enter__(self) -> _Steps:
-        if self.progress is not None:
-            self.progress.__enter__()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self.progress is not None:
-            self.progress.__exit__(None, None, None)
-
-    def __call__(self, name: str) -> None:
-        if self.progress is None:
-            return
-        if self.task is not None:  # the previous step is done: its bar fills, time stops
-            self.progress.update(self.task, total=1, completed=1)
-        self.task = self.progress.add_task(name, total=None)
 
 
 @cli.command()
@@ -254,11 +218,12 @@ def triangulate(
       lcfact triangulate fixtures/vgg-house --refine --plot residuals.png
     """
     from lcfact.kernels.triangulate import triangulate as run_triangulation
-    from lcfact.report.triangulation import Gates, build_report, evaluate_gates, report_tables
+    from lcfact.report.render import Steps, console, report_tables
+    from lcfact.report.triangulation import Gates, build_report, evaluate_gates
 
     _guard(input, fmt, {"--report": report_file, "--ply": ply, "--p3d": p3d, "--plot": plot},
            output_dir, overwrite)
-    with _Steps() as step:
+    with Steps() as step:
         step("reading")
         scene = read_scene(input, fmt)
         if scene.num_observations == 0:
@@ -281,7 +246,7 @@ def triangulate(
         report = build_report(scene, fact, tri, per_image=per_image, worst=worst)
         gates = evaluate_gates(report, Gates(max_mean_error, max_rms_error, fail_if_worse),
                                tri.original_error)
-        report["gates"] = gates
+        report = report.with_gates(gates)
         _write_points(scene, tri, source, output_dir, output_type, ply, p3d)
         if plot is not None:
             from lcfact.report import plots
@@ -289,14 +254,14 @@ def triangulate(
             step("plotting")
             plots.plot_residuals(scene, tri, plot)
     if report_file is not None:
-        write_text_atomic(report_file, dumps(report))
+        write_text_atomic(report_file, dumps(report.to_json()))
     if as_json:
-        click.echo(dumps(report), nl=False)
+        click.echo(dumps(report.to_json()), nl=False)
     else:
-        _console().print(report_tables(report))
-    failed = [g for g in gates if not g["passed"]]
+        console().print(report_tables(report))
+    failed = [g for g in gates if not g.passed]
     for g in failed:
-        click.echo(f"Gate failed: {g['reason']}", err=True)
+        click.echo(f"Gate failed: {g.reason}", err=True)
     if failed:
         sys.exit(1)
     if not fact.ok.all():
@@ -339,17 +304,19 @@ def info(input: str, fmt: str | None, as_json: bool) -> None:
       lcfact info fixtures/vgg-house --json | jq .track_lengths
     """
     from lcfact.io.colmap.parse import SeveralModels
-    from lcfact.report.info import info_document, info_tables, models_document
+    from lcfact.report.info import Info, ModelsInfo, build_info, models_info
+    from lcfact.report.render import console, info_tables
 
+    found: Info | ModelsInfo
     try:
-        doc = info_document(read_scene(input, fmt))
+        found = build_info(read_scene(input, fmt))
     except SeveralModels as several:  # a parent of models: list each with its counts
-        doc = models_document(input, [info_document(read_scene(str(d), "colmap"))
-                                      for d in several.models])
+        found = models_info(input, [build_info(read_scene(str(d), "colmap"))
+                                    for d in several.models])
     if as_json:
-        click.echo(dumps(doc), nl=False)
+        click.echo(dumps(found.to_json()), nl=False)
     else:
-        _console().print(info_tables(doc))
+        console().print(info_tables(found))
 
 
 def main(argv: Sequence[str] | None = None) -> None:

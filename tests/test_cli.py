@@ -201,18 +201,18 @@ def test_progress_on_a_terminal_only(monkeypatch):
 
     import rich.console
 
-    import lcfact.cli as cli_module
+    from lcfact.report import render
 
     buf = io.StringIO()
     real = rich.console.Console
-    monkeypatch.setattr(cli_module, "Console",
+    monkeypatch.setattr(render, "Console",
                         lambda **k: real(file=buf, force_terminal=True, width=100))
-    with cli_module._Steps() as step:
+    with render.Steps() as step:
         step("reading")
         step("factorizing")
     out = buf.getvalue()
     assert "lcfact: reading" in out and "lcfact: factorizing" in out and "0:00:00" in out
-    monkeypatch.setattr(cli_module, "Console", lambda **k: real(file=io.StringIO()))
-    with cli_module._Steps() as step:
+    monkeypatch.setattr(render, "Console", lambda **k: real(file=io.StringIO()))
+    with render.Steps() as step:
         step("reading")
         assert step.progress is None

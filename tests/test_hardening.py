@@ -12,12 +12,12 @@ import pytest
 from click.testing import CliRunner
 from conftest import BARTOSZEK, HOUSE, ROOT
 
-from lcfact import factorize
 from lcfact.cli import cli
 from lcfact.io.colmap import write as writers
+from lcfact.kernels.factorize import factorize
 from lcfact.kernels.triangulate import triangulate
 from lcfact.report.factors import factors_document
-from lcfact.report.triangulation import build_report
+from lcfact.report.triangulation import Problem, StatusCounts, build_report
 from lcfact.scene import Scene
 
 K = np.array([[1000.0, 0, 320], [0, 1000, 240], [0, 0, 1]])
@@ -88,17 +88,17 @@ def test_track_problems_have_exact_reasons():
     tri = triangulate(s, fact)
     assert list(tri.status) == ["too_few_views", "degenerate", "ok", "behind_camera",
                                 "degenerate"]
-    rep = build_report(s, fact, tri)
-    assert rep["counts"]["status"] == {"ok": 1, "too_few_views": 1, "degenerate": 2,
-                                       "behind_camera": 1}
-    problems = {p["track"]: p for p in rep["problems"]}
+    report = build_report(s, fact, tri)
+    assert report.counts.status == StatusCounts(ok=1, too_few_views=1, degenerate=2,
+                                                behind_camera=1)
+    problems = {p.track: p for p in report.problems}
     assert set(problems) == {0, 1, 3, 4}
-    assert problems[0]["reason"] == "1 projection line(s); 2 are needed"
-    assert problems[1]["reason"] == "zero baseline: every view of the track has the same centre"
-    assert problems[3]["reason"] == "at or behind camera(s) c3"
-    assert problems[4]["reason"].startswith("projection lines nearly parallel: condition "
-                                            "number ")
-    assert problems[4]["reason"].endswith(" > 1e+10")
+    assert problems[0].reason == "1 projection line(s); 2 are needed"
+    assert problems[1].reason == "zero baseline: every view of the track has the same centre"
+    assert problems[3].reason == "at or behind camera(s) c3"
+    assert problems[4].reason.startswith("projection lines nearly parallel: condition "
+                                         "number ")
+    assert problems[4].reason.endswith(" > 1e+10")
 
 
 def test_zero_baseline_with_noise_is_degenerate():
@@ -110,9 +110,9 @@ def test_zero_baseline_with_noise_is_degenerate():
     fact = factorize(s.cameras)
     tri = triangulate(s, fact)
     assert tri.status[0] == "degenerate" and np.isnan(tri.xyz[0]).all()
-    assert build_report(s, fact, tri)["problems"] == [
-        {"track": 0, "status": "degenerate", "views": 2,
-         "reason": "zero baseline: every view of the track has the same centre"}]
+    assert build_report(s, fact, tri).problems == (
+        Problem(track=0, status="degenerate", views=2,
+                reason="zero baseline: every view of the track has the same centre"),)
 
 
 # ------------------------------------------------------------------------------ outputs

@@ -19,11 +19,12 @@ from conftest import (
     symmedian_tolerance,
 )
 
-from lcfact import factorize, read_scene
+from lcfact import read_scene
 from lcfact.cli import cli
 from lcfact.geometry.rays import rays, view_geometry
+from lcfact.kernels.factorize import factorize
 from lcfact.kernels.triangulate import triangulate
-from lcfact.report.triangulation import build_report
+from lcfact.report.triangulation import StatusCounts, build_report
 from lcfact.scene import Scene
 
 
@@ -127,9 +128,9 @@ def test_statuses(rng):
     assert list(tri.status) == ["too_few_views", "degenerate", "ok", "ok"]
     assert np.isnan(tri.xyz[:2]).all()
     report = build_report(s, factorize(cams), tri)
-    assert report["counts"]["status"] == {"ok": 2, "too_few_views": 1, "degenerate": 1,
-                                          "behind_camera": 0}
-    assert report["counts"]["skipped"] == 2
+    assert report.counts.status == StatusCounts(ok=2, too_few_views=1, degenerate=1,
+                                                behind_camera=0)
+    assert report.counts.skipped == 2
 
 
 def test_tiny_baseline_is_degenerate():
@@ -192,10 +193,10 @@ def test_colmap_refine_not_worse_than_original(path):
     scene = read_scene(str(path))
     fact = factorize(scene.cameras)
     tri = triangulate(scene, fact, refine=True)
-    report = build_report(scene, fact, tri)
-    nw = report["refinement"]["not_worse_than_original"]
-    assert nw["fraction"] >= 0.99
-    assert report["refinement"]["worse_than_start"] == 0
+    refinement = build_report(scene, fact, tri).refinement
+    assert refinement is not None and refinement.not_worse_than_original is not None
+    assert refinement.not_worse_than_original.fraction >= 0.99
+    assert refinement.worse_than_start == 0
     # the original points' errors, recomputed, equal pycolmap's own reprojection
     rec = pycolmap.Reconstruction(str(path))
     rec.update_point_3d_errors()
@@ -207,11 +208,12 @@ def test_colmap_refine_not_worse_than_original(path):
 def test_bartoszek_stored_errors_current():
     scene = read_scene(str(BARTOSZEK))
     fact = factorize(scene.cameras)
-    rep = build_report(scene, fact, triangulate(scene, fact))["reprojection"]
-    stored = rep["colmap_stored_error"]
-    assert stored["current"] == stored["points"] == 1443
-    assert stored["max_abs_diff"] <= 1e-6
-    assert rep["colmap_convention"]["original"] == pytest.approx(
+    reprojection = build_report(scene, fact, triangulate(scene, fact)).reprojection
+    stored = reprojection.stored_error
+    assert stored is not None
+    assert stored.current == stored.points == 1443
+    assert stored.max_abs_diff <= 1e-6
+    assert reprojection.sets.original.colmap_mean == pytest.approx(
         pycolmap.Reconstruction(str(BARTOSZEK)).compute_mean_reprojection_error(), abs=1e-9)
 
 

@@ -1,100 +1,174 @@
-"""``lcfact info``: what an input holds, without factorizing or triangulating it."""
+"""``lcfact info``: what an input holds, without factorizing or triangulating it.
+
+:func:`build_info` gives an :class:`Info`, :func:`models_info` the :class:`ModelsInfo` of a
+folder holding several COLMAP models; both are frozen, with a ``to_json()`` giving the
+``lcfact.info/1`` document. Rendering for people lives in :mod:`lcfact.report.render`.
+"""
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
-from rich.console import Group
-from rich.table import Table
 
-from lcfact.conventions import VERSION
-from lcfact.geometry.factorize import classify
-from lcfact.scene import Scene
+from lcfact.conventions import INFO_SCHEMA, VERSION
+from lcfact.geometry.factorize import class_counts, classify
+from lcfact.scene import CameraModel, Scene
 
-SCHEMA = "lcfact.info/1"
+SCHEMA = INFO_SCHEMA
+
+JSON = dict[str, Any]
 
 
-def info_document(scene: Scene) -> dict[str, Any]:
+@dataclass(frozen=True)
+class CameraClasses:
+    """Cameras in total and by class."""
+
+    total: int
+    pinhole: int
+    affine: int
+    general: int
+    invalid: int
+
+    def items(self) -> tuple[tuple[str, int], ...]:
+        """(class, count) by class, without the total."""
+        return (("pinhole", self.pinhole), ("affine", self.affine), ("general", self.general),
+                ("invalid", self.invalid))
+
+    def to_json(self) -> JSON:
+        return {"total": self.total, **dict(self.items())}
+
+
+@dataclass(frozen=True)
+class TrackLength:
+    """How many tracks have ``views`` views."""
+
+    views: int
+    tracks: int
+
+    def to_json(self) -> JSON:
+        return {"views": self.views, "tracks": self.tracks}
+
+
+@dataclass(frozen=True)
+class CameraModelUse:
+    """A COLMAP camera and how many images use it."""
+
+    camera_id: int
+    model: str
+    width: int
+    height: int
+    params: tuple[float, ...]
+    images: int
+
+    def to_json(self) -> JSON:
+        return {"camera_id": self.camera_id, "model": self.model, "width": self.width,
+                "height": self.height, "params": list(self.params), "images": self.images}
+
+
+@dataclass(frozen=True)
+class Info:
+    """What one input holds.
+
+    Attributes
+    ----------
+    path, format : str
+        The input.
+    cameras : CameraClasses
+    images, tracks, observations : int
+    points : bool
+        Whether the input has 3D points of its own.
+    track_lengths : tuple of TrackLength
+        Only the lengths some track has, shortest first.
+    mean_track_length : float or None
+        None without tracks.
+    camera_models : tuple of CameraModelUse
+        COLMAP inputs only, by camera id.
+    rig_frame_files : tuple of str
+        The COLMAP rig and frame files kept as they are.
+    """
+
+    path: str
+    format: str
+    cameras: CameraClasses
+    images: int
+    tracks: int
+    observations: int
+    points: bool
+    track_lengths: tuple[TrackLength, ...]
+    mean_track_length: float | None
+    camera_models: tuple[CameraModelUse, ...]
+    rig_frame_files: tuple[str, ...]
+
+    SCHEMA: ClassVar[str] = SCHEMA
+
+    def to_json(self) -> JSON:
+        """The ``lcfact.info/1`` document."""
+        return {
+            "schema": self.SCHEMA,
+            "lcfact_version": VERSION,
+            "input": {"path": self.path, "format": self.format},
+            "cameras": self.cameras.to_json(),
+            "images": self.images,
+            "tracks": self.tracks,
+            "observations": self.observations,
+            "points": self.points,
+            "track_lengths": [e.to_json() for e in self.track_lengths],
+            "mean_track_length": self.mean_track_length,
+            "camera_models": [m.to_json() for m in self.camera_models],
+            "rig_frame_files": list(self.rig_frame_files),
+        }
+
+
+@dataclass(frozen=True)
+class ModelsInfo:
+    """The info of a folder holding several COLMAP models: one :class:`Info` per model."""
+
+    path: str
+    models: tuple[Info, ...]
+
+    SCHEMA: ClassVar[str] = SCHEMA
+
+    def to_json(self) -> JSON:
+        return {"schema": self.SCHEMA, "lcfact_version": VERSION,
+                "input": {"path": self.path, "format": "colmap"},
+                "models": [m.to_json() for m in self.models]}
+
+
+def build_info(scene: Scene) -> Info:
     """Format, camera classes, images, tracks, observations, track lengths, camera models."""
     kind, _ = classify(scene.cameras)
     lengths = np.bincount(scene.obs_track, minlength=scene.num_tracks)
-    hist = np.bincount(lengths) if len(lengths) else np.zeros(0, dtype=np.int64)
-    models: list[dict[str, Any]] = []
+    histogram = np.bincount(lengths) if len(lengths) else np.zeros(0, dtype=np.int64)
+    models: tuple[CameraModelUse, ...] = ()
     if scene.camera_models is not None:
-        seen: dict[int, dict[str, Any]] = {}
-        for cm in scene.camera_models:
-            entry = seen.setdefault(cm.camera_id, {
-                "camera_id": cm.camera_id, "model": cm.model, "width": cm.width,
-                "height": cm.height, "params": list(cm.params), "images": 0})
-            entry["images"] += 1
-        models = [seen[k] for k in sorted(seen)]
+        images: dict[int, int] = {}
+        first: dict[int, CameraModel] = {}
+        for camera in scene.camera_models:
+            first.setdefault(camera.camera_id, camera)
+            images[camera.camera_id] = images.get(camera.camera_id, 0) + 1
+        models = tuple(CameraModelUse(k, first[k].model, first[k].width, first[k].height,
+                                      tuple(first[k].params), images[k])
+                       for k in sorted(first))
     extra = getattr(scene.source, "passthrough", None)
-    return {
-        "schema": SCHEMA,
-        "lcfact_version": VERSION,
-        "input": {"path": scene.path, "format": scene.format},
-        "cameras": {"total": len(scene.cameras),
-                    **{k: int(np.sum(kind == k)) for k in ("pinhole", "affine", "general",
-                                                            "invalid")}},
-        "images": len(scene.cameras),
-        "tracks": scene.num_tracks,
-        "observations": scene.num_observations,
-        "points": scene.points is not None,
-        "track_lengths": [{"views": n, "tracks": int(c)} for n, c in enumerate(hist) if c],
-        "mean_track_length": float(lengths.mean()) if len(lengths) else None,
-        "camera_models": models,
-        "rig_frame_files": sorted(extra) if extra else [],
-    }
+
+    return Info(
+        path=scene.path,
+        format=scene.format,
+        cameras=CameraClasses(total=len(scene.cameras), **class_counts(kind)),
+        images=len(scene.cameras),
+        tracks=scene.num_tracks,
+        observations=scene.num_observations,
+        points=scene.points is not None,
+        track_lengths=tuple(TrackLength(n, int(c)) for n, c in enumerate(histogram) if c),
+        mean_track_length=float(lengths.mean()) if len(lengths) else None,
+        camera_models=models,
+        rig_frame_files=tuple(sorted(extra)) if extra else (),
+    )
 
 
-def models_document(path: str, models: list[dict[str, Any]]) -> dict[str, Any]:
-    """The info of a folder holding several COLMAP models: one info document per model."""
-    return {"schema": SCHEMA, "lcfact_version": VERSION,
-            "input": {"path": path, "format": "colmap"}, "models": models}
-
-
-def _models_table(doc: dict[str, Any]) -> Table:
-    t = Table(title=f"lcfact info {doc['input']['path']}: {len(doc['models'])} COLMAP models")
-    for col in ("model", "images", "tracks", "observations", "mean track length"):
-        t.add_column(col, justify="left" if col == "model" else "right")
-    for m in doc["models"]:
-        mean = m["mean_track_length"]
-        t.add_row(m["input"]["path"], str(m["images"]), str(m["tracks"]),
-                  str(m["observations"]), "" if mean is None else f"{mean:.3f}")
-    return t
-
-
-def info_tables(doc: dict[str, Any]) -> Group:
-    """Rich tables of an info document (or of a :func:`models_document`)."""
-    if "models" in doc:
-        return Group(_models_table(doc))
-    t = Table(title=f"lcfact info {doc['input']['path']}", show_header=False)
-    t.add_row("format", doc["input"]["format"])
-    cams = doc["cameras"]
-    t.add_row("cameras", f"{cams['total']} ("
-              + ", ".join(f"{cams[k]} {k}" for k in ("pinhole", "affine", "general",
-                                                     "invalid") if cams[k]) + ")")
-    t.add_row("tracks / observations", f"{doc['tracks']} / {doc['observations']}")
-    if doc["mean_track_length"] is not None:
-        t.add_row("mean track length", f"{doc['mean_track_length']:.3f}")
-    t.add_row("3D points in the input", "yes" if doc["points"] else "no")
-    if doc["rig_frame_files"]:
-        t.add_row("rigs / frames", ", ".join(doc["rig_frame_files"]))
-    parts: list[Any] = [t]
-    if doc["track_lengths"]:
-        h = Table(title="track lengths (views per track)")
-        h.add_column("views", justify="right")
-        h.add_column("tracks", justify="right")
-        for e in doc["track_lengths"]:
-            h.add_row(str(e["views"]), str(e["tracks"]))
-        parts.append(h)
-    if doc["camera_models"]:
-        m = Table(title="camera models")
-        for col in ("id", "model", "size", "images", "params"):
-            m.add_column(col, justify="left" if col in ("model", "params") else "right")
-        for e in doc["camera_models"]:
-            m.add_row(str(e["camera_id"]), e["model"], f"{e['width']} x {e['height']}",
-                      str(e["images"]), " ".join(f"{p:.6g}" for p in e["params"]))
-        parts.append(m)
-    return Group(*parts)
+def models_info(path: str, models: Sequence[Info]) -> ModelsInfo:
+    """The info of the folder ``path`` holding several COLMAP models."""
+    return ModelsInfo(path, tuple(models))

@@ -21,7 +21,7 @@ from lcfact.geometry.factorize import Factorization
 from lcfact.geometry.rays import view_geometry
 from lcfact.io.jsonio import write_atomic
 from lcfact.kernels.triangulate import Triangulation
-from lcfact.report.triangulation import track_mean
+from lcfact.report.triangulation import error_sets, track_mean
 from lcfact.scene import Scene
 
 FORMATS = (".png", ".svg", ".pdf")
@@ -53,14 +53,14 @@ def _save(fig: Any, path: str | Path) -> None:
     write_atomic(path, lambda p: fig.savefig(p, format=suffix[1:], dpi=DPI))
 
 
-def plot_residuals(scene: Scene, tri: Triangulation, path: str | Path) -> None:
-    """Write the reprojection-error figure (12 x 4 in) of a triangulation to ``path``."""
+def plot_residuals(scene: Scene, triangulation: Triangulation, path: str | Path) -> None:
+    """Write the reprojection-error figure (12 x 4 in) of a triangulation to ``path``.
+
+    Every observation counts, those of skipped tracks too (the report's statistics count the
+    observations of triangulated tracks only).
+    """
     plt = _pyplot()
-    sets = {"symmedian": tri.error}
-    if tri.original_error is not None:
-        sets = {"original": tri.original_error, **sets}
-    if tri.refined_error is not None:
-        sets["refined"] = tri.refined_error
+    sets = dict(error_sets(triangulation).items())
     colours = {"original": "0.35", "symmedian": "tab:blue", "refined": "tab:orange"}
     fig, axes = plt.subplots(1, 3, figsize=(12, 4), constrained_layout=True)
     finite = np.concatenate([e[np.isfinite(e)] for e in sets.values()])
@@ -122,70 +122,70 @@ def _frame(scene: Scene, v: int, obs: NDArray[np.int64] | None,
     return -1.0, -1.0, 1.0, 1.0
 
 
-def plot_cameras(scene: Scene, fact: Factorization, path: str | Path) -> None:
+def plot_cameras(scene: Scene, factorization: Factorization, path: str | Path) -> None:
     """Write a 3D figure (8 x 8 in) of every camera's LC geometry to ``path``."""
     plt = _pyplot()
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    geom = view_geometry(fact)
+    geometry = view_geometry(factorization)
     fig = plt.figure(figsize=(8, 8), constrained_layout=True)
     ax = fig.add_subplot(projection="3d")
-    pts = scene.points[np.isfinite(scene.points).all(axis=1)] if scene.points is not None \
+    points = scene.points[np.isfinite(scene.points).all(axis=1)] if scene.points is not None \
         else np.zeros((0, 3))
-    if len(pts) > 20_000:
-        pts = pts[np.random.default_rng(0).choice(len(pts), 20_000, replace=False)]
-    centres = geom.centre[geom.pinhole]
+    if len(points) > 20_000:
+        points = points[np.random.default_rng(0).choice(len(points), 20_000, replace=False)]
+    centres = geometry.centre[geometry.pinhole]
     # every centre, and the points without their 1 % outliers at either end
-    parts = [np.percentile(pts, [1, 99], axis=0)] if len(pts) else []
+    parts = [np.percentile(points, [1, 99], axis=0)] if len(points) else []
     parts += [centres] if len(centres) else []
     box = np.concatenate(parts) if parts else np.zeros((2, 3))
     lo, hi = box.min(axis=0), box.max(axis=0)
     mid, half = (lo + hi) / 2, max(float(np.max(hi - lo)) / 2 * 1.05, 1e-9)
     size = 0.1 * half  # glyph size
-    if len(pts):
-        ax.scatter(*pts.T, s=1, c="0.3", alpha=0.5, label=f"{len(pts)} points")
+    if len(points):
+        ax.scatter(*points.T, s=1, c="0.3", alpha=0.5, label=f"{len(points)} points")
     plane_colour = {True: "tab:green", False: "tab:red"}
     groups = _by_view(scene) if scene.camera_models is None else None
     for v in range(len(scene.cameras)):
-        if not geom.valid[v]:
+        if not geometry.valid[v]:
             continue
         x0, y0, x1, y1 = _frame(scene, v, groups[v] if groups is not None else None)
         corners_px = np.array([[x0, y0, 1], [x1, y0, 1], [x1, y1, 1], [x0, y1, 1.0]])
-        h = corners_px @ geom.two2three[v].T
+        h = corners_px @ geometry.two2three[v].T
         corners = h[:, :3] / h[:, 3:]
-        if geom.pinhole[v]:
-            s = geom.centre[v]
+        if geometry.pinhole[v]:
+            s = geometry.centre[v]
             # the image plane shrunk towards the centre; its side shows the sign of f
             d = corners - s
             far = np.linalg.norm(d, axis=1).max()
             quad = s + d * (size / far)
-            front = bool(fact.in_front[v] == 1)
+            front = bool(factorization.in_front[v] == 1)
             for c in quad:
                 ax.plot(*np.stack([s, c]).T, color=plane_colour[front], lw=0.6)
             ax.scatter(*s, color="k", s=6)
         else:
-            n = geom.direction[v]
+            n = geometry.direction[v]
             # the image plane n.X = 0 is drawn, in its orientation, at the rim along n,
             # with the projection direction pointing at the scene
             base = mid + 0.85 * half * n
             c = corners - corners.mean(axis=0)
             quad = base + c * (size / max(np.linalg.norm(c, axis=1).max(), 1e-300))
             ax.quiver(*base, *(-2 * size * n), color="tab:purple", lw=1)
-        ax.add_collection3d(Poly3DCollection([quad], alpha=0.25,
-                                             facecolor="tab:purple" if not geom.pinhole[v]
-                                             else plane_colour[bool(fact.in_front[v] == 1)]))
+        face = plane_colour[bool(factorization.in_front[v] == 1)] if geometry.pinhole[v] \
+            else "tab:purple"
+        ax.add_collection3d(Poly3DCollection([quad], alpha=0.25, facecolor=face))
     ax.set_xlim(mid[0] - half, mid[0] + half)
     ax.set_ylim(mid[1] - half, mid[1] + half)
     ax.set_zlim(mid[2] - half, mid[2] + half)
     ax.set(xlabel="x", ylabel="y", zlabel="z")
-    kinds = ", ".join(f"{int(np.sum(fact.kind == k))} {k}" for k in ("pinhole", "affine",
-                                                                     "general", "invalid")
-                      if np.any(fact.kind == k))
+    kind = factorization.kind
+    kinds = ", ".join(f"{int(np.sum(kind == k))} {k}" for k in ("pinhole", "affine", "general",
+                                                                "invalid") if np.any(kind == k))
     ax.set_title(f"LC geometry of {scene.path} ({kinds})\npinhole: centre and frustum to the "
                  "image plane, green ahead of the centre (f sign(det M) < 0), red behind\n"
                  "parallel: image-plane orientation and projection direction (purple)",
                  fontsize=9)
-    if len(pts):
+    if len(points):
         ax.legend(loc="upper right", fontsize=8)
     _save(fig, path)
     plt.close(fig)

@@ -1,40 +1,228 @@
-"""Rich tables for people (stdout on a terminal); JSON stays the machine interface."""
+"""Everything rich draws for people: the stdout console, the tables of the factors, of a
+triangulation report and of ``lcfact info``, and the progress of a command's steps on stderr.
+
+The only module that imports rich (JSON stays the machine interface). Tables are plain text
+(no colour, 160 columns) when stdout is not a terminal or ``NO_COLOR`` is set; progress shows
+only when stderr is a terminal.
+"""
 
 from __future__ import annotations
 
+import sys
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
+from rich.console import Console, Group, RenderableType
 from rich.table import Table
 
-from lcfact.geometry.factorize import Factorization
-from lcfact.scene import Scene
+from lcfact.report.info import Info, ModelsInfo
+
+if TYPE_CHECKING:
+    from rich.progress import Progress, TaskID
+
+    from lcfact.geometry.factorize import Factorization
+    from lcfact.report.triangulation import Report
+    from lcfact.scene import Scene
 
 
-def _g(x: float, digits: int = 6) -> str:
+def console() -> Console:
+    """stdout console: the terminal's width, or 160 columns when piped (plain text)."""
+    return Console(width=None if sys.stdout.isatty() else 160)
+
+
+class Steps:
+    """Progress on stderr, only when stderr is a terminal: one line per step with a pulsing
+    bar and its elapsed time, cleared when the command ends.
+
+    Use as a context manager; calling it with a step's name starts that step (and ends the
+    one before).
+    """
+
+    def __init__(self) -> None:
+        from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+        stderr = Console(stderr=True)
+        self.progress: Progress | None = Progress(
+            SpinnerColumn(), TextColumn("lcfact: {task.description}"), BarColumn(),
+            TimeElapsedColumn(), console=stderr, transient=True) if stderr.is_terminal else None
+        self.task: TaskID | None = None
+
+    def __enter__(self) -> Steps:
+        if self.progress is not None:
+            self.progress.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.progress is not None:
+            self.progress.__exit__(None, None, None)
+
+    def __call__(self, name: str) -> None:
+        if self.progress is None:
+            return
+        if self.task is not None:  # the previous step is done: its bar fills, time stops
+            self.progress.update(self.task, total=1, completed=1)
+        self.task = self.progress.add_task(name, total=None)
+
+
+def _number(x: float | None, spec: str = ".4g") -> str:
+    """``x`` formatted, or nothing for None."""
+    return "" if x is None else format(x, spec)
+
+
+def _finite(x: float, digits: int = 6) -> str:
+    """``x`` to ``digits`` significant digits, or nothing if it is not finite."""
     return "" if not np.isfinite(x) else f"{x:.{digits}g}"
 
 
-def factors_table(scene: Scene, fact: Factorization) -> Table:
+# ----------------------------------------------------------------------------- factorize
+
+
+def factors_table(scene: Scene, factorization: Factorization) -> Table:
     """One row per camera: class, main parameters, residual, status."""
-    t = Table(title=f"LC factors of {scene.path} ({scene.format}, {len(fact)} cameras)")
-    for col in ("name", "type", "f|rho", "sigma", "tau", "u, v", "alpha", "centre|dir",
-                "resid."):
-        t.add_column(col, justify="left" if col in ("name", "type") else "right")
-    v = fact.values
-    for i in range(len(fact)):
-        kind = str(fact.kind[i])
-        if fact.error[i] is not None:
-            t.add_row(scene.names[i], kind, f"[red]{fact.error[i]}[/red]")
+    t = Table(title=f"LC factors of {scene.path} ({scene.format}, {len(factorization)} "
+                    "cameras)")
+    for column in ("name", "type", "f|rho", "sigma", "tau", "u, v", "alpha", "centre|dir",
+                   "resid."):
+        t.add_column(column, justify="left" if column in ("name", "type") else "right")
+    values = factorization.values
+    for i in range(len(factorization)):
+        kind = str(factorization.kind[i])
+        if factorization.error[i] is not None:
+            t.add_row(scene.names[i], kind, f"[red]{factorization.error[i]}[/red]")
             continue
         if kind == "pinhole":
-            first = _g(v["f"][i], 5)
-            where = " ".join(_g(v[k][i], 4) for k in ("x_s", "y_s", "z_s"))
+            first = _finite(values["f"][i], 5)
+            where = " ".join(_finite(values[k][i], 4) for k in ("x_s", "y_s", "z_s"))
         else:
-            first = _g(v["rho"][i], 5)
-            r, th, c = v["r"][i], v["theta"][i], v["c"][i]
-            where = " ".join(_g(x, 3) for x in (r * np.cos(th), r * np.sin(th), c))
+            first = _finite(values["rho"][i], 5)
+            r, theta, c = values["r"][i], values["theta"][i], values["c"][i]
+            where = " ".join(_finite(x, 3) for x in (r * np.cos(theta), r * np.sin(theta), c))
         t.add_row(
-            scene.names[i], kind, first, _g(v["sigma"][i], 4), _g(v["tau"][i], 3),
-            f"{_g(v['u'][i], 4)}, {_g(v['v'][i], 4)}", _g(v["alpha"][i], 3), where,
-            f"{fact.residual[i]:.0e}",
+            scene.names[i], kind, first, _finite(values["sigma"][i], 4),
+            _finite(values["tau"][i], 3),
+            f"{_finite(values['u'][i], 4)}, {_finite(values['v'][i], 4)}",
+            _finite(values["alpha"][i], 3), where, f"{factorization.residual[i]:.0e}",
         )
     return t
+
+
+# ----------------------------------------------------------------------------- triangulate
+
+
+def report_tables(report: Report) -> Group:
+    """Rich tables of a report: counts, reprojection, displacement, per image, worst."""
+    counts = report.counts
+    parts: list[RenderableType] = []
+    summary = Table(title=f"lcfact triangulate {report.path} ({report.format})",
+                    show_header=False)
+    summary.add_row("cameras", ", ".join(f"{n} {k}" for k, n in counts.cameras.items() if n))
+    summary.add_row("tracks / observations", f"{counts.tracks} / {counts.observations}")
+    summary.add_row("triangulated", f"{counts.triangulated} ({counts.skipped} skipped)")
+    summary.add_row("status", ", ".join(f"{k} {n}" for k, n in counts.status.items()))
+    if counts.observations_without_ray:
+        summary.add_row("observations without a ray", str(counts.observations_without_ray))
+    parts.append(summary)
+    reprojection = report.reprojection
+    t = Table(title="reprojection error (px), observations of triangulated tracks")
+    for column in ("points", "mean", "rms", "median", "p90", "p99", "max", "n", "COLMAP mean"):
+        t.add_column(column, justify="left" if column == "points" else "right")
+    for name, errors in reprojection.sets.items():
+        s = errors.statistics
+        t.add_row(name, *[_number(x) for x in (s.mean, s.rms, s.median, s.p90, s.p99, s.max)],
+                  str(s.n), _number(errors.colmap_mean))
+    parts.append(t)
+    stored = reprojection.stored_error
+    if stored is not None:
+        parts.append(f"COLMAP's stored per-point errors: {stored.current} of {stored.points} "
+                     f"current (within {stored.tolerance_px:g} px; max difference "
+                     f"{_number(stored.max_abs_diff, '.3g')} px)")
+    if report.displacement is not None:
+        for name, d in report.displacement.items():
+            if d.points and d.relative is not None:
+                parts.append(f"displacement from the original points ({name}): median "
+                             f"{_number(d.median)}, p90 {_number(d.p90)}, max "
+                             f"{_number(d.max)} (max {_number(d.relative.max, '.2e')} of the "
+                             "scene extent)")
+    refinement = report.refinement
+    if refinement is not None:
+        line = (f"refinement: {refinement.converged} of {refinement.points} points converged "
+                f"in {refinement.iterations} iterations; {refinement.improved} improved, "
+                f"{refinement.worse_than_start} worse than their start")
+        not_worse = refinement.not_worse_than_original
+        if not_worse is not None:
+            line += (f"; {not_worse.points} of {not_worse.of} not worse than the original "
+                     "point")
+        parts.append(line)
+    for g in report.gates:
+        value = "" if g.value is None else f" (value {_number(g.value, '.6g')})"
+        parts.append(f"gate {g.flag} {g.threshold:g}: "
+                     f"{'passed' if g.passed else 'FAILED'}{value}")
+    if report.per_image is not None:
+        images = Table(title="per image (px)")
+        names = [name for name, _ in reprojection.sets.items()]
+        for column in ("image", "obs", *[f"{k} mean" for k in names]):
+            images.add_column(column, justify="left" if column == "image" else "right")
+        for row in report.per_image:
+            images.add_row(row.name, str(row.observations),
+                           *[_number(s.mean) for _, s in row.errors.items()])
+        parts.append(images)
+    if report.worst is not None:
+        worst = Table(title="worst tracks (RMS px)")
+        # the columns of the sets measured (none when no track is listed)
+        sets = [k for k, _ in report.worst[0].rms.items()] if report.worst else []
+        for column in ("track", "views", "status", *[f"{k}_rms" for k in sets]):
+            worst.add_column(column, justify="right")
+        for track in report.worst:
+            worst.add_row(str(track.track), str(track.views), track.status,
+                          *[_number(v) for _, v in track.rms.items()])
+        parts.append(worst)
+    return Group(*parts)
+
+
+# ----------------------------------------------------------------------------- info
+
+
+def _models_table(info: ModelsInfo) -> Table:
+    t = Table(title=f"lcfact info {info.path}: {len(info.models)} COLMAP models")
+    for column in ("model", "images", "tracks", "observations", "mean track length"):
+        t.add_column(column, justify="left" if column == "model" else "right")
+    for m in info.models:
+        mean = m.mean_track_length
+        t.add_row(m.path, str(m.images), str(m.tracks), str(m.observations),
+                  "" if mean is None else f"{mean:.3f}")
+    return t
+
+
+def info_tables(info: Info | ModelsInfo) -> Group:
+    """Rich tables of an :class:`Info` (or, one row per model, of a :class:`ModelsInfo`)."""
+    if isinstance(info, ModelsInfo):
+        return Group(_models_table(info))
+    t = Table(title=f"lcfact info {info.path}", show_header=False)
+    t.add_row("format", info.format)
+    cameras = info.cameras
+    t.add_row("cameras", f"{cameras.total} ("
+              + ", ".join(f"{n} {k}" for k, n in cameras.items() if n) + ")")
+    t.add_row("tracks / observations", f"{info.tracks} / {info.observations}")
+    if info.mean_track_length is not None:
+        t.add_row("mean track length", f"{info.mean_track_length:.3f}")
+    t.add_row("3D points in the input", "yes" if info.points else "no")
+    if info.rig_frame_files:
+        t.add_row("rigs / frames", ", ".join(info.rig_frame_files))
+    parts: list[Any] = [t]
+    if info.track_lengths:
+        lengths = Table(title="track lengths (views per track)")
+        lengths.add_column("views", justify="right")
+        lengths.add_column("tracks", justify="right")
+        for e in info.track_lengths:
+            lengths.add_row(str(e.views), str(e.tracks))
+        parts.append(lengths)
+    if info.camera_models:
+        models = Table(title="camera models")
+        for column in ("id", "model", "size", "images", "params"):
+            models.add_column(column, justify="left" if column in ("model", "params")
+                              else "right")
+        for m in info.camera_models:
+            models.add_row(str(m.camera_id), m.model, f"{m.width} x {m.height}",
+                           str(m.images), " ".join(f"{p:.6g}" for p in m.params))
+        parts.append(models)
+    return Group(*parts)

@@ -1,30 +1,113 @@
-"""The ``lcfact.triangulation/1`` report: counts, reprojection statistics, displacement."""
+"""The ``lcfact.triangulation/1`` report: counts, reprojection statistics, displacement, gates.
+
+:func:`build_report` measures a triangulation and returns a :class:`Report`, a tree
+of frozen dataclasses; :func:`evaluate_gates` checks the CI gates on it. Every part has a
+``to_json()`` that gives its part of the JSON document (schema in the README); rendering for
+people lives in :mod:`lcfact.report.render`.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, replace
+from typing import Any, ClassVar, Generic, Literal, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
-from rich.console import Group
-from rich.table import Table
 
 from lcfact import conventions
-from lcfact.conventions import VERSION
-from lcfact.geometry.factorize import Factorization
+from lcfact.conventions import TRIANGULATION_SCHEMA, VERSION
+from lcfact.geometry.factorize import Factorization, class_counts
 from lcfact.geometry.symmedian import DEGENERATE_COND, STATUSES
 from lcfact.kernels.triangulate import Triangulation
 from lcfact.report import quantiles
 from lcfact.scene import Scene
 from lcfact.types import F64
 
-SCHEMA = "lcfact.triangulation/1"
+SCHEMA = TRIANGULATION_SCHEMA
 STORED_ERROR_TOL = 1e-6
 """COLMAP's stored per-point ERROR counts as current where it matches lcfact's to this (px)."""
 
+JSON = dict[str, Any]
+"""A JSON object as :func:`lcfact.io.jsonio.dumps` writes it."""
 
-def stats(e: F64, where: NDArray[np.bool_] | None = None) -> dict[str, float | int | None]:
+PointSetName = Literal["original", "symmedian", "refined"]
+"""The sets of points a report measures: the input's own, the symmedian and the refined."""
+
+T = TypeVar("T")
+U = TypeVar("U")
+
+
+@dataclass(frozen=True)
+class PointSets(Generic[T]):
+    """One value per set of points: always the symmedian points', the others where they exist.
+
+    Attributes
+    ----------
+    symmedian : T
+    original : T or None
+        None when the input has no 3D points (for the displacement: always None).
+    refined : T or None
+        None without ``--refine``.
+    """
+
+    symmedian: T
+    original: T | None = None
+    refined: T | None = None
+
+    def items(self) -> Iterator[tuple[PointSetName, T]]:
+        """The sets that exist, in the report's order: original, symmedian, refined."""
+        if self.original is not None:
+            yield "original", self.original
+        yield "symmedian", self.symmedian
+        if self.refined is not None:
+            yield "refined", self.refined
+
+    def map(self, f: Callable[[T], U]) -> PointSets[U]:
+        """``f`` applied to the value of every set that exists."""
+        return PointSets(symmedian=f(self.symmedian),
+                         original=None if self.original is None else f(self.original),
+                         refined=None if self.refined is None else f(self.refined))
+
+    @property
+    def final_name(self) -> PointSetName:
+        """``"refined"`` if refined, else ``"symmedian"``: the points the gates check."""
+        return "refined" if self.refined is not None else "symmedian"
+
+    @property
+    def final(self) -> T:
+        """The refined points' value if refined, else the symmedian points'."""
+        return self.refined if self.refined is not None else self.symmedian
+
+
+# ----------------------------------------------------------------------------- statistics
+
+
+@dataclass(frozen=True)
+class ErrorStatistics:
+    """Statistics of a set of reprojection errors (pixels); None throughout when ``n`` is 0.
+
+    Attributes
+    ----------
+    mean, rms, median, p90, p99, max : float or None
+    n : int
+        Errors counted (the finite ones of the selected observations).
+    """
+
+    mean: float | None
+    rms: float | None
+    median: float | None
+    p90: float | None
+    p99: float | None
+    max: float | None
+    n: int
+
+    def to_json(self) -> JSON:
+        return {"mean": self.mean, "rms": self.rms, "median": self.median, "p90": self.p90,
+                "p99": self.p99, "max": self.max, "n": self.n}
+
+
+def error_statistics(e: F64, where: NDArray[np.bool_] | None = None) -> ErrorStatistics:
     """mean, rms, median, p90, p99, max and n of the finite entries of ``e`` (pixels).
 
     ``where`` (same shape) restricts them further. Exact, in bounded memory
@@ -32,10 +115,10 @@ def stats(e: F64, where: NDArray[np.bool_] | None = None) -> dict[str, float | i
     """
     s = quantiles.summary(e, where)
     if s is None:
-        return {"mean": None, "rms": None, "median": None, "p90": None, "p99": None,
-                "max": None, "n": 0}
-    return {"mean": s["mean"], "rms": s["rms"], "median": s["p50"], "p90": s["p90"],
-            "p99": s["p99"], "max": s["max"], "n": int(s["n"])}
+        return ErrorStatistics(None, None, None, None, None, None, 0)
+    return ErrorStatistics(mean=float(s["mean"]), rms=float(s["rms"]), median=float(s["p50"]),
+                           p90=float(s["p90"]), p99=float(s["p99"]), max=float(s["max"]),
+                           n=int(s["n"]))
 
 
 def track_mean(track: NDArray[np.int64], e: F64, num_tracks: int,
@@ -56,6 +139,380 @@ def track_rms(track: NDArray[np.int64], e: F64, num_tracks: int) -> F64:
     return np.sqrt(track_mean(track, e * e, num_tracks))
 
 
+def error_sets(triangulation: Triangulation) -> PointSets[F64]:
+    """The reprojection errors (M,) of each set of points of a triangulation."""
+    return PointSets(symmedian=triangulation.error, original=triangulation.original_error,
+                     refined=triangulation.refined_error)
+
+
+# ----------------------------------------------------------------------------- the parts
+
+
+@dataclass(frozen=True)
+class TriangulationConventions:
+    """The ``conventions`` header: what the numbers of the report mean.
+
+    Attributes
+    ----------
+    pixel_origin : str
+        The input format's pixel convention.
+    degenerate_cond : float
+        Condition number above which a track's projection lines count as parallel.
+    error, front : str
+        What an error is, and which side of a camera is its front.
+    """
+
+    pixel_origin: str
+    degenerate_cond: float = DEGENERATE_COND
+    error: str = ("Euclidean distance in pixels between each observed pixel and the point's "
+                  "projection through the full camera model")
+    front: str = ("camera-frame z > 0 (COLMAP); otherwise the side of each camera's principal "
+                  "plane holding the majority of its points")
+
+    def to_json(self) -> JSON:
+        return {"pixel_origin": self.pixel_origin, "error": self.error,
+                "degenerate_cond": self.degenerate_cond, "front": self.front}
+
+
+@dataclass(frozen=True)
+class CameraCounts:
+    """Cameras by class, and those of a class that were refused their factors."""
+
+    pinhole: int
+    affine: int
+    general: int
+    invalid: int
+    refused: int
+
+    def items(self) -> tuple[tuple[str, int], ...]:
+        """(class, count) in the report's order."""
+        return (("pinhole", self.pinhole), ("affine", self.affine), ("general", self.general),
+                ("invalid", self.invalid), ("refused", self.refused))
+
+    def to_json(self) -> JSON:
+        return dict(self.items())
+
+
+@dataclass(frozen=True)
+class StatusCounts:
+    """Tracks by status (:data:`lcfact.geometry.symmedian.STATUSES`)."""
+
+    ok: int
+    too_few_views: int
+    degenerate: int
+    behind_camera: int
+
+    def items(self) -> tuple[tuple[str, int], ...]:
+        """(status, count) in the order of ``STATUSES``."""
+        return (("ok", self.ok), ("too_few_views", self.too_few_views),
+                ("degenerate", self.degenerate), ("behind_camera", self.behind_camera))
+
+    def to_json(self) -> JSON:
+        return dict(self.items())
+
+
+@dataclass(frozen=True)
+class Counts:
+    """What was read and what triangulated.
+
+    Attributes
+    ----------
+    cameras : CameraCounts
+    images, tracks, observations : int
+    observations_without_ray : int
+        Observations in views without factors, or whose undistortion failed.
+    triangulated, skipped : int
+        Tracks with a point (``ok``, ``behind_camera``) and without.
+    status : StatusCounts
+    """
+
+    cameras: CameraCounts
+    images: int
+    tracks: int
+    observations: int
+    observations_without_ray: int
+    triangulated: int
+    skipped: int
+    status: StatusCounts
+
+    def to_json(self) -> JSON:
+        return {"cameras": self.cameras.to_json(), "images": self.images, "tracks": self.tracks,
+                "observations": self.observations,
+                "observations_without_ray": self.observations_without_ray,
+                "triangulated": self.triangulated, "skipped": self.skipped,
+                "status": self.status.to_json()}
+
+
+@dataclass(frozen=True)
+class SetReprojection:
+    """The reprojection errors of one set of points.
+
+    Attributes
+    ----------
+    statistics : ErrorStatistics
+        Over the observations of triangulated tracks.
+    colmap_mean : float or None
+        COLMAP's convention: the mean over points of each point's mean track error.
+    """
+
+    statistics: ErrorStatistics
+    colmap_mean: float | None
+
+
+@dataclass(frozen=True)
+class StoredErrorCurrency:
+    """Whether COLMAP's stored per-point errors are those of its points, as lcfact measures.
+
+    Attributes
+    ----------
+    points : int
+        Points with both a stored and a measured error.
+    current : int
+        Those whose stored error is within ``tolerance_px`` of the measured one.
+    tolerance_px : float
+    max_abs_diff : float or None
+    """
+
+    points: int
+    current: int
+    tolerance_px: float
+    max_abs_diff: float | None
+
+    def to_json(self) -> JSON:
+        return {"points": self.points, "current": self.current,
+                "tolerance_px": self.tolerance_px, "max_abs_diff": self.max_abs_diff}
+
+
+@dataclass(frozen=True)
+class Reprojection:
+    """Reprojection errors of every set of points.
+
+    Attributes
+    ----------
+    sets : PointSets of SetReprojection
+    stored_error : StoredErrorCurrency or None
+        COLMAP inputs with stored per-point errors only.
+    """
+
+    sets: PointSets[SetReprojection]
+    stored_error: StoredErrorCurrency | None = None
+
+    OBSERVATIONS: ClassVar[str] = "observations of triangulated tracks (ok, behind_camera)"
+    COLMAP_DEFINITION: ClassVar[str] = ("mean over points of each point's mean track error "
+                                        "(COLMAP's mean_reprojection_error)")
+
+    def to_json(self) -> JSON:
+        out: JSON = {name: s.statistics.to_json() for name, s in self.sets.items()}
+        out["observations"] = self.OBSERVATIONS
+        out["colmap_convention"] = {"definition": self.COLMAP_DEFINITION,
+                                    **{name: s.colmap_mean for name, s in self.sets.items()}}
+        if self.stored_error is not None:
+            out["colmap_stored_error"] = self.stored_error.to_json()
+        return out
+
+
+@dataclass(frozen=True)
+class RelativeDisplacement:
+    """Displacements as fractions of the scene extent (None when the extent is 0)."""
+
+    median: float | None
+    p90: float | None
+    max: float | None
+
+    def to_json(self) -> JSON:
+        return {"median": self.median, "p90": self.p90, "max": self.max}
+
+
+@dataclass(frozen=True)
+class PointDisplacement:
+    """How far one set of points moved from the input's own points.
+
+    Attributes
+    ----------
+    points : int
+        Tracks compared: triangulated, with a finite input point. With none, every other
+        attribute is None (and the JSON says null).
+    median, p90, max : float or None
+    relative : RelativeDisplacement or None
+    """
+
+    points: int
+    median: float | None = None
+    p90: float | None = None
+    max: float | None = None
+    relative: RelativeDisplacement | None = None
+
+    def to_json(self) -> JSON | None:
+        if not self.points or self.relative is None:
+            return None
+        return {"median": self.median, "p90": self.p90, "max": self.max,
+                "relative": self.relative.to_json()}
+
+
+@dataclass(frozen=True)
+class Displacement:
+    """Distances of the new points from the input's own points.
+
+    Attributes
+    ----------
+    extent : float
+        Diagonal of the input points' bounding box.
+    symmedian : PointDisplacement
+    refined : PointDisplacement or None
+        None without ``--refine``.
+    """
+
+    extent: float
+    symmedian: PointDisplacement
+    refined: PointDisplacement | None = None
+
+    EXTENT_DEFINITION: ClassVar[str] = "diagonal of the original points' bounding box"
+
+    def items(self) -> Iterator[tuple[PointSetName, PointDisplacement]]:
+        """The measured sets: symmedian, refined."""
+        yield "symmedian", self.symmedian
+        if self.refined is not None:
+            yield "refined", self.refined
+
+    def to_json(self) -> JSON:
+        return {"extent": self.extent, "extent_definition": self.EXTENT_DEFINITION,
+                **{name: d.to_json() for name, d in self.items()}}
+
+
+@dataclass(frozen=True)
+class NotWorseThanOriginal:
+    """Refined points whose track RMS error is not above their input point's.
+
+    Attributes
+    ----------
+    points : int
+    of : int
+        Refined points with an input point to compare.
+    fraction : float or None
+    """
+
+    points: int
+    of: int
+    fraction: float | None
+
+    DEFINITION: ClassVar[str] = "track RMS error <= the original point's + 1e-9 px"
+
+    def to_json(self) -> JSON:
+        return {"points": self.points, "of": self.of, "fraction": self.fraction,
+                "definition": self.DEFINITION}
+
+
+@dataclass(frozen=True)
+class RefinementSummary:
+    """How the Levenberg-Marquardt refinement went.
+
+    Attributes
+    ----------
+    iterations : int
+    points : int
+        Triangulated points with a finite cost.
+    converged, improved, worse_than_start : int
+    not_worse_than_original : NotWorseThanOriginal or None
+        Inputs with 3D points only.
+    """
+
+    iterations: int
+    points: int
+    converged: int
+    improved: int
+    worse_than_start: int
+    not_worse_than_original: NotWorseThanOriginal | None = None
+
+    METHOD: ClassVar[str] = "Levenberg-Marquardt per point, cameras fixed, full camera model"
+
+    def to_json(self) -> JSON:
+        out: JSON = {"method": self.METHOD, "iterations": self.iterations,
+                     "points": self.points, "converged": self.converged,
+                     "improved": self.improved, "worse_than_start": self.worse_than_start}
+        if self.not_worse_than_original is not None:
+            out["not_worse_than_original"] = self.not_worse_than_original.to_json()
+        return out
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A track whose status is not ``ok``, and why.
+
+    Attributes
+    ----------
+    track : int
+        The track's point id in the input.
+    status : str
+        One of :data:`lcfact.geometry.symmedian.STATUSES` other than ``ok``.
+    views : int
+        Its projection lines.
+    reason : str
+    """
+
+    track: int
+    status: str
+    views: int
+    reason: str
+
+    def to_json(self) -> JSON:
+        return {"track": self.track, "status": self.status, "views": self.views,
+                "reason": self.reason}
+
+
+@dataclass(frozen=True)
+class ImageRow:
+    """One image's observations and their errors.
+
+    Attributes
+    ----------
+    index : int
+    name : str
+    observations : int
+        All of the image's observations.
+    errors : PointSets of ErrorStatistics
+        Over those of triangulated tracks.
+    """
+
+    index: int
+    name: str
+    observations: int
+    errors: PointSets[ErrorStatistics]
+
+    def to_json(self) -> JSON:
+        return {"index": self.index, "name": self.name, "observations": self.observations,
+                **{k: s.to_json() for k, s in self.errors.items()}}
+
+
+@dataclass(frozen=True)
+class WorstTrack:
+    """A track among those with the largest final RMS error.
+
+    Attributes
+    ----------
+    track : int
+        The track's point id in the input.
+    views : int
+    status : str
+    rms : PointSets of float
+        The track's RMS error (px) for each set of points; NaN where it has no point.
+    """
+
+    track: int
+    views: int
+    status: str
+    rms: PointSets[float]
+
+    def to_json(self) -> JSON:
+        return {"track": self.track, "views": self.views, "status": self.status,
+                **{f"{k}_rms": v for k, v in self.rms.items()}}
+
+
+# ----------------------------------------------------------------------------- gates
+
+
+GateName = Literal["max_mean_error", "max_rms_error", "fail_if_worse"]
+
+
 @dataclass(frozen=True)
 class Gates:
     """CI gates (None = not set), checked on the final points (refined if refined).
@@ -68,171 +525,267 @@ class Gates:
     fail_if_worse: float | None = None
 
 
-GATE_FLAGS = {"max_mean_error": "--max-mean-error", "max_rms_error": "--max-rms-error",
-              "fail_if_worse": "--fail-if-worse"}
+GATE_FLAGS: dict[GateName, str] = {"max_mean_error": "--max-mean-error",
+                                   "max_rms_error": "--max-rms-error",
+                                   "fail_if_worse": "--fail-if-worse"}
 
 
-def _error_sets(tri: Triangulation) -> dict[str, F64]:
-    sets = {"symmedian": tri.error}
-    if tri.original_error is not None:
-        sets = {"original": tri.original_error, **sets}
-    if tri.refined_error is not None:
-        sets["refined"] = tri.refined_error
-    return sets
+@dataclass(frozen=True)
+class GateResult:
+    """A gate that was set, and how it went.
+
+    Attributes
+    ----------
+    name : str
+        ``max_mean_error``, ``max_rms_error`` or ``fail_if_worse``.
+    flag : str
+        Its command-line option.
+    threshold : float
+        Pixels.
+    value : float or None
+        What was compared with the threshold; None when there was nothing to measure.
+    reason : str or None
+        Why the gate failed; None when it passed.
+    """
+
+    name: GateName
+    flag: str
+    threshold: float
+    value: float | None
+    reason: str | None
+
+    @property
+    def passed(self) -> bool:
+        return self.reason is None
+
+    def to_json(self) -> JSON:
+        return {"name": self.name, "flag": self.flag, "threshold": self.threshold,
+                "value": self.value, "passed": self.passed, "reason": self.reason}
 
 
-def evaluate_gates(report: dict[str, Any], gates: Gates,
-                   original_error: F64 | None = None) -> list[dict[str, Any]]:
-    """Every gate that is set, in a fixed order: name, flag, threshold, value, passed, reason.
+# ----------------------------------------------------------------------------- the report
+
+
+@dataclass(frozen=True)
+class Report:
+    """The ``lcfact.triangulation/1`` report of a triangulation.
+
+    Attributes
+    ----------
+    path, format : str
+        The input.
+    conventions : TriangulationConventions
+    counts : Counts
+    reprojection : Reprojection
+    displacement : Displacement or None
+        Inputs with 3D points only.
+    problems : tuple of Problem
+    refinement : RefinementSummary or None
+        With ``--refine`` only.
+    per_image : tuple of ImageRow or None
+        With ``--per-image`` only.
+    worst : tuple of WorstTrack or None
+        With ``--worst N`` only.
+    gates : tuple of GateResult
+        The gates that were set, once evaluated (:func:`evaluate_gates`,
+        :meth:`with_gates`); empty by default.
+    """
+
+    path: str
+    format: str
+    conventions: TriangulationConventions
+    counts: Counts
+    reprojection: Reprojection
+    displacement: Displacement | None
+    problems: tuple[Problem, ...]
+    refinement: RefinementSummary | None = None
+    per_image: tuple[ImageRow, ...] | None = None
+    worst: tuple[WorstTrack, ...] | None = None
+    gates: tuple[GateResult, ...] = ()
+
+    SCHEMA: ClassVar[str] = SCHEMA
+
+    def with_gates(self, gates: tuple[GateResult, ...]) -> Report:
+        """The same report with its gates' results."""
+        return replace(self, gates=gates)
+
+    def to_json(self) -> JSON:
+        """The JSON document (see the README for the schema)."""
+        out: JSON = {
+            "schema": self.SCHEMA,
+            "lcfact_version": VERSION,
+            "input": {"path": self.path, "format": self.format},
+            "conventions": self.conventions.to_json(),
+            "counts": self.counts.to_json(),
+            "reprojection": self.reprojection.to_json(),
+            "displacement": None if self.displacement is None else self.displacement.to_json(),
+            "problems": [p.to_json() for p in self.problems],
+        }
+        if self.refinement is not None:
+            out["refinement"] = self.refinement.to_json()
+        if self.per_image is not None:
+            out["per_image"] = [row.to_json() for row in self.per_image]
+        if self.worst is not None:
+            out["worst"] = [row.to_json() for row in self.worst]
+        out["gates"] = [g.to_json() for g in self.gates]
+        return out
+
+
+def evaluate_gates(report: Report, gates: Gates,
+                   original_error: F64 | None = None) -> tuple[GateResult, ...]:
+    """Every gate that is set, in a fixed order: max mean, max RMS, fail if worse.
 
     ``value`` is the final points' mean or RMS error (px), or for ``fail_if_worse`` the final
     mean minus the input points' mean over the same observations; ``reason`` says why a gate
-    failed (null when it passed). A gate fails when there is nothing to measure: no
+    failed (None when it passed). A gate fails when there is nothing to measure: no
     triangulated observation, or (``fail_if_worse``) an input without 3D points.
     ``original_error`` (M,): the input points' errors, whose mean over all observations is
     quoted when nothing was triangulated.
     """
-    rep = report["reprojection"]
-    name = "refined" if "refined" in rep else "symmedian"
-    final = rep[name]
-    counts = report["counts"]
-    nothing = (f"no triangulated observations ({counts['triangulated']} of "
-               f"{counts['tracks']} tracks triangulated; status "
-               + ", ".join(f"{k} {v}" for k, v in counts["status"].items() if v) + ")")
+    sets = report.reprojection.sets
+    name = sets.final_name
+    final = sets.final.statistics
+    counts = report.counts
+    nothing = (f"no triangulated observations ({counts.triangulated} of "
+               f"{counts.tracks} tracks triangulated; status "
+               + ", ".join(f"{k} {v}" for k, v in counts.status.items() if v) + ")")
     out = []
-    for key, what in (("max_mean_error", "mean"), ("max_rms_error", "rms")):
-        limit = getattr(gates, key)
+    measures: tuple[tuple[GateName, float | None, float | None, str], ...] = (
+        ("max_mean_error", gates.max_mean_error, final.mean, "mean"),
+        ("max_rms_error", gates.max_rms_error, final.rms, "RMS"),
+    )
+    for key, limit, value, label in measures:
         if limit is None:
             continue
-        value = final[what]
         flag = GATE_FLAGS[key]
         if value is None:
             reason: str | None = f"{flag} {limit:g}: {nothing}"
         elif value > limit:
-            label = "RMS" if what == "rms" else what
             reason = (f"{name} {label} reprojection error {value:.6g} px > {flag} "
                       f"{limit:g} px")
         else:
             reason = None
-        out.append({"name": key, "flag": flag, "threshold": limit, "value": value,
-                    "passed": reason is None, "reason": reason})
+        out.append(GateResult(key, flag, limit, value, reason))
     if gates.fail_if_worse is not None:
         limit = gates.fail_if_worse
-        orig = rep.get("original")
-        value = None
-        if orig is None:
+        original = sets.original.statistics if sets.original is not None else None
+        difference = None
+        if original is None:
             reason = "--fail-if-worse needs the input's own 3D points, and it has none"
-        elif final["mean"] is None or orig["mean"] is None:
+        elif final.mean is None or original.mean is None:
             original_all = _nanmean(original_error) if original_error is not None else None
             quoted = "" if original_all is None else \
                 f" (the input's points: mean {original_all:.6g} px over their observations)"
             reason = f"--fail-if-worse {limit:g}: {nothing}{quoted}"
         else:
-            value = final["mean"] - orig["mean"]
-            reason = None if value <= limit else (
-                f"{name} mean reprojection error {final['mean']:.6g} px exceeds the original "
-                f"points' {orig['mean']:.6g} px by more than {limit:g} px")
-        out.append({"name": "fail_if_worse", "flag": "--fail-if-worse", "threshold": limit,
-                    "value": value, "passed": reason is None, "reason": reason})
-    return out
+            difference = final.mean - original.mean
+            reason = None if difference <= limit else (
+                f"{name} mean reprojection error {final.mean:.6g} px exceeds the original "
+                f"points' {original.mean:.6g} px by more than {limit:g} px")
+        out.append(GateResult("fail_if_worse", GATE_FLAGS["fail_if_worse"], limit, difference,
+                              reason))
+    return tuple(out)
 
 
 def build_report(
     scene: Scene,
-    fact: Factorization,
-    tri: Triangulation,
+    factors: Factorization,
+    triangulation: Triangulation,
     *,
     per_image: bool = False,
     worst: int = 0,
-) -> dict[str, Any]:
-    """The triangulation report as a JSON-ready dict (schema in the README)."""
+) -> Report:
+    """The triangulation report of ``scene``; its gates: :func:`evaluate_gates`.
+
+    Parameters
+    ----------
+    scene : Scene
+    factors : Factorization
+        ``factorize(scene.cameras)``.
+    triangulation : Triangulation
+        ``triangulate(scene, factors, ...)``.
+    per_image : bool
+        Add a row per image.
+    worst : int
+        Add the ``worst`` tracks with the largest final RMS error.
+    """
     track = scene.obs_track
-    triangulated = (tri.code == STATUSES.index("ok")) | (tri.code == STATUSES.index(
-        "behind_camera"))
-    obs_in = triangulated[track]
-    sets = _error_sets(tri)
-    ok = fact.ok
-    cams = {k: int(np.sum(fact.kind == k)) for k in ("pinhole", "affine", "general",
-                                                     "invalid")}
-    cams["refused"] = int(np.sum((fact.kind != "invalid") & ~ok))
-    per_status = np.bincount(tri.code, minlength=len(STATUSES))
-    statuses = {s: int(per_status[k]) for k, s in enumerate(STATUSES)}
-    reprojection: dict[str, Any] = {k: stats(e, obs_in) for k, e in sets.items()}
-    reprojection["observations"] = "observations of triangulated tracks (ok, behind_camera)"
+    code = triangulation.code
+    triangulated = (code == STATUSES.index("ok")) | (code == STATUSES.index("behind_camera"))
+    observed = triangulated[track]
+    sets = error_sets(triangulation)
     per_track = np.bincount(track, minlength=scene.num_tracks)
-    reprojection["colmap_convention"] = {
-        "definition": "mean over points of each point's mean track error "
-                      "(COLMAP's mean_reprojection_error)",
-        **{k: _nanmean(track_mean(track, e, scene.num_tracks, per_track)[triangulated])
-           for k, e in sets.items()},
-    }
-    if scene.point_errors is not None and tri.original_error is not None:
-        mine = track_mean(track, tri.original_error, scene.num_tracks, per_track)
+
+    def reprojection_of(e: F64) -> SetReprojection:
+        colmap = _nanmean(track_mean(track, e, scene.num_tracks, per_track)[triangulated])
+        return SetReprojection(error_statistics(e, observed), colmap)
+
+    stored_error = None
+    if scene.point_errors is not None and triangulation.original_error is not None:
+        mine = track_mean(track, triangulation.original_error, scene.num_tracks, per_track)
         diff = np.abs(mine - scene.point_errors)
-        reprojection["colmap_stored_error"] = {
-            "points": int(np.isfinite(diff).sum()),
-            "current": int((diff <= STORED_ERROR_TOL).sum()),
-            "tolerance_px": STORED_ERROR_TOL,
-            "max_abs_diff": _nanmax(diff),
-        }
-    report: dict[str, Any] = {
-        "schema": SCHEMA,
-        "lcfact_version": VERSION,
-        "input": {"path": scene.path, "format": scene.format},
-        "conventions": {
-            "pixel_origin": conventions.PIXEL_ORIGIN[scene.format],
-            "error": "Euclidean distance in pixels between each observed pixel and the point's "
-                     "projection through the full camera model",
-            "degenerate_cond": DEGENERATE_COND,
-            "front": "camera-frame z > 0 (COLMAP); otherwise the side of each camera's "
-                     "principal plane holding the majority of its points",
-        },
-        "counts": {
-            "cameras": cams,
-            "images": len(scene.cameras),
-            "tracks": scene.num_tracks,
-            "observations": scene.num_observations,
-            "observations_without_ray": tri.rayless,
-            "triangulated": int(triangulated.sum()),
-            "skipped": int((~triangulated).sum()),
-            "status": statuses,
-        },
-        "reprojection": reprojection,
-        "displacement": _displacement(scene, tri, triangulated),
-    }
-    report["problems"] = _problems(scene, tri)
-    if tri.refined is not None:
-        report["refinement"] = _refinement(scene, tri, triangulated)
-    if per_image:
-        report["per_image"] = _per_image(scene, sets, obs_in)
-    if worst:
-        report["worst"] = _worst(scene, tri, sets, worst)
-    return report
+        stored_error = StoredErrorCurrency(
+            points=int(np.isfinite(diff).sum()), current=int((diff <= STORED_ERROR_TOL).sum()),
+            tolerance_px=STORED_ERROR_TOL, max_abs_diff=_nanmax(diff))
+    return Report(
+        path=scene.path,
+        format=scene.format,
+        conventions=TriangulationConventions(conventions.PIXEL_ORIGIN[scene.format]),
+        counts=_counts(scene, factors, triangulation, triangulated),
+        reprojection=Reprojection(sets.map(reprojection_of), stored_error),
+        displacement=_displacement(scene, triangulation, triangulated),
+        problems=_problems(scene, triangulation),
+        refinement=(_refinement(scene, triangulation, triangulated)
+                    if triangulation.refined is not None else None),
+        per_image=_per_image(scene, sets, observed) if per_image else None,
+        worst=_worst(scene, triangulation, sets, worst) if worst else None,
+    )
 
 
-def _problems(scene: Scene, tri: Triangulation) -> list[dict[str, Any]]:
+def _counts(scene: Scene, factors: Factorization, triangulation: Triangulation,
+            triangulated: NDArray[np.bool_]) -> Counts:
+    per_status = np.bincount(triangulation.code, minlength=len(STATUSES))
+
+    def of_status(s: str) -> int:
+        return int(per_status[STATUSES.index(s)])
+
+    return Counts(
+        cameras=CameraCounts(**class_counts(factors.kind, factors.ok)),
+        images=len(scene.cameras),
+        tracks=scene.num_tracks,
+        observations=scene.num_observations,
+        observations_without_ray=triangulation.rayless,
+        triangulated=int(triangulated.sum()),
+        skipped=int((~triangulated).sum()),
+        status=StatusCounts(ok=of_status("ok"), too_few_views=of_status("too_few_views"),
+                            degenerate=of_status("degenerate"),
+                            behind_camera=of_status("behind_camera")),
+    )
+
+
+def _problems(scene: Scene, triangulation: Triangulation) -> tuple[Problem, ...]:
     """Every track whose status is not ``ok``, with the reason."""
-    bad = np.flatnonzero(tri.code != STATUSES.index("ok"))
+    bad = np.flatnonzero(triangulation.code != STATUSES.index("ok"))
     behind_views: dict[int, list[str]] = {}
-    for o in np.flatnonzero(tri.behind):
+    for o in np.flatnonzero(triangulation.behind):
         behind_views.setdefault(int(scene.obs_track[o]), []).append(
             scene.names[int(scene.obs_view[o])])
     out = []
     for t in bad:
-        status = STATUSES[tri.code[t]]
+        status = STATUSES[triangulation.code[t]]
+        views = int(triangulation.views[t])
         if status == "too_few_views":
-            reason = f"{tri.views[t]} projection line(s); 2 are needed"
-        elif status == "degenerate" and tri.zero_baseline[t]:
+            reason = f"{views} projection line(s); 2 are needed"
+        elif status == "degenerate" and triangulation.zero_baseline[t]:
             reason = "zero baseline: every view of the track has the same centre"
         elif status == "degenerate":
-            reason = (f"projection lines nearly parallel: condition number {tri.cond[t]:.3g} "
-                      f"> {DEGENERATE_COND:g}")
+            reason = ("projection lines nearly parallel: condition number "
+                      f"{triangulation.cond[t]:.3g} > {DEGENERATE_COND:g}")
         else:
             names = behind_views.get(int(t), [])
             reason = f"at or behind camera(s) {', '.join(names)}"
-        out.append({"track": int(scene.point_ids[t]), "status": status,
-                    "views": int(tri.views[t]), "reason": reason})
-    return out
+        out.append(Problem(int(scene.point_ids[t]), status, views, reason))
+    return tuple(out)
 
 
 def _nanmean(x: F64) -> float | None:
@@ -245,36 +798,34 @@ def _nanmax(x: F64) -> float | None:
     return float(x.max()) if len(x) else None
 
 
-def _displacement(scene: Scene, tri: Triangulation, triangulated: NDArray[np.bool_],
-                  ) -> dict[str, Any] | None:
+def _displacement(scene: Scene, triangulation: Triangulation,
+                  triangulated: NDArray[np.bool_]) -> Displacement | None:
     if scene.points is None:
         return None
-    finite: NDArray[np.bool_] = np.asarray(np.isfinite(scene.points).all(axis=1))
+    points = scene.points
+    finite: NDArray[np.bool_] = np.asarray(np.isfinite(points).all(axis=1))
     have = triangulated & finite
     extent = 0.0
     if finite.any():
-        pts = scene.points if finite.all() else scene.points[finite]
+        kept = points if finite.all() else points[finite]
         # column by column: numpy's axis-0 reductions of (T, 3) are 8x slower
-        extent = float(np.linalg.norm([np.ptp(pts[:, c]) for c in range(3)]))
-    out: dict[str, Any] = {"extent": extent,
-                           "extent_definition": "diagonal of the original points' bounding box"}
-    for name, xyz in (("symmedian", tri.xyz),
-                      ("refined", tri.refined.xyz if tri.refined is not None else None)):
-        if xyz is None:
-            continue
-        d = _distances(xyz, scene.points, have)
+        extent = float(np.linalg.norm([np.ptp(kept[:, c]) for c in range(3)]))
+
+    def relative(v: float) -> float | None:
+        return float(v / extent) if extent > 0 else None
+
+    def of(xyz: F64) -> PointDisplacement:
+        d = _distances(xyz, points, have)
         if not len(d):
-            out[name] = None
-            continue
+            return PointDisplacement(0)
         top = float(d.max())
-        med, p90 = np.percentile(d, [50, 90], overwrite_input=True)
+        median, p90 = (float(v) for v in np.percentile(d, [50, 90], overwrite_input=True))
+        return PointDisplacement(len(d), median, p90, top, RelativeDisplacement(
+            relative(median), relative(p90), relative(top)))
 
-        def rel(v: float) -> float | None:
-            return float(v / extent) if extent > 0 else None
-
-        out[name] = {"median": float(med), "p90": float(p90), "max": top,
-                     "relative": {"median": rel(med), "p90": rel(p90), "max": rel(top)}}
-    return out
+    refined = triangulation.refined
+    return Displacement(extent, of(triangulation.xyz),
+                        of(refined.xyz) if refined is not None else None)
 
 
 def _distances(a: F64, b: F64, rows: NDArray[np.bool_], block: int = 1 << 16) -> F64:
@@ -290,135 +841,54 @@ def _distances(a: F64, b: F64, rows: NDArray[np.bool_], block: int = 1 << 16) ->
     return out
 
 
-def _refinement(scene: Scene, tri: Triangulation, triangulated: NDArray[np.bool_],
-                ) -> dict[str, Any]:
-    ref = tri.refined
-    assert ref is not None and tri.refined_error is not None
-    live = triangulated & np.isfinite(ref.cost)
-    out: dict[str, Any] = {
-        "method": "Levenberg-Marquardt per point, cameras fixed, full camera model",
-        "iterations": ref.iterations,
-        "points": int(live.sum()),
-        "converged": int((ref.converged & live).sum()),
-        "improved": int((live & (ref.cost < ref.cost_start)).sum()),
-        "worse_than_start": int((live & (ref.cost > ref.cost_start)).sum()),
-    }
-    if tri.original_error is not None:
+def _refinement(scene: Scene, triangulation: Triangulation,
+                triangulated: NDArray[np.bool_]) -> RefinementSummary:
+    refined = triangulation.refined
+    assert refined is not None and triangulation.refined_error is not None
+    live = triangulated & np.isfinite(refined.cost)
+    not_worse = None
+    if triangulation.original_error is not None:
         t = scene.num_tracks
-        rms_new = track_rms(scene.obs_track, tri.refined_error, t)
-        rms_old = track_rms(scene.obs_track, tri.original_error, t)
-        cmp = live & np.isfinite(rms_old)
-        not_worse = int((cmp & (rms_new <= rms_old + 1e-9)).sum())
-        out["not_worse_than_original"] = {
-            "points": not_worse, "of": int(cmp.sum()),
-            "fraction": float(not_worse / cmp.sum()) if cmp.any() else None,
-            "definition": "track RMS error <= the original point's + 1e-9 px",
-        }
-    return out
+        rms_new = track_rms(scene.obs_track, triangulation.refined_error, t)
+        rms_old = track_rms(scene.obs_track, triangulation.original_error, t)
+        compared = live & np.isfinite(rms_old)
+        count = int((compared & (rms_new <= rms_old + 1e-9)).sum())
+        not_worse = NotWorseThanOriginal(
+            points=count, of=int(compared.sum()),
+            fraction=float(count / compared.sum()) if compared.any() else None)
+    return RefinementSummary(
+        iterations=refined.iterations,
+        points=int(live.sum()),
+        converged=int((refined.converged & live).sum()),
+        improved=int((live & (refined.cost < refined.cost_start)).sum()),
+        worse_than_start=int((live & (refined.cost > refined.cost_start)).sum()),
+        not_worse_than_original=not_worse,
+    )
 
 
-def _per_image(scene: Scene, sets: dict[str, F64], obs_in: NDArray[np.bool_],
-               ) -> list[dict[str, Any]]:
-    out = []
+def _per_image(scene: Scene, sets: PointSets[F64], observed: NDArray[np.bool_],
+               ) -> tuple[ImageRow, ...]:
     order = np.argsort(scene.obs_view, kind="stable")
     bounds = np.searchsorted(scene.obs_view[order], np.arange(len(scene.cameras) + 1))
-    for v in range(len(scene.cameras)):
-        sel = order[bounds[v]:bounds[v + 1]]
-        entry: dict[str, Any] = {"index": v, "name": scene.names[v], "observations": len(sel)}
-        for k, e in sets.items():
-            entry[k] = stats(e[sel], obs_in[sel])
-        out.append(entry)
-    return out
+
+    def row(v: int) -> ImageRow:
+        selected = order[bounds[v]:bounds[v + 1]]
+        return ImageRow(v, scene.names[v], len(selected),
+                        sets.map(lambda e: error_statistics(e[selected], observed[selected])))
+
+    return tuple(row(v) for v in range(len(scene.cameras)))
 
 
-def _worst(scene: Scene, tri: Triangulation, sets: dict[str, F64], n: int,
-           ) -> list[dict[str, Any]]:
+def _worst(scene: Scene, triangulation: Triangulation, sets: PointSets[F64], n: int,
+           ) -> tuple[WorstTrack, ...]:
     t = scene.num_tracks
-    rms = {k: track_rms(scene.obs_track, e, t) for k, e in sets.items()}
-    final = rms["refined"] if "refined" in rms else rms["symmedian"]
+    rms = sets.map(lambda e: track_rms(scene.obs_track, e, t))
+    final = rms.final
     key = np.where(np.isfinite(final), final, -np.inf)
     idx = np.argsort(-key, kind="stable")[:n]
-    return [
-        {"track": int(scene.point_ids[i]), "views": int(tri.views[i]),
-         "status": STATUSES[tri.code[i]], **{f"{k}_rms": float(v[i]) for k, v in rms.items()}}
-        for i in idx
-    ]
 
+    def row(i: int) -> WorstTrack:
+        return WorstTrack(int(scene.point_ids[i]), int(triangulation.views[i]),
+                          STATUSES[triangulation.code[i]], rms.map(lambda v: float(v[i])))
 
-# ----------------------------------------------------------------------------- for people
-
-
-def _f(x: Any, spec: str = ".4g") -> str:
-    return "" if x is None else format(x, spec)
-
-
-def report_tables(report: dict[str, Any]) -> Group:
-    """Rich tables of a report: counts, reprojection, displacement, per image, worst."""
-    c = report["counts"]
-    parts: list[Any] = []
-    counts = Table(title=f"lcfact triangulate {report['input']['path']} "
-                         f"({report['input']['format']})", show_header=False)
-    cams = ", ".join(f"{v} {k}" for k, v in c["cameras"].items() if v)
-    counts.add_row("cameras", cams)
-    counts.add_row("tracks / observations", f"{c['tracks']} / {c['observations']}")
-    counts.add_row("triangulated", f"{c['triangulated']} ({c['skipped']} skipped)")
-    counts.add_row("status", ", ".join(f"{k} {v}" for k, v in c["status"].items()))
-    if c["observations_without_ray"]:
-        counts.add_row("observations without a ray", str(c["observations_without_ray"]))
-    parts.append(counts)
-    rep = report["reprojection"]
-    t = Table(title="reprojection error (px), observations of triangulated tracks")
-    for col in ("points", "mean", "rms", "median", "p90", "p99", "max", "n", "COLMAP mean"):
-        t.add_column(col, justify="left" if col == "points" else "right")
-    for name in ("original", "symmedian", "refined"):
-        if name in rep:
-            s = rep[name]
-            t.add_row(name, *[_f(s[k]) for k in ("mean", "rms", "median", "p90", "p99",
-                                                 "max")], str(s["n"]),
-                      _f(rep["colmap_convention"].get(name)))
-    parts.append(t)
-    if "colmap_stored_error" in rep:
-        st = rep["colmap_stored_error"]
-        parts.append(f"COLMAP's stored per-point errors: {st['current']} of {st['points']} "
-                     f"current (within {st['tolerance_px']:g} px; max difference "
-                     f"{_f(st['max_abs_diff'], '.3g')} px)")
-    disp = report.get("displacement")
-    if disp:
-        for name in ("symmedian", "refined"):
-            d = disp.get(name)
-            if d:
-                parts.append(f"displacement from the original points ({name}): median "
-                             f"{_f(d['median'])}, p90 {_f(d['p90'])}, max {_f(d['max'])} "
-                             f"(max {_f(d['relative']['max'], '.2e')} of the scene extent)")
-    ref = report.get("refinement")
-    if ref:
-        line = (f"refinement: {ref['converged']} of {ref['points']} points converged in "
-                f"{ref['iterations']} iterations; {ref['improved']} improved, "
-                f"{ref['worse_than_start']} worse than their start")
-        if "not_worse_than_original" in ref:
-            nw = ref["not_worse_than_original"]
-            line += f"; {nw['points']} of {nw['of']} not worse than the original point"
-        parts.append(line)
-    for g in report.get("gates", []):
-        value = "" if g["value"] is None else f" (value {_f(g['value'], '.6g')})"
-        parts.append(f"gate {g['flag']} {g['threshold']:g}: "
-                     f"{'passed' if g['passed'] else 'FAILED'}{value}")
-    if "per_image" in report:
-        pi = Table(title="per image (px)")
-        for col in ("image", "obs", *[f"{k} mean" for k in ("original", "symmedian",
-                                                            "refined") if k in rep]):
-            pi.add_column(col, justify="left" if col == "image" else "right")
-        for e in report["per_image"]:
-            pi.add_row(e["name"], str(e["observations"]),
-                       *[_f(e[k]["mean"]) for k in ("original", "symmedian", "refined")
-                         if k in e])
-        parts.append(pi)
-    if "worst" in report:
-        w = Table(title="worst tracks (RMS px)")
-        keys = [k for k in report["worst"][0] if k.endswith("_rms")] if report["worst"] else []
-        for col in ("track", "views", "status", *keys):
-            w.add_column(col, justify="right")
-        for e in report["worst"]:
-            w.add_row(str(e["track"]), str(e["views"]), e["status"], *[_f(e[k]) for k in keys])
-        parts.append(w)
-    return Group(*parts)
+    return tuple(row(int(i)) for i in idx)
