@@ -188,7 +188,7 @@ def test_python_m_and_no_traceback(tmp_path):
 
 
 def test_core_imports_no_cli_or_pycolmap():
-    code = ("import sys, lcfact.factorize, lcfact.factors, lcfact.krt; "
+    code = ("import sys, lcfact.geometry.factorize, lcfact.geometry.factors, lcfact.geometry.krt; "
             "print(sorted(m for m in ('click', 'rich', 'pycolmap') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=ROOT, check=True).stdout

@@ -7,12 +7,13 @@ from typing import Any
 import numpy as np
 
 from lcfact import conventions
-from lcfact.conventions import VERSION
+from lcfact.conventions import FACTORS_SCHEMA, VERSION
 from lcfact.geometry.factorize import (
     DERIVED_NAMES,
     PARAM_NAMES,
     RANK_TOL,
     Factorization,
+    class_counts,
     compose,
     conditioning,
     edge_warnings,
@@ -21,14 +22,12 @@ from lcfact.geometry.factors import build_factors
 from lcfact.geometry.krt import by_rq, from_lc
 from lcfact.scene import Scene
 
-SCHEMA = "lcfact.factors/1"
 
-
-def conventions_of(fact: Factorization, scene: Scene) -> dict[str, Any]:
+def conventions_of(factors: Factorization, scene: Scene) -> dict[str, Any]:
     """The ``conventions`` header: everything needed to read the numbers back."""
     return {
-        "mirror": fact.mirror.value,
-        "f_sign": fact.f_sign.value,
+        "mirror": factors.mirror.value,
+        "f_sign": factors.f_sign.value,
         "normalization": conventions.NORMALIZATION,
         "angle_unit": conventions.ANGLE_UNIT,
         "pixel_origin": conventions.PIXEL_ORIGIN[scene.format],
@@ -38,25 +37,25 @@ def conventions_of(fact: Factorization, scene: Scene) -> dict[str, Any]:
     }
 
 
-def _status(fact: Factorization, i: int) -> str:
-    if fact.error[i] is None:
+def _status(factors: Factorization, i: int) -> str:
+    if factors.error[i] is None:
         return "ok"
-    return "invalid" if fact.kind[i] == "invalid" else "refused"
+    return "invalid" if factors.kind[i] == "invalid" else "refused"
 
 
-def _matrices(fact: Factorization, idx: np.ndarray, kind: str) -> list[dict[str, Any]]:
-    vals = {k: fact.values[k][idx] for k in PARAM_NAMES[kind] + ("c",)}
-    perm = fact.perm[idx] if kind == "general" else None
-    fac = build_factors(kind, vals, perm=perm, mirror=fact.mirror)
-    comp = compose(kind, vals, perm=perm, mirror=fact.mirror)
+def _matrices(factors: Factorization, idx: np.ndarray, kind: str) -> list[dict[str, Any]]:
+    vals = {k: factors.values[k][idx] for k in PARAM_NAMES[kind] + ("c",)}
+    perm = factors.perm[idx] if kind == "general" else None
+    fac = build_factors(kind, vals, perm=perm, mirror=factors.mirror)
+    comp = compose(kind, vals, perm=perm, mirror=factors.mirror)
     fac["three2two"], fac["two2three"] = comp.three2two, comp.two2three
     skip = {"central", "d", "u_s", "v_s"}
     return [{k: v[j] for k, v in fac.items() if k not in skip} for j in range(len(idx))]
 
 
-def _krt(fact: Factorization, scene: Scene, idx: np.ndarray) -> list[dict[str, Any]]:
-    vals = {k: fact.values[k][idx] for k in PARAM_NAMES["pinhole"] + ("c",)}
-    lc = from_lc(vals, fact.scale[idx], fact.mirror)
+def _krt(factors: Factorization, scene: Scene, idx: np.ndarray) -> list[dict[str, Any]]:
+    vals = {k: factors.values[k][idx] for k in PARAM_NAMES["pinhole"] + ("c",)}
+    lc = from_lc(vals, factors.scale[idx], factors.mirror)
     rq = by_rq(scene.cameras[idx])
     out = []
     for j in range(len(idx)):
@@ -75,7 +74,7 @@ def _krt(fact: Factorization, scene: Scene, idx: np.ndarray) -> list[dict[str, A
 
 def factors_document(
     scene: Scene,
-    fact: Factorization,
+    factors: Factorization,
     *,
     matrices: bool = False,
     krt: bool = False,
@@ -85,7 +84,7 @@ def factors_document(
     Parameters
     ----------
     scene : Scene
-    fact : Factorization
+    factors : Factorization
         ``factorize(scene.cameras, ...)``.
     matrices : bool
         Add every factor matrix, ``three2two`` and ``two2three`` per camera.
@@ -94,11 +93,11 @@ def factors_document(
         difference to an RQ decomposition.
     """
     cond = conditioning(scene.cameras)
-    warnings = edge_warnings(fact.kind, cond)
+    warnings = edge_warnings(factors.kind, cond)
     cams: list[dict[str, Any]] = []
-    for i in range(len(fact)):
-        kind = str(fact.kind[i])
-        status = _status(fact, i)
+    for i in range(len(factors)):
+        kind = str(factors.kind[i])
+        status = _status(factors, i)
         entry: dict[str, Any] = {
             "index": i,
             "name": scene.names[i],
@@ -114,41 +113,39 @@ def factors_document(
             "warnings": warnings[i],
         }
         if status == "ok":
-            entry["params"] = fact.params_of(i)
-            entry["derived"] = {k: fact.values[k][i] for k in DERIVED_NAMES[kind]}
-            entry["scale"] = fact.scale[i]
-            entry["residual"] = fact.residual[i]
+            entry["params"] = factors.params_of(i)
+            entry["derived"] = {k: factors.values[k][i] for k in DERIVED_NAMES[kind]}
+            entry["scale"] = factors.scale[i]
+            entry["residual"] = factors.residual[i]
             if kind == "pinhole":
-                entry["image_plane_in_front"] = bool(fact.in_front[i] == 1)
+                entry["image_plane_in_front"] = bool(factors.in_front[i] == 1)
             if kind == "general":
-                entry["perm"] = int(fact.perm[i])
+                entry["perm"] = int(factors.perm[i])
         else:
-            entry["error"] = fact.error[i]
+            entry["error"] = factors.error[i]
         cams.append(entry)
-    ok = fact.ok
+    ok = factors.ok
     for kind in ("pinhole", "affine", "general"):
-        idx = np.flatnonzero(ok & (fact.kind == kind))
+        idx = np.flatnonzero(ok & (factors.kind == kind))
         if not len(idx):
             continue
         if matrices:
-            for j, mats in zip(idx, _matrices(fact, idx, kind), strict=False):
+            for j, mats in zip(idx, _matrices(factors, idx, kind), strict=False):
                 cams[j]["matrices"] = mats
         if krt and kind == "pinhole":
-            for j, k in zip(idx, _krt(fact, scene, idx), strict=False):
+            for j, k in zip(idx, _krt(factors, scene, idx), strict=False):
                 cams[j]["krt"] = k
-    counts = {k: int(np.sum(fact.kind == k)) for k in ("pinhole", "affine", "general",
-                                                       "invalid")}
-    counts["refused"] = int(np.sum((fact.kind != "invalid") & ~ok))
+    counts = class_counts(factors.kind, ok)
     return {
-        "schema": SCHEMA,
+        "schema": FACTORS_SCHEMA,
         "lcfact_version": VERSION,
         "input": {"path": scene.path, "format": scene.format},
-        "conventions": conventions_of(fact, scene),
+        "conventions": conventions_of(factors, scene),
         "summary": {
-            "cameras": len(fact),
+            "cameras": len(factors),
             "types": counts,
             "warnings": sum(1 for w in warnings if w),
-            "max_residual": float(np.max(fact.residual[ok])) if ok.any() else None,
+            "max_residual": float(np.max(factors.residual[ok])) if ok.any() else None,
         },
         "cameras": cams,
     }

@@ -17,11 +17,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lcfact.errors import UsageError
-from lcfact.geometry.factorize import Factorization
+from lcfact.geometry.factorize import Factorization, class_counts
 from lcfact.geometry.rays import view_geometry
 from lcfact.io.jsonio import write_atomic
-from lcfact.kernels.triangulate import Triangulation
-from lcfact.report.triangulation import error_sets, track_mean
+from lcfact.kernels.triangulate import Triangulation, track_mean
+from lcfact.report.triangulation import error_sets
 from lcfact.scene import Scene
 
 FORMATS = (".png", ".svg", ".pdf")
@@ -178,9 +178,7 @@ def plot_cameras(scene: Scene, factorization: Factorization, path: str | Path) -
     ax.set_ylim(mid[1] - half, mid[1] + half)
     ax.set_zlim(mid[2] - half, mid[2] + half)
     ax.set(xlabel="x", ylabel="y", zlabel="z")
-    kind = factorization.kind
-    kinds = ", ".join(f"{int(np.sum(kind == k))} {k}" for k in ("pinhole", "affine", "general",
-                                                                "invalid") if np.any(kind == k))
+    kinds = ", ".join(f"{n} {k}" for k, n in class_counts(factorization.kind).items() if n)
     ax.set_title(f"LC geometry of {scene.path} ({kinds})\npinhole: centre and frustum to the "
                  "image plane, green ahead of the centre (f sign(det M) < 0), red behind\n"
                  "parallel: image-plane orientation and projection direction (purple)",

@@ -19,7 +19,7 @@ from lcfact import conventions
 from lcfact.conventions import TRIANGULATION_SCHEMA, VERSION
 from lcfact.geometry.factorize import Factorization, class_counts
 from lcfact.geometry.symmedian import DEGENERATE_COND, STATUSES
-from lcfact.kernels.triangulate import Triangulation
+from lcfact.kernels.triangulate import Triangulation, track_mean
 from lcfact.report import quantiles
 from lcfact.scene import Scene
 from lcfact.types import F64
@@ -119,19 +119,6 @@ def error_statistics(e: F64, where: NDArray[np.bool_] | None = None) -> ErrorSta
     return ErrorStatistics(mean=float(s["mean"]), rms=float(s["rms"]), median=float(s["p50"]),
                            p90=float(s["p90"]), p99=float(s["p99"]), max=float(s["max"]),
                            n=int(s["n"]))
-
-
-def track_mean(track: NDArray[np.int64], e: F64, num_tracks: int,
-               counts: NDArray[np.int64] | None = None) -> F64:
-    """Mean error per track (NaN for tracks without observations).
-
-    ``counts``: ``np.bincount(track, minlength=num_tracks)``, if already known.
-    """
-    if counts is None:
-        counts = np.bincount(track, minlength=num_tracks)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out: F64 = np.bincount(track, e, num_tracks) / counts
-    return out
 
 
 def track_rms(track: NDArray[np.int64], e: F64, num_tracks: int) -> F64:
