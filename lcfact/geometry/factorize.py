@@ -45,6 +45,7 @@ __all__ = [
     "as_camera_stack",
     "classify",
     "compose",
+    "derived",
     "factorize",
     "rebuild",
 ]
@@ -761,6 +762,34 @@ def rebuild(
     return out
 
 
+def derived(
+    kind: str, values: Mapping[str, F64], *, mirror: Mirror | str = Mirror.PLUS
+) -> dict[str, F64]:
+    """The derived quantities of N cameras of one class from their parameters.
+
+    Parameters
+    ----------
+    kind : {"pinhole", "affine", "general"}
+    values : mapping of str to ndarray, shape (N,)
+        The class's parameters (:data:`PARAM_NAMES`) and ``c`` (= n_z).
+    mirror : Mirror or str
+
+    Returns
+    -------
+    dict of str to ndarray, shape (N,)
+        :data:`DERIVED_NAMES` of the class: ``c``, and for pinhole cameras ``d`` (the image
+        plane is ``n.x + d = 0``) and ``u_s``, ``v_s``; the same numbers :func:`factorize`
+        gives.
+
+    References
+    ----------
+    (2.3).
+    """
+    v = {k: np.atleast_1d(np.asarray(a, dtype=np.float64)) for k, a in values.items()}
+    extra = _compose_soa(kind, v, Mirror(mirror), full=False)[3]
+    return {"c": v["c"], **{k: extra[k] for k in DERIVED_NAMES[kind] if k != "c"}}
+
+
 # ------------------------------------------------------------------------------ the driver
 
 
@@ -783,28 +812,10 @@ def factorize(
     mirror: Mirror | str = Mirror.PLUS,
     f_sign: FSign | str = FSign.NEGATIVE,
 ) -> Factorization:
-    """LC-factorize a stack of linear cameras, in numpy.
+    """LC-factorize a stack of linear cameras (3, 4) or (..., 3, 4), in numpy.
 
-    Parameters
-    ----------
-    cameras : array_like, shape (3, 4) or (..., 3, 4)
-        Camera matrices; leading dimensions are flattened to N.
-    mirror : Mirror or {"plus", "minus"}
-        ``plus`` (default) is defined for every camera. ``minus`` is refused, per camera, for
-        pinhole cameras whose image plane is parallel to xoy (r = 0) and not through the origin.
-    f_sign : FSign or {"negative", "positive"}
-        Sign of the oriented focal length of pinhole cameras.
-
-    Returns
-    -------
-    Factorization
-        Per-camera class, parameters, scale and round-trip residual. Invalid cameras carry a
-        reason instead of parameters; nothing is raised for them.
-
-    See Also
-    --------
-    lcfact.kernels.factorize.factorize : the same, with the compiled pinhole kernel where it
-        pays.
+    The numpy path of :func:`lcfact.kernels.factorize.factorize`, which documents the
+    parameters and the result, and adds the compiled pinhole kernel where it pays.
 
     References
     ----------
