@@ -10,9 +10,16 @@ from conftest import affine_cameras, general_cameras, pinhole_cameras, random_ro
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lcfact import factorize, rebuild
-from lcfact.geometry.factorize import PARAM_NAMES, classify, compose, conditioning, edge_warnings
+from lcfact.geometry.factorize import (
+    PARAM_NAMES,
+    classify,
+    compose,
+    conditioning,
+    edge_warnings,
+    rebuild,
+)
 from lcfact.geometry.factors import build_factors
+from lcfact.kernels.factorize import factorize
 
 TOL = 1e-12
 PROPERTY_EXAMPLES = int(os.environ.get("LCFACT_PROPERTY_EXAMPLES", "300"))

@@ -23,12 +23,12 @@ from conftest import HOUSE, ROOT
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from lcfact import factorize
 from lcfact.errors import InputError
 from lcfact.io import read_scene
 from lcfact.io.camlist import parse as parse_camlist
 from lcfact.io.factors_json import parse as parse_factors
 from lcfact.io.jsonio import dumps
+from lcfact.kernels.factorize import factorize
 from lcfact.kernels.triangulate import triangulate
 from lcfact.report.factors import factors_document
 

@@ -17,9 +17,9 @@ from conftest import (
     symmedian_tolerance,
 )
 
-from lcfact import factorize
 from lcfact.geometry.factorize import PARAM_NAMES, rebuild
 from lcfact.kernels import dispatch
+from lcfact.kernels.factorize import factorize
 
 pytestmark = pytest.mark.skipif(not dispatch.AVAILABLE, reason="numba is not installed")
 

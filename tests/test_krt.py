@@ -8,8 +8,9 @@ import pytest
 import scipy.linalg
 from conftest import COLMAP_MODELS, EPS, FIXTURES, HOUSE, ULPS, pinhole_cameras, row_condition
 
-from lcfact import factorize, read_scene
+from lcfact import read_scene
 from lcfact.geometry.krt import by_rq, from_lc
+from lcfact.kernels.factorize import factorize
 
 MODES = [("plus", "negative"), ("plus", "positive"), ("minus", "negative"),
          ("minus", "positive")]

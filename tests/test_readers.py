@@ -21,13 +21,13 @@ from conftest import (
     pinhole_cameras,
 )
 
-from lcfact import factorize
 from lcfact.errors import InputError
 from lcfact.io import detect, read_scene
 from lcfact.io.camlist import parse as parse_camlist
 from lcfact.io.factors_json import parse as parse_factors
 from lcfact.io.jsonio import dumps
 from lcfact.kernels import dispatch
+from lcfact.kernels.factorize import factorize
 from lcfact.report.factors import factors_document
 
 

@@ -17,8 +17,8 @@ import cv2
 import numpy as np
 import scipy.linalg
 
-from lcfact import factorize
 from lcfact.kernels import dispatch
+from lcfact.kernels.factorize import factorize
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import best_of  # noqa: E402

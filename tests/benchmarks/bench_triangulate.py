@@ -29,8 +29,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import anchor_rates, best_of  # noqa: E402
 from synth import write_model  # noqa: E402
 
-from lcfact import factorize, read_scene  # noqa: E402
+from lcfact import read_scene  # noqa: E402
 from lcfact.geometry.rays import view_geometry  # noqa: E402
+from lcfact.kernels.factorize import factorize  # noqa: E402
 from lcfact.kernels.observations import undistorted  # noqa: E402
 from lcfact.kernels.symmedian import triangulate_observations  # noqa: E402
 
