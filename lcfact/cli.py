@@ -15,8 +15,8 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import click
 
 from lcfact import __version__
-from lcfact.errors import LcfactError, UsageError
-from lcfact.io import FORMATS, input_paths, read_scene
+from lcfact.errors import InputError, LcfactError, UsageError
+from lcfact.io import FORMATS, detect, input_paths, read_scene
 from lcfact.io.jsonio import dumps, write_text_atomic
 from lcfact.kernels.factorize import factorize as lc_factorize
 
@@ -35,6 +35,10 @@ class _Group(click.Group):
             return super().invoke(ctx)
         except LcfactError as exc:
             click.echo(f"Error: {exc}", err=True)
+            ctx.exit(2)
+        except OSError as exc:  # a file the system refuses to open, create or rename
+            where = f"{exc.filename}: " if exc.filename else ""
+            click.echo(f"Error: {where}{exc.strerror or exc}", err=True)
             ctx.exit(2)
 
 
@@ -64,16 +68,22 @@ def _check_plot(ctx: click.Context, param: click.Parameter, value: str | None) -
 
 def _threshold(ctx: click.Context, param: click.Parameter, value: float | None) -> float | None:
     """A gate's threshold: a finite number >= 0, else a usage error before any work."""
-    if value is not None and not (math.isfinite(value) and value >= 0):
+    if value is None:
+        return None
+    if not (math.isfinite(value) and value >= 0):
         raise UsageError(f"{param.opts[0]} {value:g}: expected a finite number >= 0 (pixels)")
-    return value
+    return value + 0.0  # -0 is 0
 
 
 def _guard(input: str, fmt: str | None, files: dict[str, str | None],
            folder: str | None = None, overwrite: bool = False) -> None:
-    """Refuse, before any work, outputs that would write over what the run reads."""
+    """Refuse, before any work, outputs that would write over what the run reads, and a
+    COLMAP model output from an input that is no COLMAP model."""
     from lcfact.io.outputs import check_outputs
 
+    if folder is not None and (fmt or detect(input)) != "colmap":
+        raise UsageError("--output writes a COLMAP model and needs a COLMAP input; use --ply "
+                         "or --p3d")
     check_outputs(*input_paths(input, fmt), files, ("--output", folder), overwrite=overwrite)
 
 
@@ -229,9 +239,6 @@ def triangulate(
         if scene.num_observations == 0:
             raise LcfactError(f"{input}: no observations to triangulate (the input has "
                               "cameras only)")
-        if output_dir is not None and scene.format != "colmap":
-            raise LcfactError("--output writes a COLMAP model and needs a COLMAP input; use "
-                              "--ply or --p3d")
         # what writes the COLMAP model back at the end (a streamed copy, or a whole parse to
         # change the encoding) and the colours (PLY) are kept aside; the scene goes on
         # without them
@@ -262,11 +269,10 @@ def triangulate(
     failed = [g for g in gates if not g.passed]
     for g in failed:
         click.echo(f"Gate failed: {g.reason}", err=True)
-    if failed:
-        sys.exit(1)
     if not fact.ok.all():
         click.echo(f"Warning: {int((~fact.ok).sum())} cameras have no LC factors; their "
                    "observations were not used", err=True)
+    if failed or not fact.ok.all():
         sys.exit(1)
 
 
@@ -303,16 +309,21 @@ def info(input: str, fmt: str | None, as_json: bool) -> None:
       lcfact info project/sparse            # every model under sparse/
       lcfact info fixtures/vgg-house --json | jq .track_lengths
     """
-    from lcfact.io.colmap.parse import SeveralModels
-    from lcfact.report.info import Info, ModelsInfo, build_info, models_info
+    from lcfact.io.colmap import SeveralModels
+    from lcfact.report.info import Info, ModelsInfo, UnreadableModel, build_info, models_info
     from lcfact.report.render import console, info_tables
+
+    def model(folder: str) -> Info | UnreadableModel:
+        try:
+            return build_info(read_scene(folder, "colmap"))
+        except InputError as exc:  # one damaged model does not hide the others
+            return UnreadableModel(folder, str(exc))
 
     found: Info | ModelsInfo
     try:
         found = build_info(read_scene(input, fmt))
     except SeveralModels as several:  # a parent of models: list each with its counts
-        found = models_info(input, [build_info(read_scene(str(d), "colmap"))
-                                    for d in several.models])
+        found = models_info(input, [model(str(d)) for d in several.models])
     if as_json:
         click.echo(dumps(found.to_json()), nl=False)
     else:

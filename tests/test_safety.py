@@ -294,10 +294,10 @@ def _temporaries(parent: Path) -> list[Path]:
 # the moments of a write, each as what is on disk when the kill comes
 _STAGES = {
     "temporary folder made": lambda tmp: True,
-    "cameras written": lambda tmp: any(p.name.startswith("images") for p in tmp.iterdir()),
+    "images being written": lambda tmp: any(p.name.startswith("images") for p in tmp.iterdir()),
     "points being written": lambda tmp: any(p.name.startswith("points3D")
                                             for p in tmp.iterdir()),
-    "marker written": lambda tmp: (tmp / MARKER).exists(),
+    "marker written, before the rename": lambda tmp: (tmp / MARKER).exists(),
 }
 
 
@@ -340,3 +340,136 @@ def test_sigkill_never_leaves_a_partial_model(tmp_path, encoding):
             if not previous and out.exists():
                 shutil.rmtree(out)
     assert len(hits) >= 4, hits  # the later moments are short: a kill may come too late
+
+
+# ------------------------------------------------------------------------------ more refusals
+
+
+def test_outputs_inside_the_model_folder_are_refused(work):
+    res = run("triangulate", "sparse/0", "--output", "o1", "--ply", "o1/points3D.bin")
+    assert res.exit_code == 2
+    assert res.stderr == ("Error: --output o1: would hold the file of --ply (points3D.bin); "
+                          "write it outside the model folder\n")
+    res = run("triangulate", "sparse/0", "--output", "o3", "--report", "o3/r.json")
+    assert res.exit_code == 2 and "would hold the file of --report" in res.stderr
+    assert not (work / "o1").exists() and not (work / "o3").exists()
+
+
+def test_dash_is_stdout_only_for_o(work):
+    res = run("triangulate", "sparse/0", "--report", "-", "--ply", "-")
+    assert res.exit_code == 2
+    assert res.stderr == "Error: --ply -: also named by --report\n"
+
+
+@pytest.mark.parametrize("where", [".", "", "../sub", "../sub/"])
+def test_output_never_replaces_the_current_folder(work, where, monkeypatch):
+    (work / "sub").mkdir()
+    monkeypatch.chdir(work / "sub")
+    res = run("triangulate", str(work / "sparse" / "0"), "--output", where, "--overwrite")
+    assert res.exit_code == 2
+    assert "is the current folder or one of its parents" in res.stderr
+    assert sorted(p.name for p in (work / "sub").iterdir()) == []
+
+
+def test_output_through_a_symlink_replaces_the_folder_it_names(work):
+    (work / "foreign").mkdir()
+    (work / "foreign" / "notes.txt").write_text("old")
+    (work / "flink").symlink_to("foreign")
+    assert run("triangulate", "sparse/0", "--output", "flink").exit_code == 2
+    assert run("triangulate", "sparse/0", "--output", "flink", "--overwrite").exit_code == 0
+    assert (work / "flink").is_symlink()
+    assert sorted(p.name for p in (work / "foreign").iterdir()) == [
+        MARKER, "cameras.bin", "images.bin", "points3D.bin"]
+
+
+def test_file_output_through_a_symlink_writes_its_target(work):
+    (work / "real.json").write_text("{}")
+    (work / "jlink.json").symlink_to("real.json")
+    assert run("factorize", "cams.P", "-o", "jlink.json").exit_code == 0
+    assert (work / "jlink.json").is_symlink()
+    assert json.loads((work / "real.json").read_text())["schema"] == "lcfact.factors/1"
+
+
+def test_special_files_are_written_in_place(work):
+    """A FIFO (like /dev/null, a special file) is written into, never replaced."""
+    import threading
+
+    fifo = work / "pipe"
+    os.mkfifo(fifo)
+    got: list[bytes] = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()))
+    reader.start()
+    res = run("factorize", "cams.P", "-o", str(fifo))
+    reader.join(timeout=30)
+    assert res.exit_code == 0
+    assert fifo.is_fifo()
+    assert json.loads(got[0])["schema"] == "lcfact.factors/1"
+
+
+@pytest.mark.parametrize("kind", ["loop", "long"])
+def test_unresolvable_outputs_are_one_line(work, kind):
+    if kind == "loop":
+        (work / "loop1").symlink_to("loop2")
+        (work / "loop2").symlink_to("loop1")
+        name = "loop1"
+    else:
+        name = "a" * 300
+    for args in (["--ply", name], ["--output", name], ["--report", f"{name}/x.json"]):
+        res = run("triangulate", "sparse/0", *args)
+        assert res.exit_code == 2, args
+        assert res.stderr.startswith(f"Error: {args[0]} {args[1]}: ")
+        assert len(res.stderr.splitlines()) == 1 and "Traceback" not in res.output
+
+
+def test_os_errors_while_writing_are_one_line(work):
+    res = subprocess.run([sys.executable, "-m", "lcfact", "factorize", "cams.P", "-o",
+                          "/proc/lcfact-test.json"], capture_output=True, text=True, cwd=work)
+    assert res.returncode == 2
+    assert len(res.stderr.splitlines()) == 1 and res.stderr.startswith("Error: ")
+    assert "Traceback" not in res.stderr
+
+
+def test_standard_input_is_an_input(work):
+    before = (work / "cams.P").read_bytes()
+    with open(work / "cams.P", "rb") as stdin:
+        res = subprocess.run([sys.executable, "-m", "lcfact", "factorize", "-", "-o", "cams.P"],
+                             stdin=stdin, capture_output=True, text=True, cwd=work)
+    assert res.returncode == 2
+    assert res.stderr == ("Error: -o cams.P: is an input of this run (standard input); choose "
+                          "another file\n")
+    assert (work / "cams.P").read_bytes() == before
+
+
+def test_negative_zero_threshold_is_zero(tmp_path):
+    res = run("triangulate", str(HOUSE), "--max-rms-error", "-0", "--json")
+    gate = json.loads(res.stdout)["gates"][0]
+    assert gate["threshold"] == 0 and str(gate["threshold"]) == "0.0"
+    assert "-0" not in res.stderr
+
+
+def test_warning_on_unfactored_cameras_survives_a_failed_gate(tmp_path):
+    d = tmp_path / "house"
+    shutil.copytree(HOUSE, d)
+    (d / "3D" / "house.000.P").write_text("1 0 0 0\n0 1 0 0\n1 1 0 0\n")  # rank 2: invalid
+    res = run("triangulate", str(d), "--max-mean-error", "0.0001")
+    assert res.exit_code == 1
+    lines = res.stderr.splitlines()
+    assert lines[0].startswith("Gate failed: ")
+    assert lines[-1] == ("Warning: 1 cameras have no LC factors; their observations were not "
+                         "used")
+
+
+def test_an_incomplete_sibling_model_is_named(two_models, monkeypatch):
+    monkeypatch.chdir(two_models.parent)
+    (two_models / "sparse" / "1" / "points3D.bin").unlink()
+    res = run("triangulate", "proj")
+    assert res.exit_code == 2
+    assert res.stderr.startswith("Error: proj/sparse: 2 COLMAP models here (proj/sparse/0, "
+                                 "proj/sparse/1)")
+    doc = json.loads(run("info", "proj", "--json").stdout)
+    assert doc["models"][0]["tracks"] == 1443
+    assert doc["models"][1] == {
+        "input": {"path": "proj/sparse/1", "format": "colmap"},
+        "error": "proj/sparse/1: incomplete COLMAP model: found cameras.bin, images.bin; a "
+                 "model needs cameras, images and points3D, all .bin or all .txt"}
+    assert "unreadable" in run("info", "proj").stdout

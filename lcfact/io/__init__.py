@@ -7,12 +7,16 @@ camera-list text file. ``-`` reads a camera list or factors JSON from standard i
 
 from __future__ import annotations
 
+import os
+import stat
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from lcfact.errors import InputError
 from lcfact.io import camlist, colmap, factors_json, vgg
+from lcfact.io.outputs import STDIN_PATH
 from lcfact.io.text import STDIN, decode, read_bytes
 from lcfact.scene import Scene
 
@@ -65,8 +69,9 @@ def input_paths(path: str | Path, fmt: str | None = None) -> tuple[tuple[Path, .
     InputError
         As :func:`detect` (a missing path, an unrecognised input, several models).
     """
-    if str(path) == STDIN:
-        return (), ()
+    if str(path) == STDIN:  # where standard input is a file, that file is read
+        stdin_is_file = sys.stdin is not None and _regular(0)
+        return ((Path(STDIN_PATH),) if stdin_is_file else ()), ()
     fmt = fmt or detect(path)
     if fmt == "colmap":
         d = colmap.locate(path)
@@ -79,6 +84,13 @@ def input_paths(path: str | Path, fmt: str | None = None) -> tuple[tuple[Path, .
                      *(f for f in (found.nview, found.p3d) if f is not None))
             return files, tuple(dict.fromkeys(f.parent for f in files))
     return (Path(path),), ()
+
+
+def _regular(fd: int) -> bool:
+    try:
+        return stat.S_ISREG(os.fstat(fd).st_mode)
+    except OSError:
+        return False
 
 
 def read_scene(path: str | Path, fmt: str | None = None) -> Scene:

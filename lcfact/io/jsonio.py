@@ -45,8 +45,13 @@ def write_atomic(path: str | Path, write: Callable[[Path], object]) -> None:
     """Write a file through ``write(tmp_path)`` into a temp file, then rename it over ``path``.
 
     A failure at any point leaves an existing ``path`` untouched and no temp file behind.
+    A symlink is followed (its target is replaced); a special file (``/dev/null``, a FIFO) is
+    written in place, never replaced.
     """
-    target = Path(path)
+    target = Path(path).resolve()
+    if target.exists() and not target.is_file():
+        write(target)
+        return
     directory = target.parent if str(target.parent) else Path(".")
     if not directory.is_dir():
         raise LcfactError(f"{target}: the folder {directory} does not exist")

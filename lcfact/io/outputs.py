@@ -2,18 +2,22 @@
 
 Checked before any work: an output file (``-o``, ``--report``, ``--ply``, ``--p3d``,
 ``--plot``) that resolves (through ``..``, trailing slashes, symlinks, or a hard link to the
-same inode) to a file the run reads is refused; so is a model folder (``--output``) that is,
-or holds, a folder or file the run reads. A COLMAP model is written into a new or empty
-folder, or over lcfact's own earlier output (its :data:`MARKER` file and model files, nothing
-else); any other non-empty folder needs ``--overwrite``, which replaces it whole.
+same inode) to a file the run reads, standard input included, is refused, and so are two
+outputs naming one file. A model folder (``--output``) is refused when it is, or holds, a
+folder or file the run reads, another output file, or the current folder. A COLMAP model is
+written into a new or empty folder, or over lcfact's own earlier output (its :data:`MARKER`
+file and model files, nothing else); any other non-empty folder needs ``--overwrite``, which
+replaces it whole.
 """
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Mapping
 from pathlib import Path
 
+from lcfact.conventions import MODEL_SCHEMA
 from lcfact.errors import UsageError
 from lcfact.io.colmap.format import MODEL_FILES
 
@@ -21,17 +25,28 @@ MARKER = ".lcfact-model.json"
 """The file lcfact writes into every COLMAP model folder it writes (schema and version)."""
 
 
-
 def _identity(p: Path) -> tuple[int, int] | None:
     try:
         st = p.stat()
-    except OSError:
+    except (OSError, RuntimeError):
         return None
     return st.st_dev, st.st_ino
 
 
 def _inside(p: Path, folder: Path) -> bool:
     return p == folder or folder in p.parents
+
+
+def resolved(option: str, value: str) -> Path:
+    """``value`` with ``..``, symlinks and trailing slashes resolved; a usage error for a path
+    that cannot be resolved (a symlink loop, a name too long)."""
+    try:
+        path = Path(value).resolve()
+        path.exists()  # raises for names the system refuses
+    except (OSError, RuntimeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise UsageError(f"{option} {value}: {reason}") from None
+    return path
 
 
 def check_outputs(
@@ -50,6 +65,7 @@ def check_outputs(
         What the run reads (:func:`lcfact.io.input_paths`).
     files : mapping of str to str or None
         Output files by option name (``{"--report": "r.json"}``); None where not given.
+        ``-o -`` is standard output; for the other options ``-`` is a file name.
     folder : (str, str or None)
         The option and value of a model-folder output, if any.
     overwrite : bool
@@ -60,30 +76,36 @@ def check_outputs(
     UsageError
         Naming the option, its value and the input it would destroy.
     """
-    inputs = {p.resolve(): p for p in input_files}
+    inputs = {resolved("INPUT", str(p)): p for p in input_files}
     inodes = {i: p for p in input_files if (i := _identity(p)) is not None}
-    folders = {d.resolve(): d for d in input_folders}
+    folders = {resolved("INPUT", str(d)): d for d in input_folders}
+    option, value = folder
+    model = resolved(option, value) if value is not None else None
     seen: dict[Path, str] = {}
     for option, value in files.items():
-        if value is None or value == "-":
+        if value is None or (value == "-" and option == "-o"):
             continue
-        target = Path(value).resolve()
+        target = resolved(option, value)
         where = f"{option} {value}"
         identity = _identity(target)
         hit = inputs.get(target) or (inodes.get(identity) if identity else None)
         if hit is not None:
-            raise UsageError(f"{where}: is an input of this run ({hit}); choose another file")
+            raise UsageError(f"{where}: is an input of this run ({_shown(hit)}); choose another "
+                             "file")
         if target.is_dir():
             raise UsageError(f"{where}: is a folder; expected a file name")
+        if model is not None and _inside(target, model):
+            raise UsageError(f"{folder[0]} {folder[1]}: would hold the file of {option} "
+                             f"({target.name}); write it outside the model folder")
         if not target.parent.is_dir():
             raise UsageError(f"{where}: the folder {Path(value).parent} does not exist")
         if target in seen:
             raise UsageError(f"{where}: also named by {seen[target]}")
         seen[target] = option
     option, value = folder
-    if value is None:
+    if value is None or model is None:
         return
-    target = Path(value).resolve()
+    target = model
     where = f"{option} {value}"
     for d in folders:
         if _inside(d, target):
@@ -94,6 +116,9 @@ def check_outputs(
         if _inside(p, target):
             raise UsageError(f"{where}: holds an input of this run ({inputs[p]}); choose "
                              "another folder")
+    if _inside(Path.cwd().resolve(), target):
+        raise UsageError(f"{where}: is the current folder or one of its parents; choose "
+                         "another folder")
     if target.exists() and not target.is_dir():
         raise UsageError(f"{where}: exists and is not a folder")
     if not target.parent.is_dir():
@@ -104,7 +129,21 @@ def check_outputs(
                          "choose a new folder, or pass --overwrite to replace it whole")
 
 
+def _shown(p: Path) -> str:
+    return "standard input" if str(p) == STDIN_PATH else str(p)
+
+
+STDIN_PATH = "/dev/stdin"
+"""Standard input as a path: where it is a file, outputs must not land on it either."""
+
+
 def _own_output(d: Path) -> bool:
     """A folder lcfact wrote that holds nothing else: its marker and model files only."""
     names = {e.name for e in os.scandir(d)}
-    return MARKER in names and names <= {MARKER, *MODEL_FILES}
+    if MARKER not in names or not names <= {MARKER, *MODEL_FILES}:
+        return False
+    try:
+        marker = json.loads((d / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(marker, dict) and marker.get("schema") == MODEL_SCHEMA

@@ -123,11 +123,23 @@ class Info:
 
 
 @dataclass(frozen=True)
-class ModelsInfo:
-    """The info of a folder holding several COLMAP models: one :class:`Info` per model."""
+class UnreadableModel:
+    """One of several models that cannot be read: its folder and the reader's error."""
 
     path: str
-    models: tuple[Info, ...]
+    error: str
+
+    def to_json(self) -> JSON:
+        return {"input": {"path": self.path, "format": "colmap"}, "error": self.error}
+
+
+@dataclass(frozen=True)
+class ModelsInfo:
+    """The info of a folder holding several COLMAP models: one :class:`Info` per model, or
+    an :class:`UnreadableModel` for a damaged or incomplete one."""
+
+    path: str
+    models: tuple[Info | UnreadableModel, ...]
 
     SCHEMA: ClassVar[str] = SCHEMA
 
@@ -169,6 +181,6 @@ def build_info(scene: Scene) -> Info:
     )
 
 
-def models_info(path: str, models: Sequence[Info]) -> ModelsInfo:
+def models_info(path: str, models: Sequence[Info | UnreadableModel]) -> ModelsInfo:
     """The info of the folder ``path`` holding several COLMAP models."""
     return ModelsInfo(path, tuple(models))

@@ -15,7 +15,7 @@ import numpy as np
 from rich.console import Console, Group, RenderableType
 from rich.table import Table
 
-from lcfact.report.info import Info, ModelsInfo
+from lcfact.report.info import Info, ModelsInfo, UnreadableModel
 
 if TYPE_CHECKING:
     from rich.progress import Progress, TaskID
@@ -184,12 +184,16 @@ def report_tables(report: Report) -> Group:
 
 def _models_table(info: ModelsInfo) -> Table:
     t = Table(title=f"lcfact info {info.path}: {len(info.models)} COLMAP models")
-    for column in ("model", "images", "tracks", "observations", "mean track length"):
+    for column in ("model", "cameras", "images", "tracks", "observations",
+                   "mean track length"):
         t.add_column(column, justify="left" if column == "model" else "right")
     for m in info.models:
+        if isinstance(m, UnreadableModel):
+            t.add_row(m.path, f"unreadable: {m.error}", "", "", "", "")
+            continue
         mean = m.mean_track_length
-        t.add_row(m.path, str(m.images), str(m.tracks), str(m.observations),
-                  "" if mean is None else f"{mean:.3f}")
+        t.add_row(m.path, str(len(m.camera_models)), str(m.images), str(m.tracks),
+                  str(m.observations), "" if mean is None else f"{mean:.3f}")
     return t
 
 

@@ -35,6 +35,7 @@ from lcfact.io.colmap.format import (
     INVALID_ID_U64,
     KEYPOINT,
     MAX_ID32,
+    MODEL_FILES,
     PARTS,
     POINT_LENGTH,
     POINT_RECORD,
@@ -135,10 +136,7 @@ def locate(path: str | Path) -> Path | None:
         return None
     if _model_files(p):
         return p
-    present = sorted(
-        f.name for f in p.iterdir() if f.name.rsplit(".", 1)[0] in PARTS and f.suffix in
-        (".bin", ".txt")
-    )
+    present = _model_parts(p)
     if present:
         raise InputError(
             p,
@@ -147,15 +145,20 @@ def locate(path: str | Path) -> Path | None:
         )
     if (p / "sparse").is_dir():
         return locate(p / "sparse")
-    subs = sorted(
-        (d for d in p.iterdir() if d.is_dir() and d.name.isdigit() and _model_files(d)),
-        key=lambda d: int(d.name),
-    )
+    # numbered models (COLMAP's mapper writes 0/, 1/, ...): complete or not, each counts
+    subs = sorted((d for d in p.iterdir() if d.is_dir() and d.name.isdigit() and
+                   _model_parts(d)), key=lambda d: int(d.name))
     if not subs:
         return None
     if len(subs) > 1:
         raise SeveralModels(p, tuple(subs))
     return subs[0]
+
+
+def _model_parts(d: Path) -> list[str]:
+    """The names of the model files (cameras, images, points3D) in the folder ``d``."""
+    return sorted(f.name for f in d.iterdir() if f.name.rsplit(".", 1)[0] in PARTS
+                  and f.suffix in (".bin", ".txt"))
 
 
 class SeveralModels(InputError):
@@ -165,7 +168,7 @@ class SeveralModels(InputError):
     Attributes
     ----------
     models : tuple of Path
-        The model folders, in numeric order.
+        The numbered folders holding model files, in numeric order (complete or not).
     """
 
     def __init__(self, path: Path, models: tuple[Path, ...]) -> None:
@@ -177,8 +180,7 @@ class SeveralModels(InputError):
 
 def model_part_files(d: Path) -> tuple[Path, ...]:
     """Every model file in the folder ``d`` (either encoding, rigs and frames included)."""
-    return tuple(d / f"{part}{ext}" for part in PARTS + EXTRA_PARTS for ext in (".bin", ".txt")
-                 if (d / f"{part}{ext}").is_file())
+    return tuple(d / name for name in sorted(MODEL_FILES) if (d / name).is_file())
 
 
 # ------------------------------------------------------------------------------ binary

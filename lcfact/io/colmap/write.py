@@ -358,7 +358,8 @@ def _write_model_dir(target: Path, fill: Callable[[Path], None]) -> None:
     was, or absent (between the two renames of a replacement), or complete; never partial.
     The new folder carries lcfact's marker file (:data:`lcfact.io.outputs.MARKER`).
     """
-    parent = target.parent if str(target.parent) else Path(".")
+    target = target.resolve()  # through a symlink: the folder it names is replaced
+    parent = target.parent
     if not parent.is_dir():
         raise LcfactError(f"{target}: the folder {parent} does not exist")
     if target.exists() and not target.is_dir():
