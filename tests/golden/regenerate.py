@@ -85,9 +85,14 @@ def render(golden: Golden) -> bytes:
     return res.stdout_bytes
 
 
+TINY = 1e-6
+"""Numbers smaller than this are compared to ``rtol * TINY`` absolutely: a value that is 0 on
+one CPU may be 1e-17 on another."""
+
+
 def _numbers_differ(a: float, b: float, rtol: float) -> bool:
-    return not (math.isfinite(a) and math.isfinite(b)) or abs(a - b) > rtol * max(abs(a),
-                                                                                 abs(b))
+    return not (math.isfinite(a) and math.isfinite(b)) or abs(a - b) > rtol * max(
+        abs(a), abs(b), TINY)
 
 
 def json_differences(expected: Any, actual: Any, rtol: float, path: str = "$",
