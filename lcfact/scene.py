@@ -151,6 +151,17 @@ class Scene:
         return Groups.of(self.obs_track, self.num_tracks)
 
     @cached_property
+    def cameras_of_views(self) -> tuple[I64, I64]:
+        """The COLMAP cameras the views use: the first view of each camera (C,), in order
+        of camera id, and each view's camera index 0..C-1 (V,) (computed once)."""
+        if self.camera_models is None:
+            n = len(self.cameras)
+            return np.arange(n), np.arange(n)
+        ids = np.array([cm.camera_id for cm in self.camera_models], dtype=np.int64)
+        _, first, index = np.unique(ids, return_index=True, return_inverse=True)
+        return first.astype(np.int64), index.astype(np.int64).ravel()
+
+    @cached_property
     def by_view(self) -> Groups:
         """The observations grouped by view (computed once, on first use)."""
         return Groups.of(self.obs_view, len(self.cameras))

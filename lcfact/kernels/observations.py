@@ -22,18 +22,20 @@ from lcfact.types import F64
 
 def _model_groups(
     scene: Scene, view: NDArray[np.int64]
-) -> list[tuple[int, NDArray[np.bool_] | slice]]:
-    """(first view of a COLMAP camera, selection of the observations of its views).
+) -> list[tuple[int, NDArray[np.int64] | slice]]:
+    """(first view of a COLMAP camera, the observations of its views), for every camera the
+    observations ``view`` (M,) use; one stable sort, O(M log M + C), no mask per camera.
 
-    A scene with one camera (the common case) gets ``slice(None)``: no mask copies.
+    A scene with one camera (the common case) gets ``slice(None)``: no copies.
     """
-    assert scene.camera_models is not None
-    cam_of_view = np.array([cm.camera_id for cm in scene.camera_models])
-    uniq = np.unique(cam_of_view)
-    if len(uniq) == 1:
+    first, camera_of_view = scene.cameras_of_views
+    if len(first) == 1:
         return [(0, slice(None))]
-    cams = cam_of_view[view]
-    return [(int(np.argmax(cam_of_view == cid)), cams == cid) for cid in uniq]
+    cams = camera_of_view[view]
+    order = np.argsort(cams, kind="stable")
+    bounds = np.searchsorted(cams[order], np.arange(len(first) + 1))
+    return [(int(first[c]), order[bounds[c]:bounds[c + 1]]) for c in range(len(first))
+            if bounds[c + 1] > bounds[c]]
 
 
 def has_distortion(scene: Scene) -> bool:
