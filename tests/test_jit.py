@@ -111,7 +111,9 @@ def test_default_uses_numpy_for_small_batches(monkeypatch, rng):
     p, *_ = pinhole_cameras(rng, 10)
     factorize(p)
     assert calls == []
-    minimum = dispatch.MINIMUM["factorize"]
+    gain = dispatch.GAIN_US["factorize"] * 1e-6  # seconds saved per camera
+    minimum = int(dispatch.WARM_SECONDS / gain) + 1  # pays once numba is loaded
+    assert dispatch.pays("factorize", minimum)  # this test module has loaded numba
     monkeypatch.setenv("LCFACT_NO_JIT", "1")
     p, *_ = pinhole_cameras(rng, minimum)
     factorize(p)
@@ -119,7 +121,7 @@ def test_default_uses_numpy_for_small_batches(monkeypatch, rng):
     monkeypatch.delenv("LCFACT_NO_JIT")
     monkeypatch.delitem(__import__("sys").modules, "numba", raising=False)
     assert not dispatch.use_compiled("factorize", minimum)  # cold: not worth loading
-    assert dispatch.use_compiled("factorize", dispatch.COLD_FACTOR * minimum)
+    assert dispatch.use_compiled("factorize", int(dispatch.COLD_SECONDS / gain) + 1)
 
 
 def test_symmedian_kernel_equals_numpy(rng):

@@ -1,12 +1,12 @@
 """The one place that chooses compiled (numba) or numpy for a piece of work.
 
 Every compiled kernel (``lcfact.kernels.numba_*``, installed with ``lcfact[fast]``) has a
-numpy twin that gives the same numbers within roundoff. Loading numba and a cached kernel
-costs about 0.5 s per process, so a kernel is used only for work large enough to pay for it:
-:data:`MINIMUM` says from which size, measured on this project's benchmark machine. Until
-numba is loaded in the process, the work must be :data:`COLD_FACTOR` times larger.
-``LCFACT_NO_JIT=1`` turns every kernel off; a caller's explicit ``jit=True`` or ``False``
-overrides both (the tests run both paths).
+numpy twin that gives the same numbers within roundoff. A kernel is used where it saves more
+time than it costs to load: :data:`GAIN_US` is how much faster it is per item of work and
+:data:`COLD_SECONDS` / :data:`WARM_SECONDS` what loading costs, all measured on this
+project's 2-core benchmark machine (``tests/benchmarks/run.py``). ``LCFACT_NO_JIT=1`` turns
+every kernel off; a caller's explicit ``jit=True`` or ``False`` overrides both (the tests run
+both paths).
 
 Imports nothing of lcfact, so every layer may ask it.
 """
@@ -20,20 +20,28 @@ import sys
 AVAILABLE = importlib.util.find_spec("numba") is not None
 """Whether numba is installed."""
 
-COLD_FACTOR = 50
-"""How much larger the work must be while numba is not yet loaded in this process."""
+COLD_SECONDS = 1.0
+"""Importing numba and loading the first cached (parallel) kernel in a process."""
+WARM_SECONDS = 0.03
+"""Loading one more cached kernel once numba is loaded."""
 
-MINIMUM = {
-    "factorize": 20_000,
-    "symmedian": 200_000,
-    "camera_models": 200_000,
-    "refine": 20_000,
-    "colmap_records": 4_000,
+GAIN_US = {
+    "factorize": 0.37,
+    "symmedian": 0.3,
+    "camera_models": 0.15,
+    "refine": 33.0,
+    "colmap_records": 2.0,
 }
-"""Size of the work (cameras to factorize; observations to triangulate, to undistort and
-reproject, to refine; point records to walk in a binary COLMAP file) from which each compiled
-kernel pays for itself in a process that has numba loaded. Refinement pays early: the numpy
-path takes about seven projections an iteration, the kernel one analytic Jacobian."""
+"""Microseconds the compiled kernel saves per item: per camera to factorize; per observation
+to triangulate, to undistort and reproject, to refine (numeric Jacobians through pycolmap on
+the numpy path, analytic ones compiled); per point record walked in a binary COLMAP file."""
+
+
+def pays(work: str, size: int) -> bool:
+    """Whether the compiled kernel for ``size`` items of ``work`` saves more than it costs to
+    load in this process (numba loaded already or not)."""
+    load = WARM_SECONDS if "numba" in sys.modules else COLD_SECONDS
+    return size * GAIN_US[work] * 1e-6 > load
 
 
 def enabled() -> bool:
@@ -42,11 +50,12 @@ def enabled() -> bool:
 
 
 def use_compiled(work: str, size: int, jit: bool | None = None) -> bool:
-    """Whether ``work`` (a key of :data:`MINIMUM`) of ``size`` items runs compiled.
+    """Whether ``size`` items of ``work`` run compiled.
 
     Parameters
     ----------
     work : str
+        A key of :data:`GAIN_US`.
     size : int
     jit : bool, optional
         True or False: the caller's choice (True needs numba installed). None: where it pays.
@@ -55,4 +64,4 @@ def use_compiled(work: str, size: int, jit: bool | None = None) -> bool:
         return jit and AVAILABLE
     if not enabled():
         return False
-    return size >= MINIMUM[work] * (1 if "numba" in sys.modules else COLD_FACTOR)
+    return pays(work, size)
