@@ -252,3 +252,20 @@ def test_compiled_undistortion_equals_pycolmap(model, monkeypatch):
     monkeypatch.setattr(obs, "_compiled_models", lambda s, m: pack(s))
     got = obs.undistorted(scene, scene.obs_view, scene.obs_xy)
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-8)
+
+
+def test_kernel_cache_goes_to_the_user_cache_folder(tmp_path):
+    """Compiled kernels are cached in a per-user folder (here LCFACT_CACHE_DIR), never beside
+    the installed package, which a read-only install cannot write."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["LCFACT_CACHE_DIR"] = str(tmp_path)
+    code = ("import numpy as np, lcfact; lcfact.factorize(np.random.rand(4, 3, 4), jit=True);"
+            "import os; print(os.environ['NUMBA_CACHE_DIR'])")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == str(tmp_path / "numba")
+    assert any(p.suffix == ".nbi" for p in (tmp_path / "numba").rglob("*"))

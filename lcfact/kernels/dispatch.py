@@ -16,6 +16,7 @@ from __future__ import annotations
 import importlib.util
 import os
 import sys
+from pathlib import Path
 
 AVAILABLE = importlib.util.find_spec("numba") is not None
 """Whether numba is installed."""
@@ -42,6 +43,21 @@ def pays(work: str, size: int) -> bool:
     load in this process (numba loaded already or not)."""
     load = WARM_SECONDS if "numba" in sys.modules else COLD_SECONDS
     return size * GAIN_US[work] * 1e-6 > load
+
+
+def cache_dir() -> Path:
+    """Where compiled kernels are cached: ``$LCFACT_CACHE_DIR/numba``, else the platform's
+    per-user cache folder (``$XDG_CACHE_HOME`` or ``~/.cache`` on Linux,
+    ``~/Library/Caches`` on macOS, ``%LOCALAPPDATA%`` on Windows) + ``lcfact/numba``."""
+    if os.environ.get("LCFACT_CACHE_DIR"):
+        return Path(os.environ["LCFACT_CACHE_DIR"]) / "numba"
+    if sys.platform == "win32":
+        base = Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
+    elif sys.platform == "darwin":
+        base = Path.home() / "Library" / "Caches"
+    else:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "lcfact" / "numba"
 
 
 def enabled() -> bool:

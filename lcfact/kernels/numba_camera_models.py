@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
-from numba import prange
 
 from lcfact.geometry.camera_models import LINEAR, PINHOLE, Packed
 from lcfact.geometry.cheirality import Cheirality
+from lcfact.kernels.numba_loader import numba, prange
 from lcfact.types import F64
 
 

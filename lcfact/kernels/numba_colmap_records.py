@@ -9,9 +9,9 @@ code of :func:`lcfact.io.colmap.stream._points`. The tests run both paths.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
-from numba import prange
+
+from lcfact.kernels.numba_loader import numba, prange
 
 
 @numba.njit(cache=True)
