@@ -10,15 +10,15 @@ The library API (see :mod:`lcfact.api`)::
     tri = lcfact.triangulate(scene, f, refine=True)
     rep = lcfact.report(scene, f, tri)
 
-``import lcfact`` loads numpy, the maths and the report objects only: the readers,
-pycolmap, rich and numba are imported when first needed.
+``import lcfact`` loads nothing but the conventions: every public name is imported on first
+use, and pycolmap, rich and numba only when a step needs them.
 """
 
 from __future__ import annotations
 
 import sys
 import types
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 
 class _Package(types.ModuleType):
@@ -37,23 +37,48 @@ class _Package(types.ModuleType):
 
 sys.modules[__name__].__class__ = _Package
 
-from lcfact.api import (  # noqa: E402 (after the module type is set)
-    DERIVED,
-    PARAMETERS,
-    Factors,
-    factorize,
-    read,
-    read_scene,
-    report,
-    triangulate,
-)
 from lcfact.conventions import VERSION as __version__  # noqa: E402
 from lcfact.conventions import FSign, Mirror  # noqa: E402
-from lcfact.geometry.factorize import KINDS, PARAM_NAMES, Composition  # noqa: E402
-from lcfact.geometry.krt import KRt  # noqa: E402
-from lcfact.kernels.triangulate import Triangulation  # noqa: E402
-from lcfact.report.triangulation import Report  # noqa: E402
-from lcfact.scene import Scene  # noqa: E402
+
+if TYPE_CHECKING:
+    from lcfact.api import (
+        DERIVED,
+        PARAMETERS,
+        Factors,
+        factorize,
+        read,
+        read_scene,
+        report,
+        triangulate,
+    )
+    from lcfact.geometry.factorize import KINDS, PARAM_NAMES, Composition
+    from lcfact.geometry.krt import KRt
+    from lcfact.kernels.triangulate import Triangulation
+    from lcfact.report.triangulation import Report
+    from lcfact.scene import Scene
+
+_LAZY = {
+    "DERIVED": "lcfact.api", "PARAMETERS": "lcfact.api", "Factors": "lcfact.api",
+    "factorize": "lcfact.api", "read": "lcfact.api", "read_scene": "lcfact.api",
+    "report": "lcfact.api", "triangulate": "lcfact.api",
+    "KINDS": "lcfact.geometry.factorize", "PARAM_NAMES": "lcfact.geometry.factorize",
+    "Composition": "lcfact.geometry.factorize", "KRt": "lcfact.geometry.krt",
+    "Triangulation": "lcfact.kernels.triangulate", "Report": "lcfact.report.triangulation",
+    "Scene": "lcfact.scene",
+}
+"""The public names, imported on first use: ``import lcfact.cli`` (and ``lcfact --version``)
+then loads no numpy until a command needs it."""
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module 'lcfact' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(_LAZY[name]), name)
+    globals()[name] = value  # once: later lookups find it directly
+    return value
+
 
 __all__ = [
     "DERIVED",

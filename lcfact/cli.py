@@ -7,18 +7,18 @@ usage error (then nothing is written). Errors are one ``Error: ...`` line on std
 from __future__ import annotations
 
 import math
+import os
 import sys
 from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
 from lcfact import __version__
+from lcfact.conventions import INPUT_FORMATS
 from lcfact.errors import InputError, LcfactError, UsageError
-from lcfact.io import FORMATS, detect, input_paths, read_scene
-from lcfact.io.jsonio import dumps, write_text_atomic
-from lcfact.kernels.factorize import factorize as lc_factorize
 
 if TYPE_CHECKING:
     from lcfact.kernels.triangulate import Triangulation
@@ -44,7 +44,7 @@ class _Group(click.Group):
 
 def _input_options(func: F) -> F:
     func = click.option(
-        "--format", "fmt", type=click.Choice(FORMATS), default=None,
+        "--format", "fmt", type=click.Choice(INPUT_FORMATS), default=None,
         help="Input format (default: detected).",
     )(func)
     return click.argument("input", metavar="INPUT")(func)
@@ -79,6 +79,7 @@ def _guard(input: str, fmt: str | None, files: dict[str, str | None],
            folder: str | None = None, overwrite: bool = False) -> None:
     """Refuse, before any work, outputs that would write over what the run reads, and a
     COLMAP model output from an input that is no COLMAP model."""
+    from lcfact.io import detect, input_paths
     from lcfact.io.outputs import check_outputs
 
     if folder is not None and (fmt or detect(input)) != "colmap":
@@ -87,11 +88,23 @@ def _guard(input: str, fmt: str | None, files: dict[str, str | None],
     check_outputs(*input_paths(input, fmt), files, ("--output", folder), overwrite=overwrite)
 
 
+def _steps() -> AbstractContextManager[Callable[[str], None]]:
+    """Progress on stderr where it is a terminal (rich's :class:`~lcfact.report.render.Steps`);
+    elsewhere nothing, without loading rich."""
+    if not sys.stderr.isatty() and not os.environ.get("FORCE_COLOR"):
+        return nullcontext(lambda _name: None)
+    from lcfact.report.render import Steps
+
+    return Steps()
+
+
 def _emit(text: str, output: str | None) -> None:
     """Write ``text`` to ``output`` atomically, or to stdout."""
     if output is None or output == "-":
         click.echo(text, nl=False)
     else:
+        from lcfact.io.jsonio import write_text_atomic
+
         write_text_atomic(output, text)
 
 
@@ -143,6 +156,10 @@ def factorize(
       cat cams.txt | lcfact factorize - | jq '.cameras[].params.f'
       lcfact factorize fixtures/vgg-house --plot cameras.png
     """
+    from lcfact.io import read_scene
+    from lcfact.io.jsonio import dumps
+    from lcfact.kernels.factorize import factorize as lc_factorize
+
     _guard(input, fmt, {"-o": output, "--plot": plot})
     scene = read_scene(input, fmt)
     fact = lc_factorize(scene.cameras, mirror=mirror, f_sign=f_sign)
@@ -227,13 +244,15 @@ def triangulate(
       lcfact triangulate model/ --refine --output model_refined/ --ply points.ply
       lcfact triangulate fixtures/vgg-house --refine --plot residuals.png
     """
+    from lcfact.io import read_scene
+    from lcfact.io.jsonio import dumps, write_text_atomic
+    from lcfact.kernels.factorize import factorize as lc_factorize
     from lcfact.kernels.triangulate import triangulate as run_triangulation
-    from lcfact.report.render import Steps, console, report_tables
     from lcfact.report.triangulation import Gates, build_report, evaluate_gates
 
     _guard(input, fmt, {"--report": report_file, "--ply": ply, "--p3d": p3d, "--plot": plot},
            output_dir, overwrite)
-    with Steps() as step:
+    with _steps() as step:
         step("reading")
         scene = read_scene(input, fmt)
         if scene.num_observations == 0:
@@ -265,6 +284,8 @@ def triangulate(
     if as_json:
         click.echo(dumps(report.to_json()), nl=False)
     else:
+        from lcfact.report.render import console, report_tables
+
         console().print(report_tables(report))
     failed = [g for g in gates if not g.passed]
     for g in failed:
@@ -309,9 +330,10 @@ def info(input: str, fmt: str | None, as_json: bool) -> None:
       lcfact info project/sparse            # every model under sparse/
       lcfact info fixtures/vgg-house --json | jq .track_lengths
     """
+    from lcfact.io import read_scene
     from lcfact.io.colmap import SeveralModels
+    from lcfact.io.jsonio import dumps
     from lcfact.report.info import Info, ModelsInfo, UnreadableModel, build_info, models_info
-    from lcfact.report.render import console, info_tables
 
     def model(folder: str) -> Info | UnreadableModel:
         try:
@@ -327,6 +349,8 @@ def info(input: str, fmt: str | None, as_json: bool) -> None:
     if as_json:
         click.echo(dumps(found.to_json()), nl=False)
     else:
+        from lcfact.report.render import console, info_tables
+
         console().print(info_tables(found))
 
 

@@ -7,6 +7,9 @@ from enum import Enum
 VERSION = "0.1.0"
 """lcfact's version, written into every JSON document and model marker it writes."""
 
+INPUT_FORMATS = ("colmap", "vgg", "camlist", "factors")
+"""The input formats lcfact reads (``--format``)."""
+
 FACTORS_SCHEMA = "lcfact.factors/1"
 """``lcfact factorize``'s JSON (read back by the ``factors`` reader)."""
 TRIANGULATION_SCHEMA = "lcfact.triangulation/1"

@@ -14,13 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
+from lcfact.conventions import INPUT_FORMATS
 from lcfact.errors import InputError
 from lcfact.io import camlist, colmap, factors_json, vgg
 from lcfact.io.outputs import STDIN_PATH
 from lcfact.io.text import STDIN, decode, read_bytes
 from lcfact.scene import Scene
 
-FORMATS = ("colmap", "vgg", "camlist", "factors")
+FORMATS = INPUT_FORMATS
 
 
 def _looks_like_json(text: str) -> bool:
