@@ -105,6 +105,10 @@ def triangulate(
     """
     say = step or (lambda _name: None)
     track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
+    if refine and jit is None and camera_models.pack(scene) is not None and \
+            dispatch.use_compiled("refine", len(track)):
+        # the refinement will load numba: loaded now, every earlier step's kernel pays too
+        from lcfact.kernels import numba_loader  # noqa: F401
     say("undistorting and triangulating symmedian points")
     geometry = view_geometry(factors)
     points = triangulate_observations(

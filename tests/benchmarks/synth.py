@@ -28,7 +28,10 @@ MAX_RUN = 8
 PARAMS = {"SIMPLE_PINHOLE": [1200.0, 960, 540], "PINHOLE": [1200.0, 1190, 960, 540],
           "SIMPLE_RADIAL": [1200.0, 960, 540, -0.05],
           "RADIAL": [1200.0, 960, 540, -0.05, 0.01],
-          "OPENCV": [1200.0, 1190, 960, 540, -0.05, 0.01, 1e-4, -1e-4]}
+          "OPENCV": [1200.0, 1190, 960, 540, -0.05, 0.01, 1e-4, -1e-4],
+          "OPENCV_FISHEYE": [1200.0, 1190, 960, 540, 0.02, -0.01, 0.003, -0.001],
+          "FULL_OPENCV": [1200.0, 1190, 960, 540, -0.05, 0.01, 1e-4, -1e-4, 0.002, -0.001,
+                          0.0005, 0.0001]}
 
 
 def _qvec(r: np.ndarray) -> np.ndarray:
@@ -42,9 +45,9 @@ def _qvec(r: np.ndarray) -> np.ndarray:
 class _Layout:
     """Ring of images, point groups and where each group's observations sit."""
 
-    def __init__(self, observations: int, seed: int) -> None:
+    def __init__(self, observations: int, seed: int, images: int | None = None) -> None:
         self.seed = seed
-        self.n_img = max(20, int(np.sqrt(observations) / 4))
+        self.n_img = images or max(20, int(np.sqrt(observations) / 4))
         ang = np.linspace(0, 2 * np.pi, self.n_img, endpoint=False)
         centre = np.stack([20 * np.cos(ang), 20 * np.sin(ang), 2 * np.sin(3 * ang)], axis=1)
         z = -centre / np.linalg.norm(centre, axis=1, keepdims=True)
@@ -73,7 +76,21 @@ class _Layout:
                 rng.integers(0, 256, (n, 3)).astype(np.uint8))
 
 
-def _write_images(path: Path, lay: _Layout, cm: CameraModel) -> None:
+def _cameras(cm: CameraModel, n: int) -> list[CameraModel]:
+    """``n`` cameras like ``cm`` with focal lengths 1 % apart (ids 1..n)."""
+    scale = np.linspace(0.99, 1.01, n) if n > 1 else np.ones(1)
+    focal = camera_models.model_by_name(cm.model)
+    assert focal is not None
+    out = []
+    for k in range(n):
+        params = list(cm.params)
+        for i in focal.focal_idxs:
+            params[i] *= float(scale[k])
+        out.append(CameraModel(cm.model, cm.width, cm.height, tuple(params), k + 1))
+    return out
+
+
+def _write_images(path: Path, lay: _Layout, cams: list[CameraModel]) -> None:
     qvec = _qvec(lay.rot)
     kp = np.dtype([("x", "<f8"), ("y", "<f8"), ("id", "<u8")])
     with open(path, "wb") as f:
@@ -87,12 +104,14 @@ def _write_images(path: Path, lay: _Layout, cm: CameraModel) -> None:
                 xc = xyz[sel] @ lay.rot[v].T + lay.tvec[v]
                 noise = np.random.default_rng([lay.seed, g, d, 1]).normal(0, 0.5, (len(sel), 2))
                 b = np.zeros(len(sel), dtype=kp)
+                cm = cams[v % len(cams)]
                 xy = pycolmap.project(cm, xc) + noise
                 b["x"], b["y"], b["id"] = xy[:, 0], xy[:, 1], lay.first_id[g] + sel
                 blocks.append(b)
             keypoints = np.concatenate(blocks)
             assert len(keypoints) == lay.offset[v, -1]
-            f.write(struct.pack("<I7dI", v + 1, *qvec[v], *lay.tvec[v], 1))
+            f.write(struct.pack("<I7dI", v + 1, *qvec[v], *lay.tvec[v],
+                                cams[v % len(cams)].camera_id))
             f.write(f"{v:06d}.jpg".encode() + b"\0" + struct.pack("<Q", len(keypoints)))
             f.write(keypoints.tobytes())
 
@@ -119,19 +138,24 @@ def _write_points(path: Path, lay: _Layout) -> int:
 
 
 def write_model(path: str | Path, observations: int, model: str = "SIMPLE_RADIAL",
-                seed: int = 0) -> Path:
+                seed: int = 0, *, per_image: bool = False, images: int | None = None) -> Path:
     """Write a synthetic binary model with about ``observations`` observations to ``path``
-    (its points are the noise-free ones); returns ``path``."""
+    (its points are the noise-free ones); returns ``path``.
+
+    ``per_image``: one camera per image (COLMAP's default), else one shared camera.
+    ``images``: how many images (default: about sqrt(observations) / 4, at least 20)."""
     out = Path(path)
     out.mkdir(parents=True, exist_ok=True)
     info = camera_models.model_by_name(model)
     assert info is not None
     params = PARAMS[model]
-    cm = CameraModel(model, 1920, 1080, tuple(params), 1)
-    lay = _Layout(observations, seed)
-    (out / "cameras.bin").write_bytes(struct.pack("<QIiQQ", 1, 1, info.model_id, 1920, 1080)
-                                      + np.asarray(params, "<f8").tobytes())
-    _write_images(out / "images.bin", lay, cm)
+    lay = _Layout(observations, seed, images)
+    cams = _cameras(CameraModel(model, 1920, 1080, tuple(params), 1),
+                    lay.n_img if per_image else 1)
+    (out / "cameras.bin").write_bytes(struct.pack("<Q", len(cams)) + b"".join(
+        struct.pack("<IiQQ", cm.camera_id, info.model_id, 1920, 1080)
+        + np.asarray(cm.params, "<f8").tobytes() for cm in cams))
+    _write_images(out / "images.bin", lay, cams)
     _write_points(out / "points3D.bin", lay)
     return out
 
@@ -141,8 +165,12 @@ def main() -> None:
     ap.add_argument("out")
     ap.add_argument("--observations", type=int, default=1_000_000)
     ap.add_argument("--model", default="SIMPLE_RADIAL", choices=sorted(PARAMS))
+    ap.add_argument("--per-image", action="store_true",
+                    help="one camera per image (COLMAP's default), not one shared camera")
+    ap.add_argument("--images", type=int, default=None, help="number of images")
     args = ap.parse_args()
-    write_model(args.out, args.observations, args.model)
+    write_model(args.out, args.observations, args.model, per_image=args.per_image,
+                images=args.images)
 
 
 if __name__ == "__main__":
