@@ -16,29 +16,10 @@ use, and pycolmap, rich and numba only when a step needs them.
 
 from __future__ import annotations
 
-import sys
-import types
 from typing import TYPE_CHECKING, Any
 
-
-class _Package(types.ModuleType):
-    """The package's module type: keeps ``lcfact.report`` the function.
-
-    Importing the subpackage ``lcfact.report`` (the report layer) would otherwise rebind the
-    package attribute ``report`` to it, replacing :func:`lcfact.report`. The subpackage
-    stays importable by name (``from lcfact.report import plots``, ``sys.modules``).
-    """
-
-    def __setattr__(self, name: str, value: Any) -> None:
-        if name == "report" and isinstance(value, types.ModuleType):
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package
-
-from lcfact.conventions import VERSION as __version__  # noqa: E402
-from lcfact.conventions import FSign, Mirror  # noqa: E402
+from lcfact.conventions import VERSION as __version__
+from lcfact.conventions import FSign, Mirror
 
 if TYPE_CHECKING:
     from lcfact.api import (
@@ -54,7 +35,7 @@ if TYPE_CHECKING:
     from lcfact.geometry.factorize import KINDS, PARAM_NAMES, Composition
     from lcfact.geometry.krt import KRt
     from lcfact.kernels.triangulate import Triangulation
-    from lcfact.report.triangulation import Report
+    from lcfact.reports.triangulation import Report
     from lcfact.scene import Scene
 
 _LAZY = {
@@ -63,7 +44,7 @@ _LAZY = {
     "report": "lcfact.api", "triangulate": "lcfact.api",
     "KINDS": "lcfact.geometry.factorize", "PARAM_NAMES": "lcfact.geometry.factorize",
     "Composition": "lcfact.geometry.factorize", "KRt": "lcfact.geometry.krt",
-    "Triangulation": "lcfact.kernels.triangulate", "Report": "lcfact.report.triangulation",
+    "Triangulation": "lcfact.kernels.triangulate", "Report": "lcfact.reports.triangulation",
     "Scene": "lcfact.scene",
 }
 """The public names, imported on first use: ``import lcfact.cli`` (and ``lcfact --version``)

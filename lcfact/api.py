@@ -6,7 +6,7 @@ indexable like an array (``f[3]``, ``f[mask]``, ``f[1:4]``, ``len(f)``);
 :meth:`Factors.from_params` and :meth:`Factors.as_matrix` are each other's inverse.
 
 Every function here wraps the layer that does the work (``lcfact.io``, ``lcfact.kernels``,
-``lcfact.report``); the CLI calls those layers directly. Readers are imported when first
+``lcfact.reports``); the CLI calls those layers directly. Readers are imported when first
 called, so ``import lcfact`` loads numpy, the maths and the report objects only.
 """
 
@@ -35,7 +35,7 @@ from lcfact.geometry.krt import KRt, from_lc
 from lcfact.kernels.factorize import factorize as _factorize
 from lcfact.kernels.triangulate import Triangulation
 from lcfact.kernels.triangulate import triangulate as _triangulate
-from lcfact.report.triangulation import Report, build_report
+from lcfact.reports.triangulation import Report, build_report
 from lcfact.scene import Scene
 from lcfact.types import F64, I64
 
@@ -432,7 +432,7 @@ class Factors:
             ``lcfact.read`` reads it back (format ``factors``).
         """
         from lcfact.io.jsonio import dumps
-        from lcfact.report.factors import factors_document
+        from lcfact.reports.factors import factors_document
 
         n = len(self._factorization)
         if scene is not None and len(scene.cameras) != n:

@@ -60,7 +60,7 @@ def _plot_option(what: str) -> Callable[[F], F]:
 def _check_plot(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
     """Fail before any work when the figure cannot be written (extension, matplotlib)."""
     if value is not None:
-        from lcfact.report import plots
+        from lcfact.reports import plots
 
         plots.check(value)
     return value
@@ -89,11 +89,11 @@ def _guard(input: str, fmt: str | None, files: dict[str, str | None],
 
 
 def _steps() -> AbstractContextManager[Callable[[str], None]]:
-    """Progress on stderr where it is a terminal (rich's :class:`~lcfact.report.render.Steps`);
+    """Progress on stderr where it is a terminal (rich's :class:`~lcfact.reports.render.Steps`);
     elsewhere nothing, without loading rich."""
     if not sys.stderr.isatty() and not os.environ.get("FORCE_COLOR"):
         return nullcontext(lambda _name: None)
-    from lcfact.report.render import Steps
+    from lcfact.reports.render import Steps
 
     return Steps()
 
@@ -164,15 +164,15 @@ def factorize(
     scene = read_scene(input, fmt)
     fact = lc_factorize(scene.cameras, mirror=mirror, f_sign=f_sign)
     if plot is not None:
-        from lcfact.report import plots
+        from lcfact.reports import plots
 
         plots.plot_cameras(scene, fact, plot)
     if table:
-        from lcfact.report.render import console, factors_table
+        from lcfact.reports.render import console, factors_table
 
         console().print(factors_table(scene, fact))
     else:
-        from lcfact.report.factors import factors_document
+        from lcfact.reports.factors import factors_document
 
         doc = factors_document(scene, fact, matrices=matrices, krt=krt)
         _emit(dumps(doc), output)
@@ -248,7 +248,7 @@ def triangulate(
     from lcfact.io.jsonio import dumps, write_text_atomic
     from lcfact.kernels.factorize import factorize as lc_factorize
     from lcfact.kernels.triangulate import triangulate as run_triangulation
-    from lcfact.report.triangulation import Gates, build_report, evaluate_gates
+    from lcfact.reports.triangulation import Gates, build_report, evaluate_gates
 
     _guard(input, fmt, {"--report": report_file, "--ply": ply, "--p3d": p3d, "--plot": plot},
            output_dir, overwrite)
@@ -275,7 +275,7 @@ def triangulate(
         report = report.with_gates(gates)
         _write_points(scene, tri, source, output_dir, output_type, ply, p3d)
         if plot is not None:
-            from lcfact.report import plots
+            from lcfact.reports import plots
 
             step("plotting")
             plots.plot_residuals(scene, tri, plot)
@@ -284,7 +284,7 @@ def triangulate(
     if as_json:
         click.echo(dumps(report.to_json()), nl=False)
     else:
-        from lcfact.report.render import console, report_tables
+        from lcfact.reports.render import console, report_tables
 
         console().print(report_tables(report))
     failed = [g for g in gates if not g.passed]
@@ -333,7 +333,7 @@ def info(input: str, fmt: str | None, as_json: bool) -> None:
     from lcfact.io import read_scene
     from lcfact.io.colmap import SeveralModels
     from lcfact.io.jsonio import dumps
-    from lcfact.report.info import Info, ModelsInfo, UnreadableModel, build_info, models_info
+    from lcfact.reports.info import Info, ModelsInfo, UnreadableModel, build_info, models_info
 
     def model(folder: str) -> Info | UnreadableModel:
         try:
@@ -349,7 +349,7 @@ def info(input: str, fmt: str | None, as_json: bool) -> None:
     if as_json:
         click.echo(dumps(found.to_json()), nl=False)
     else:
-        from lcfact.report.render import console, info_tables
+        from lcfact.reports.render import console, info_tables
 
         console().print(info_tables(found))
 

@@ -16,7 +16,7 @@ from conftest import ROOT
 PACKAGE = ROOT / "lcfact"
 
 CORE = {"lcfact.errors", "lcfact.types", "lcfact.conventions", "lcfact.scene"}
-RANKS = {"geometry": 1, "kernels": 2, "io": 3, "report": 4, "api": 5, "cli": 6, "__main__": 6}
+RANKS = {"geometry": 1, "kernels": 2, "io": 3, "reports": 4, "api": 5, "cli": 6, "__main__": 6}
 
 
 def module_name(path: Path) -> str:

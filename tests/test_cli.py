@@ -201,7 +201,7 @@ def test_progress_on_a_terminal_only(monkeypatch):
 
     import rich.console
 
-    from lcfact.report import render
+    from lcfact.reports import render
 
     buf = io.StringIO()
     real = rich.console.Console

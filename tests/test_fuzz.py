@@ -30,7 +30,7 @@ from lcfact.io.factors_json import parse as parse_factors
 from lcfact.io.jsonio import dumps
 from lcfact.kernels.factorize import factorize
 from lcfact.kernels.triangulate import triangulate
-from lcfact.report.factors import factors_document
+from lcfact.reports.factors import factors_document
 
 sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
 from synth import write_model  # noqa: E402

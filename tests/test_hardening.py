@@ -16,8 +16,8 @@ from lcfact.cli import cli
 from lcfact.io.colmap import write as writers
 from lcfact.kernels.factorize import factorize
 from lcfact.kernels.triangulate import triangulate
-from lcfact.report.factors import factors_document
-from lcfact.report.triangulation import Problem, StatusCounts, build_report
+from lcfact.reports.factors import factors_document
+from lcfact.reports.triangulation import Problem, StatusCounts, build_report
 from lcfact.scene import Scene
 
 K = np.array([[1000.0, 0, 320], [0, 1000, 240], [0, 0, 1]])

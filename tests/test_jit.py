@@ -212,14 +212,14 @@ def test_compiled_projection_equals_pycolmap(model, monkeypatch):
     n_views = len(scene.cameras)
     test = obs.Cheirality(1.0, np.ones(n_views, dtype=bool), np.full(n_views, 2.0),
                           np.linalg.norm(xyz, axis=1))
-    monkeypatch.setattr(obs, "_compiled_models", lambda s, m: None)
+    monkeypatch.setattr(obs, "_compiled_models", lambda s, m, jit=None: None)
     ref_err, ref_behind = obs.reprojection_errors(scene, xyz, observed, cheirality=test)
     pred, depth = obs.reproject(scene, xyz, scene.obs_track, scene.obs_view)
     np.testing.assert_array_equal(obs.errors(pred, observed), ref_err)
     size = 3.0 + np.linalg.norm(xyz, axis=1)[scene.obs_track]
     np.testing.assert_array_equal(ref_behind, depth <= 1e-12 * size)
     assert 0 < ref_behind.sum() < len(ref_behind)
-    monkeypatch.setattr(obs, "_compiled_models", lambda s, m: pack(s))
+    monkeypatch.setattr(obs, "_compiled_models", lambda s, m, jit=None: pack(s))
     err, behind = obs.reprojection_errors(scene, xyz, observed, cheirality=test)
     np.testing.assert_allclose(err, ref_err, rtol=1e-12, atol=1e-9)
     assert err[::7].min() > 1e199
@@ -247,9 +247,9 @@ def test_compiled_undistortion_equals_pycolmap(model, monkeypatch):
 
     with tempfile.TemporaryDirectory() as tmp:
         scene = read_scene(str(write_model(f"{tmp}/m", 5000, model)))
-    monkeypatch.setattr(obs, "_compiled_models", lambda s, m: None)
+    monkeypatch.setattr(obs, "_compiled_models", lambda s, m, jit=None: None)
     ref = obs.undistorted(scene, scene.obs_view, scene.obs_xy)
-    monkeypatch.setattr(obs, "_compiled_models", lambda s, m: pack(s))
+    monkeypatch.setattr(obs, "_compiled_models", lambda s, m, jit=None: pack(s))
     got = obs.undistorted(scene, scene.obs_view, scene.obs_xy)
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-8)
 
@@ -269,3 +269,19 @@ def test_kernel_cache_goes_to_the_user_cache_folder(tmp_path):
                          check=True).stdout.strip()
     assert out == str(tmp_path / "numba")
     assert any(p.suffix == ".nbi" for p in (tmp_path / "numba").rglob("*"))
+
+
+def test_jit_false_runs_no_compiled_kernel():
+    """``jit=False`` reaches every step: no numba module is imported for the work."""
+    import subprocess
+    import sys
+
+    code = ("import sys, lcfact; s = lcfact.read('fixtures/colmap-bartoszek');"
+            "f = lcfact.factorize(s.cameras, jit=False);"
+            "lcfact.triangulate(s, f, refine=True, jit=False);"
+            "print(sorted(m for m in sys.modules if m.startswith('lcfact.kernels.numba')))")
+    from conftest import ROOT
+
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, check=True).stdout.strip()
+    assert out == "[]"

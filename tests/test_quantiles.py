@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from lcfact.report.triangulation import quantiles
+from lcfact.reports.triangulation import quantiles
 
 EPS = float(np.finfo(np.float64).eps)
 

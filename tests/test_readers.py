@@ -28,7 +28,7 @@ from lcfact.io.factors_json import parse as parse_factors
 from lcfact.io.jsonio import dumps
 from lcfact.kernels import dispatch
 from lcfact.kernels.factorize import factorize
-from lcfact.report.factors import factors_document
+from lcfact.reports.factors import factors_document
 
 
 @pytest.fixture(scope="module")

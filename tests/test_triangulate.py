@@ -24,7 +24,7 @@ from lcfact.cli import cli
 from lcfact.geometry.rays import rays, view_geometry
 from lcfact.kernels.factorize import factorize
 from lcfact.kernels.triangulate import triangulate
-from lcfact.report.triangulation import StatusCounts, build_report
+from lcfact.reports.triangulation import StatusCounts, build_report
 from lcfact.scene import Scene
 
 

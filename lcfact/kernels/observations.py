@@ -49,7 +49,8 @@ def has_distortion(scene: Scene) -> bool:
     return False
 
 
-def undistorted(scene: Scene, view: NDArray[np.int64], xy: F64) -> F64:
+def undistorted(scene: Scene, view: NDArray[np.int64], xy: F64, *, jit: bool | None = None,
+                ) -> F64:
     """Observed pixels -> pixels of each view's linear camera (``scene.cameras``).
 
     Parameters
@@ -65,7 +66,7 @@ def undistorted(scene: Scene, view: NDArray[np.int64], xy: F64) -> F64:
     """
     if not has_distortion(scene):
         return xy
-    packed = _compiled_models(scene, len(view))
+    packed = _compiled_models(scene, len(view), jit)
     if packed is not None:
         from lcfact.kernels import numba_camera_models
 
@@ -123,6 +124,7 @@ def reprojection_errors(
     observed: F64,
     *,
     cheirality: Cheirality | None = None,
+    jit: bool | None = None,
 ) -> tuple[F64, NDArray[np.bool_] | None]:
     """Reprojection error of every observation, without storing predicted pixels or depths.
 
@@ -143,7 +145,7 @@ def reprojection_errors(
     """
     track, view = scene.obs_track, scene.obs_view
     m = len(track)
-    packed = _compiled_models(scene, m) if scene.cam_from_world is not None and (
+    packed = _compiled_models(scene, m, jit) if scene.cam_from_world is not None and (
         cheirality is None or cheirality.front is not None) else None
     if packed is not None:
         from lcfact.kernels import numba_camera_models
@@ -170,10 +172,11 @@ def reprojection_errors(
     return err, behind
 
 
-def _compiled_models(scene: Scene, m: int) -> camera_models.Packed | None:
+def _compiled_models(scene: Scene, m: int, jit: bool | None = None,
+                     ) -> camera_models.Packed | None:
     """The packed camera models where ``m`` observations go to the compiled kernels: the
     work pays and every view's model is written out there."""
-    if not dispatch.use_compiled("camera_models", m):
+    if not dispatch.use_compiled("camera_models", m, jit):
         return None
     return camera_models.pack(scene)
 

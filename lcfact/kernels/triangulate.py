@@ -112,15 +112,17 @@ def triangulate(
     say("undistorting and triangulating symmedian points")
     geometry = view_geometry(factors)
     points = triangulate_observations(
-        geometry, track, view, lambda a, b: undistorted(scene, view[a:b], observed[a:b]),
-        scene.num_tracks, by_track=scene.by_track)  # undistorted pixels: a chunk at a time
+        geometry, track, view, lambda a, b: undistorted(scene, view[a:b], observed[a:b], jit=jit),
+        scene.num_tracks, by_track=scene.by_track, jit=jit)  # undistorted pixels: a chunk at a time
     rayless = int(scene.num_observations - points.views.sum())
     say("reprojecting")
     # COLMAP views: in front is camera-frame z > 0; other inputs: the majority's side
     front = 1.0 if scene.cam_from_world is not None else None
-    err, behind_obs = reprojection_errors(scene, points.xyz, observed, cheirality=Cheirality(
+    cheirality = Cheirality(
         front, geometry.pinhole, np.nan_to_num(np.linalg.norm(geometry.centre, axis=1)),
-        np.nan_to_num(np.linalg.norm(points.xyz, axis=1))))
+        np.nan_to_num(np.linalg.norm(points.xyz, axis=1)))
+    err, behind_obs = reprojection_errors(scene, points.xyz, observed, cheirality=cheirality,
+                                          jit=jit)
     assert behind_obs is not None
     behind = np.bincount(track[behind_obs], minlength=scene.num_tracks) > 0
     zero = _zero_baseline(scene.by_track, view, geometry.centre) & (points.views >= 2)
@@ -132,12 +134,12 @@ def triangulate(
     code[points.views < 2] = STATUSES.index("too_few_views")
     original_error = None
     if scene.points is not None:
-        original_error = reprojection_errors(scene, scene.points, observed)[0]
+        original_error = reprojection_errors(scene, scene.points, observed, jit=jit)[0]
     refined = refined_error = None
     if refine:
         say("refining (L2)")
         refined = refine_scene(scene, points.xyz, jit=jit)
-        refined_error = reprojection_errors(scene, refined.xyz, observed)[0]
+        refined_error = reprojection_errors(scene, refined.xyz, observed, jit=jit)[0]
     return Triangulation(points.xyz, code, points.views, points.cond, err, original_error, refined,
                          refined_error, rayless, behind_obs, zero)
 

@@ -3,7 +3,7 @@
 :func:`build_report` measures a triangulation and returns a :class:`Report`, a tree
 of frozen dataclasses; :func:`evaluate_gates` checks the CI gates on it. Every part has a
 ``to_json()`` that gives its part of the JSON document (schema in the README); rendering for
-people lives in :mod:`lcfact.report.render`.
+people lives in :mod:`lcfact.reports.render`.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from lcfact.conventions import TRIANGULATION_SCHEMA, VERSION
 from lcfact.geometry.factorize import Factorization, class_counts
 from lcfact.geometry.symmedian import DEGENERATE_COND, STATUSES
 from lcfact.kernels.triangulate import Triangulation, track_mean
-from lcfact.report import quantiles
+from lcfact.reports import quantiles
 from lcfact.scene import Scene
 from lcfact.types import F64
 
@@ -111,7 +111,7 @@ def error_statistics(e: F64, where: NDArray[np.bool_] | None = None) -> ErrorSta
     """mean, rms, median, p90, p99, max and n of the finite entries of ``e`` (pixels).
 
     ``where`` (same shape) restricts them further. Exact, in bounded memory
-    (:func:`lcfact.report.quantiles.summary`).
+    (:func:`lcfact.reports.quantiles.summary`).
     """
     s = quantiles.summary(e, where)
     if s is None:

@@ -15,13 +15,13 @@ import numpy as np
 from rich.console import Console, Group, RenderableType
 from rich.table import Table
 
-from lcfact.report.info import Info, ModelsInfo, UnreadableModel
+from lcfact.reports.info import Info, ModelsInfo, UnreadableModel
 
 if TYPE_CHECKING:
     from rich.progress import Progress, TaskID
 
     from lcfact.geometry.factorize import Factorization
-    from lcfact.report.triangulation import Report
+    from lcfact.reports.triangulation import Report
     from lcfact.scene import Scene
 
 

@@ -2,7 +2,7 @@
 
 :func:`build_info` gives an :class:`Info`, :func:`models_info` the :class:`ModelsInfo` of a
 folder holding several COLMAP models; both are frozen, with a ``to_json()`` giving the
-``lcfact.info/1`` document. Rendering for people lives in :mod:`lcfact.report.render`.
+``lcfact.info/1`` document. Rendering for people lives in :mod:`lcfact.reports.render`.
 """
 
 from __future__ import annotations

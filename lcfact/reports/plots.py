@@ -21,7 +21,7 @@ from lcfact.geometry.factorize import Factorization, class_counts
 from lcfact.geometry.rays import view_geometry
 from lcfact.io.jsonio import write_atomic
 from lcfact.kernels.triangulate import Triangulation, track_mean
-from lcfact.report.triangulation import error_sets
+from lcfact.reports.triangulation import error_sets
 from lcfact.scene import Scene
 
 FORMATS = (".png", ".svg", ".pdf")
