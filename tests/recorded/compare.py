@@ -1,5 +1,6 @@
 """The JSON of ``factorize``, ``triangulate --refine`` and ``info`` on every fixture, recorded
-from main before the package was restructured, and compared byte for byte after it.
+from main before the package was restructured (``recorded-on.txt`` says how), and compared
+byte for byte after it.
 
     .venv/bin/python tests/recorded/compare.py            # compare: exit 1 on any difference
     .venv/bin/python tests/recorded/compare.py --record   # record anew (only before a move)
@@ -58,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
                                 text=True).stdout.strip()
         (HERE / "recorded-on.txt").write_text(
             f"commit {commit}\nmachine {platform.machine()} {platform.processor()}\n"
-            f"python {platform.python_version()}\n")
+            f"python {platform.python_version()}\n")  # add how it was recorded, by hand
     failed = 0
     for name, lcfact_args in outputs().items():
         now = run(lcfact_args)
