@@ -7,8 +7,8 @@ The library API (see :mod:`lcfact.api`)::
     f = lcfact.factorize(scene.cameras)            # Factors of N cameras; (3, 4) -> one
     f.kind, f.params["f"], f.scale                 # (N,) each
     P = f.as_matrix()                              # (N, 3, 4), the rebuilt cameras
-    tri = lcfact.triangulate(scene, f, refine=True)
-    rep = lcfact.report(scene, f, tri)
+    triangulation = lcfact.triangulate(scene, f, refine=True)
+    rep = lcfact.report(scene, f, triangulation)
 
 ``import lcfact`` loads nothing but the conventions: every public name is imported on first
 use, and pycolmap, rich and numba only when a step needs them.

@@ -27,6 +27,7 @@ from lcfact.geometry.factorize import (
     VALUE_NAMES,
     Composition,
     Factorization,
+    class_counts,
     compose,
     derived,
     rebuild,
@@ -106,28 +107,28 @@ read_scene = read
 # ------------------------------------------------------------------------------- Factors
 
 
-def _take(fact: Factorization, idx: I64) -> Factorization:
-    """The cameras ``idx`` (K,) of ``fact``."""
+def _take(factorization: Factorization, idx: I64) -> Factorization:
+    """The cameras ``idx`` (K,) of ``factorization``."""
     return Factorization(
-        kind=fact.kind[idx],
-        values={k: v[idx] for k, v in fact.values.items()},
-        perm=fact.perm[idx],
-        scale=fact.scale[idx],
-        residual=fact.residual[idx],
-        in_front=fact.in_front[idx],
-        error=tuple(fact.error[i] for i in idx),
-        mirror=fact.mirror,
-        f_sign=fact.f_sign,
+        kind=factorization.kind[idx],
+        values={k: v[idx] for k, v in factorization.values.items()},
+        perm=factorization.perm[idx],
+        scale=factorization.scale[idx],
+        residual=factorization.residual[idx],
+        in_front=factorization.in_front[idx],
+        error=tuple(factorization.error[i] for i in idx),
+        mirror=factorization.mirror,
+        f_sign=factorization.f_sign,
     )
 
 
-def _by_class(fact: Factorization) -> Iterator[tuple[str, I64, dict[str, F64]]]:
+def _by_class(factorization: Factorization) -> Iterator[tuple[str, I64, dict[str, F64]]]:
     """Per class with factors: the cameras' indices and their parameters and ``c``."""
-    ok = fact.ok
+    ok = factorization.ok
     for kind in CLASSES:
-        idx = np.flatnonzero(ok & (fact.kind == kind))
+        idx = np.flatnonzero(ok & (factorization.kind == kind))
         if len(idx):
-            yield kind, idx, {k: fact.values[k][idx] for k in PARAM_NAMES[kind] + ("c",)}
+            yield kind, idx, {k: factorization.values[k][idx] for k in PARAM_NAMES[kind] + ("c",)}
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -160,7 +161,7 @@ class Factors:
     --------
     >>> f = lcfact.factorize(scene.cameras)          # (10, 3, 4) -> 10 cameras
     >>> f[0].kind, f[0].params["f"]                   # a single camera: str, float
-    ('pinhole', -672.7446174069769)
+    ('pinhole', -672.7446174069768)
     >>> f[f.kind == "pinhole"].as_matrix().shape      # (N, 3, 4)
     (10, 3, 4)
     """
@@ -227,14 +228,13 @@ class Factors:
             yield self[i]
 
     def __repr__(self) -> str:
-        fact = self._factorization
+        f = self._factorization
+        conventions = f"mirror={f.mirror.value!r}, f_sign={f.f_sign.value!r}"
         if self._single:
-            what = str(fact.kind[0]) if fact.ok[0] else f"{fact.kind[0]}, no factors"
-            return f"Factors({what}, mirror={fact.mirror.value!r}, f_sign={fact.f_sign.value!r})"
-        counts = ", ".join(f"{int(np.sum(fact.kind == k))} {k}" for k in (*CLASSES, "invalid")
-                           if np.any(fact.kind == k))
-        return (f"Factors({len(fact)} cameras{': ' if counts else ''}{counts}, "
-                f"mirror={fact.mirror.value!r}, f_sign={fact.f_sign.value!r})")
+            what = str(f.kind[0]) if f.ok[0] else f"{f.kind[0]}, no factors"
+            return f"Factors({what}, {conventions})"
+        counts = ", ".join(f"{n} {k}" for k, n in class_counts(f.kind).items() if n)
+        return f"Factors({len(f)} cameras{': ' if counts else ''}{counts}, {conventions})"
 
     def _out(self, a: NDArray[Any]) -> Any:
         """``a`` (N, ...) as returned: without its leading axis for a single camera."""
@@ -246,8 +246,8 @@ class Factors:
     def kind(self) -> NDArray[np.str_] | str:
         """Class of each camera: ``"pinhole"``, ``"affine"``, ``"general"`` or
         ``"invalid"``; ndarray of str, shape (N,), or str."""
-        fact = self._factorization
-        return str(fact.kind[0]) if self._single else fact.kind.copy()
+        factorization = self._factorization
+        return str(factorization.kind[0]) if self._single else factorization.kind.copy()
 
     @property
     def params(self) -> dict[str, F64] | dict[str, float]:
@@ -337,11 +337,11 @@ class Factors:
         ----------
         (2.3), (2.11), (2.18).
         """
-        fact = self._factorization
-        out = np.full((len(fact), 3, 4), np.nan)
-        for kind, idx, vals in _by_class(fact):
-            out[idx] = rebuild(kind, vals, fact.scale[idx], perm=fact.perm[idx],
-                               mirror=fact.mirror)
+        factorization = self._factorization
+        out = np.full((len(factorization), 3, 4), np.nan)
+        for kind, idx, vals in _by_class(factorization):
+            out[idx] = rebuild(kind, vals, factorization.scale[idx], perm=factorization.perm[idx],
+                               mirror=factorization.mirror)
         out_: F64 = self._out(out)
         return out_
 
@@ -361,13 +361,13 @@ class Factors:
         ----------
         (2.3), (2.11), (2.18), (3.7), (3.8).
         """
-        fact = self._factorization
-        n = len(fact)
+        factorization = self._factorization
+        n = len(factorization)
         parts = {"camera": np.full((n, 3, 4), np.nan), "three2two": np.full((n, 3, 4), np.nan),
                  "two2three": np.full((n, 4, 3), np.nan), "normal": np.full((n, 3), np.nan),
                  "centre": np.full((n, 3), np.nan)}
-        for kind, idx, vals in _by_class(fact):
-            comp = compose(kind, vals, perm=fact.perm[idx], mirror=fact.mirror)
+        for kind, idx, vals in _by_class(factorization):
+            comp = compose(kind, vals, perm=factorization.perm[idx], mirror=factorization.mirror)
             for name, arr in parts.items():
                 arr[idx] = getattr(comp, name)
         return Composition(**{k: self._out(v) for k, v in parts.items()})
@@ -389,13 +389,13 @@ class Factors:
         ----------
         docs/conventions.md §5.
         """
-        fact = self._factorization
-        n = len(fact)
+        factorization = self._factorization
+        n = len(factorization)
         k, rot = np.full((n, 3, 3), np.nan), np.full((n, 3, 3), np.nan)
         t, centre, scale = np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.full(n, np.nan)
-        for kind, idx, vals in _by_class(fact):
+        for kind, idx, vals in _by_class(factorization):
             if kind == "pinhole":
-                lc = from_lc(vals, fact.scale[idx], fact.mirror)
+                lc = from_lc(vals, factorization.scale[idx], factorization.mirror)
                 k[idx], rot[idx], t[idx], centre[idx], scale[idx] = (
                     lc.K, lc.R, lc.t, lc.centre, lc.scale)
         return KRt(*(self._out(a) for a in (k, rot, t, centre, scale)))
@@ -588,10 +588,10 @@ class Factors:
                 # (docs/conventions.md §2.2), i.e. iff det(three2two @ C)[:, :3] > 0.
                 in_front[idx] = np.linalg.det(cameras[idx, :, :3] / scale_out[idx, None,
                                                                               None]) > 0
-        fact = Factorization(kind=kinds, values=values, perm=perm_out, scale=scale_out,
+        factorization = Factorization(kind=kinds, values=values, perm=perm_out, scale=scale_out,
                              residual=np.zeros(n), in_front=in_front, error=(None,) * n,
                              mirror=mirror, f_sign=f_sign)
-        return cls(fact, cameras, single)
+        return cls(factorization, cameras, single)
 
 
 def _float_array(name: str, value: ArrayLike) -> F64:
@@ -670,19 +670,19 @@ def factorize(
         raise ValueError(f"Expected `P` to have shape (3, 4) or (N, 3, 4), got {p.shape}")
     stack = p.reshape(-1, 3, 4)
     if len(stack):
-        fact = _factorize(stack, mirror=mirror, f_sign=f_sign, jit=jit)
+        factorization = _factorize(stack, mirror=mirror, f_sign=f_sign, jit=jit)
     else:  # nothing to factorize (the numpy path wants one camera at least)
-        fact = _take(_factorize(np.eye(3, 4), mirror=mirror, f_sign=f_sign, jit=False),
+        factorization = _take(_factorize(np.eye(3, 4), mirror=mirror, f_sign=f_sign, jit=False),
                      np.zeros(0, dtype=np.int64))
-    return Factors(fact, stack, p.ndim == 2)
+    return Factors(factorization, stack, p.ndim == 2)
 
 
 def _factorization_of(scene: Scene, factors: Factors | Factorization) -> Factorization:
-    fact = factors.factorization if isinstance(factors, Factors) else factors
-    if len(fact) != len(scene.cameras):
+    factorization = factors.factorization if isinstance(factors, Factors) else factors
+    if len(factorization) != len(scene.cameras):
         raise ValueError(f"Expected `factors` to hold one camera per view of `scene` "
-                         f"({len(scene.cameras)}), got {len(fact)}")
-    return fact
+                         f"({len(scene.cameras)}), got {len(factorization)}")
+    return factorization
 
 
 def triangulate(

@@ -150,10 +150,10 @@ def factorize(
 
     \b
     Examples:
-      lcfact factorize cams.txt
+      lcfact factorize cameras.txt
       lcfact factorize fixtures/vgg-house --krt -o house.json
       lcfact factorize model/ --table
-      cat cams.txt | lcfact factorize - | jq '.cameras[].params.f'
+      cat cameras.txt | lcfact factorize - | jq '.cameras[].params.f'
       lcfact factorize fixtures/vgg-house --plot cameras.png
     """
     from lcfact.io import read_scene
@@ -162,21 +162,21 @@ def factorize(
 
     _guard(input, fmt, {"-o": output, "--plot": plot})
     scene = read_scene(input, fmt)
-    fact = lc_factorize(scene.cameras, mirror=mirror, f_sign=f_sign)
+    factorization = lc_factorize(scene.cameras, mirror=mirror, f_sign=f_sign)
     if plot is not None:
         from lcfact.reports import plots
 
-        plots.plot_cameras(scene, fact, plot)
+        plots.plot_cameras(scene, factorization, plot)
     if table:
         from lcfact.reports.render import console, factors_table
 
-        console().print(factors_table(scene, fact))
+        console().print(factors_table(scene, factorization))
     else:
         from lcfact.reports.factors import factors_document
 
-        doc = factors_document(scene, fact, matrices=matrices, krt=krt)
+        doc = factors_document(scene, factorization, matrices=matrices, krt=krt)
         _emit(dumps(doc), output)
-    if not fact.ok.all():
+    if not factorization.ok.all():
         sys.exit(1)
 
 
@@ -264,21 +264,21 @@ def triangulate(
         source = scene.source if output_dir is not None or ply is not None else None
         scene = replace(scene, source=None)
         step("factorizing")
-        fact = lc_factorize(scene.cameras)
-        tri = run_triangulation(scene, fact, refine=refine, step=step)
+        factorization = lc_factorize(scene.cameras)
+        triangulation = run_triangulation(scene, factorization, refine=refine, step=step)
         if plot is None:  # every error is computed: the observed pixels are spent
             scene = replace(scene, obs_xy=scene.obs_xy[:0].copy())
         step("reporting")
-        report = build_report(scene, fact, tri, per_image=per_image, worst=worst)
+        report = build_report(scene, factorization, triangulation, per_image=per_image, worst=worst)
         gates = evaluate_gates(report, Gates(max_mean_error, max_rms_error, fail_if_worse),
-                               tri.original_error)
+                               triangulation.original_error)
         report = report.with_gates(gates)
-        _write_points(scene, tri, source, output_dir, output_type, ply, p3d)
+        _write_points(scene, triangulation, source, output_dir, output_type, ply, p3d)
         if plot is not None:
             from lcfact.reports import plots
 
             step("plotting")
-            plots.plot_residuals(scene, tri, plot)
+            plots.plot_residuals(scene, triangulation, plot)
     if report_file is not None:
         write_text_atomic(report_file, dumps(report.to_json()))
     if as_json:
@@ -290,10 +290,10 @@ def triangulate(
     failed = [g for g in gates if not g.passed]
     for g in failed:
         click.echo(f"Gate failed: {g.reason}", err=True)
-    if not fact.ok.all():
-        click.echo(f"Warning: {int((~fact.ok).sum())} cameras have no LC factors; their "
+    if not factorization.ok.all():
+        click.echo(f"Warning: {int((~factorization.ok).sum())} cameras have no LC factors; their "
                    "observations were not used", err=True)
-    if failed or not fact.ok.all():
+    if failed or not factorization.ok.all():
         sys.exit(1)
 
 

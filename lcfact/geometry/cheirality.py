@@ -15,7 +15,8 @@ class Cheirality:
     """The test for a point at or behind its observation's (pinhole) camera.
 
     At or behind: ``depth * front <= 1e-12 (1 + view_size[v] + point_size[t])``, with the
-    signed depth of :func:`reproject` (the sizes bound the point's distance).
+    signed depth (camera-frame z of COLMAP views, :func:`lcfact.geometry.projection.project_linear`
+    of linear ones; the sizes bound the point's distance).
 
     Attributes
     ----------

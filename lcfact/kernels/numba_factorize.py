@@ -47,7 +47,7 @@ def _kernel(p: F64, plus: bool, negative: bool, tol: float, out: F64) -> None:  
         x = scaled[i]
         for k in range(12):
             x[k] = p[i, k] / big
-            if abs(x[k]) < 1e-150:  # as lcfact.factorize.FLUSH
+            if abs(x[k]) < 1e-150:  # as lcfact.geometry.factorize.FLUSH
                 x[k] = 0.0
         # ---- classification (as _classify_soa): Gram estimate of sigma1 sigma2
         g00 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3]
@@ -87,7 +87,7 @@ def _kernel(p: F64, plus: bool, negative: bool, tol: float, out: F64) -> None:  
         for a in (a0, a1, a2):
             adj_sq += a[0] * a[0] + a[1] * a[1] + a[2] * a[2]
         rcond_m = abs(det) / (math.sqrt(adj_sq) * norm_m)
-        if not rcond_m > 1e-6:  # rank-2 edge (lcfact.factorize.EDGE_SWITCH): numpy path
+        if not rcond_m > 1e-6:  # rank-2 edge (lcfact.geometry.factorize.EDGE_SWITCH): numpy path
             continue
         # ---- direct construction (as _pinhole_params)
         norm3 = math.sqrt(x[8] * x[8] + x[9] * x[9] + x[10] * x[10])
@@ -179,7 +179,7 @@ def sum_sq9(x: F64) -> float:
 
 @numba.njit(cache=True)
 def _q(r: float, ct: float, st: float, c: float, plus: bool) -> tuple[float, ...]:
-    """The reflection block Q (row-major), as lcfact.factorize._reflection."""
+    """The reflection block Q (row-major), as lcfact.geometry.factorize._reflection."""
     nx, ny = r * ct, r * st
     if plus:
         a = 1.0 / (1.0 + c)

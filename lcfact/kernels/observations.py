@@ -31,9 +31,9 @@ def _model_groups(
     first, camera_of_view = scene.cameras_of_views
     if len(first) == 1:
         return [(0, slice(None))]
-    cams = camera_of_view[view]
-    order = np.argsort(cams, kind="stable")
-    bounds = np.searchsorted(cams[order], np.arange(len(first) + 1))
+    cameras = camera_of_view[view]
+    order = np.argsort(cameras, kind="stable")
+    bounds = np.searchsorted(cameras[order], np.arange(len(first) + 1))
     return [(int(first[c]), order[bounds[c]:bounds[c + 1]]) for c in range(len(first))
             if bounds[c + 1] > bounds[c]]
 

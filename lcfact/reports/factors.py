@@ -94,7 +94,7 @@ def factors_document(
     """
     cond = conditioning(scene.cameras)
     warnings = edge_warnings(factors.kind, cond)
-    cams: list[dict[str, Any]] = []
+    cameras: list[dict[str, Any]] = []
     for i in range(len(factors)):
         kind = str(factors.kind[i])
         status = _status(factors, i)
@@ -123,7 +123,7 @@ def factors_document(
                 entry["perm"] = int(factors.perm[i])
         else:
             entry["error"] = factors.error[i]
-        cams.append(entry)
+        cameras.append(entry)
     ok = factors.ok
     for kind in ("pinhole", "affine", "general"):
         idx = np.flatnonzero(ok & (factors.kind == kind))
@@ -131,10 +131,10 @@ def factors_document(
             continue
         if matrices:
             for j, mats in zip(idx, _matrices(factors, idx, kind), strict=False):
-                cams[j]["matrices"] = mats
+                cameras[j]["matrices"] = mats
         if krt and kind == "pinhole":
             for j, k in zip(idx, _krt(factors, scene, idx), strict=False):
-                cams[j]["krt"] = k
+                cameras[j]["krt"] = k
     counts = class_counts(factors.kind, ok)
     return {
         "schema": FACTORS_SCHEMA,
@@ -147,5 +147,5 @@ def factors_document(
             "warnings": sum(1 for w in warnings if w),
             "max_residual": float(np.max(factors.residual[ok])) if ok.any() else None,
         },
-        "cameras": cams,
+        "cameras": cameras,
     }

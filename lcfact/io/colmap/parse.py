@@ -324,7 +324,7 @@ def _read_points_bin(path: Path, lengths: I64 | None = None,
     """Point records (structured, file order), their track elements, and byte offsets.
 
     The record offsets are predicted from ``lengths`` (track lengths by ascending point id,
-    from the images) when the file agrees, else walked (:func:`colmap_fast.walk_records`);
+    from the images) when the file agrees, else walked (:func:`stream.walk_records`);
     headers and tracks are then cut out of the file with one vectorized pass.
     """
     data = read_bytes(path)
