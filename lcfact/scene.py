@@ -76,6 +76,12 @@ class Groups:
         """``a`` (M, ...) in group order."""
         return a if self.order is None else a[self.order]
 
+    def members(self, g: int) -> I64:
+        """The observations of group ``g`` (indices into the scene's arrays)."""
+        a, b = int(self.offsets[g]), int(self.offsets[g + 1])
+        out: I64 = np.arange(a, b) if self.order is None else self.order[a:b]
+        return out
+
     @property
     def sizes(self) -> I64:
         """Observations per group, shape (G,)."""

@@ -152,7 +152,7 @@ class ModelsInfo:
 def build_info(scene: Scene) -> Info:
     """Format, camera classes, images, tracks, observations, track lengths, camera models."""
     kind, _ = classify(scene.cameras)
-    lengths = np.bincount(scene.obs_track, minlength=scene.num_tracks)
+    lengths = scene.by_track.sizes
     histogram = np.bincount(lengths) if len(lengths) else np.zeros(0, dtype=np.int64)
     models: tuple[CameraModelUse, ...] = ()
     if scene.camera_models is not None:

@@ -87,7 +87,7 @@ def plot_residuals(scene: Scene, triangulation: Triangulation, path: str | Path)
     ax.set(title="per image", xlabel="image index", ylabel="error (px)")
     ax.legend(fontsize=7, ncol=2)
     ax = axes[2]
-    length = np.bincount(scene.obs_track, minlength=scene.num_tracks)
+    length = scene.by_track.sizes
     for name, e in sets.items():
         per_track = track_mean(scene.obs_track, e, scene.num_tracks)
         ls = np.unique(length[length > 0])
@@ -102,10 +102,8 @@ def plot_residuals(scene: Scene, triangulation: Triangulation, path: str | Path)
 
 
 def _by_view(scene: Scene) -> list[NDArray[np.int64]]:
-    """The observations of each view (one sort, not a scan per view)."""
-    order = np.argsort(scene.obs_view, kind="stable")
-    bounds = np.searchsorted(scene.obs_view[order], np.arange(len(scene.cameras) + 1))
-    return [order[bounds[v]:bounds[v + 1]] for v in range(len(scene.cameras))]
+    """The observations of each view (the scene's grouping, not a scan per view)."""
+    return [scene.by_view.members(v) for v in range(len(scene.cameras))]
 
 
 def _frame(scene: Scene, v: int, obs: NDArray[np.int64] | None,

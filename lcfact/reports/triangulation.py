@@ -701,7 +701,7 @@ def build_report(
     triangulated = (code == STATUSES.index("ok")) | (code == STATUSES.index("behind_camera"))
     observed = triangulated[track]
     sets = error_sets(triangulation)
-    per_track = np.bincount(track, minlength=scene.num_tracks)
+    per_track = scene.by_track.sizes
 
     def reprojection_of(e: F64) -> SetReprojection:
         colmap = _nanmean(track_mean(track, e, scene.num_tracks, per_track)[triangulated])
@@ -855,11 +855,8 @@ def _refinement(scene: Scene, triangulation: Triangulation,
 
 def _per_image(scene: Scene, sets: PointSets[F64], observed: NDArray[np.bool_],
                ) -> tuple[ImageRow, ...]:
-    order = np.argsort(scene.obs_view, kind="stable")
-    bounds = np.searchsorted(scene.obs_view[order], np.arange(len(scene.cameras) + 1))
-
     def row(v: int) -> ImageRow:
-        selected = order[bounds[v]:bounds[v + 1]]
+        selected = scene.by_view.members(v)
         return ImageRow(v, scene.names[v], len(selected),
                         sets.map(lambda e: error_statistics(e[selected], observed[selected])))
 
