@@ -66,8 +66,23 @@ def graph() -> dict[str, set[str]]:
 
 
 def test_every_module_has_a_layer():
+    """A new top-level module or folder must be given its place in the order first."""
     for module in graph():
-        assert rank(module) >= 0, module
+        assert module == "lcfact" or module in CORE or module.split(".")[1] in RANKS, module
+
+
+def test_geometry_imports_only_numpy_and_the_standard_library():
+    """The maths loads no compiler, no console, no pycolmap, even lazily."""
+    allowed = {"numpy", "scipy", "lcfact", "__future__"} | set(sys.stdlib_module_names)
+    for path in sorted((PACKAGE / "geometry").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                roots = [a.name.split(".")[0] for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+                roots = [node.module.split(".")[0]]
+            else:
+                continue
+            assert set(roots) <= allowed, (path.name, roots)
 
 
 def test_no_import_against_the_layers():

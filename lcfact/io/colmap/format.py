@@ -25,6 +25,8 @@ INVALID_ID_U64 = np.uint64(INVALID_ID)
 MAX_ID32 = 2**32 - 1
 """Camera, image and keypoint-index fields are 32-bit."""
 
+CAMERA_HEADER = struct.Struct("<IiQQ")
+"""cameras.bin record head: camera id, model id, width, height; the parameters (f8) follow."""
 IMAGE_HEADER = struct.Struct("<I7dI")
 """images.bin record head: image id, qvec (w x y z), tvec, camera id; then the NUL-terminated
 name, the keypoint count (u64) and the keypoints."""

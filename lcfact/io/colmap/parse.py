@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from lcfact.errors import InputError
 from lcfact.geometry import camera_models
 from lcfact.io.colmap.format import (
+    CAMERA_HEADER,
     EXTRA_PARTS,
     IMAGE_HEADER,
     INVALID_ID_U64,
@@ -239,9 +240,9 @@ class _Bin:
 def _read_cameras_bin(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
     b = _Bin(path, read_bytes(path))
     out = []
-    for i in range(b.count("cameras", 24)):
+    for i in range(b.count("cameras", CAMERA_HEADER.size)):
         at = b.pos
-        cam_id, model_id, width, height = b.unpack("<IiQQ", f"camera {i}")
+        cam_id, model_id, width, height = b.unpack(CAMERA_HEADER.format, f"camera {i}")
         if width > 2**31 - 1 or height > 2**31 - 1:
             raise InputError(path, f"camera {cam_id}: implausible image size {width} x "
                              f"{height}", record=f"byte {at}")

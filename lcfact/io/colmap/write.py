@@ -21,6 +21,8 @@ from lcfact.conventions import MODEL_SCHEMA, VERSION
 from lcfact.errors import LcfactError
 from lcfact.geometry import camera_models
 from lcfact.io.colmap.format import (
+    CAMERA_HEADER,
+    IMAGE_HEADER,
     INVALID_ID_U64,
     KEYPOINT,
     POINT_ERROR,
@@ -146,8 +148,8 @@ def _cameras(m: ColmapModel, binary: bool) -> bytes:
     if binary:
         out = [struct.pack("<Q", len(m.camera_id))]
         for i in range(len(m.camera_id)):
-            out.append(struct.pack("<IiQQ", m.camera_id[i], m.camera_model[i],
-                                   m.camera_width[i], m.camera_height[i]))
+            out.append(CAMERA_HEADER.pack(m.camera_id[i], m.camera_model[i],
+                                          m.camera_width[i], m.camera_height[i]))
             out.append(np.asarray(m.camera_params[i], "<f8").tobytes())
         return b"".join(out)
     lines = ["# Camera list with one line of data per camera:",
@@ -171,7 +173,7 @@ def _images(m: ColmapModel, binary: bool) -> bytes:
                             m.p2d_point_id.astype(np.uint64))
         for i in range(n):
             a, b = m.p2d_offsets[i], m.p2d_offsets[i + 1]
-            out.append(struct.pack("<I7dI", m.image_id[i], *m.image_qvec[i], *m.image_tvec[i],
+            out.append(IMAGE_HEADER.pack(m.image_id[i], *m.image_qvec[i], *m.image_tvec[i],
                                    m.image_camera_id[i]))
             out.append(m.image_name[i].encode() + b"\0" + struct.pack("<Q", b - a))
             out.append(kp[a:b].tobytes())
