@@ -151,7 +151,8 @@ def test_symmedian_kernel_equals_numpy(rng):
     assert np.isnan(a.xyz[-1]).all()
 
 
-@pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "RADIAL", "OPENCV", "PINHOLE"])
+@pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "RADIAL", "OPENCV", "PINHOLE",
+                                   "OPENCV_FISHEYE", "FULL_OPENCV"])
 def test_refine_kernel_equals_numeric_path(model):
     import sys
     import tempfile
@@ -189,7 +190,7 @@ def test_refine_kernel_on_fixtures(path):
     assert (a.cost <= a.cost_start).all()
 
 
-@pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "OPENCV"])
+@pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "OPENCV", "OPENCV_FISHEYE", "FULL_OPENCV"])
 def test_compiled_projection_equals_pycolmap(model, monkeypatch):
     import sys
     import tempfile
@@ -231,7 +232,8 @@ def test_compiled_projection_equals_pycolmap(model, monkeypatch):
     np.testing.assert_array_equal(voted, ref_behind)
 
 
-@pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "RADIAL", "OPENCV"])
+@pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "RADIAL", "OPENCV", "OPENCV_FISHEYE",
+                                   "FULL_OPENCV"])
 def test_compiled_undistortion_equals_pycolmap(model, monkeypatch):
     import sys
     import tempfile

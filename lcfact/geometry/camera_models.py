@@ -91,11 +91,13 @@ def intrinsics(info: ModelInfo, params: F64) -> F64 | None:
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
 
-LINEAR, PINHOLE, RADIAL, OPENCV = 0, 1, 2, 3
+LINEAR, PINHOLE, RADIAL, OPENCV, FISHEYE, FULL_OPENCV = 0, 1, 2, 3, 4, 5
 """Codes of the projections the compiled kernels write out: a linear camera ``x ~ P X``
-(VGG, camera lists), K alone, K with radial k1 (k2), K with OpenCV's k1 k2 p1 p2."""
+(VGG, camera lists), K alone, K with radial k1 (k2), K with OpenCV's k1 k2 p1 p2, the
+fisheye (equidistant) k1..k4 of OPENCV_FISHEYE, and FULL_OPENCV's rational radial term."""
 PACKED = {"SIMPLE_PINHOLE": PINHOLE, "PINHOLE": PINHOLE, "SIMPLE_RADIAL": RADIAL,
-          "RADIAL": RADIAL, "OPENCV": OPENCV}
+          "RADIAL": RADIAL, "OPENCV": OPENCV, "OPENCV_FISHEYE": FISHEYE,
+          "FULL_OPENCV": FULL_OPENCV}
 
 
 class Packed(NamedTuple):
@@ -106,7 +108,8 @@ class Packed(NamedTuple):
     code : ndarray of int, shape (V,)
         :data:`LINEAR`, :data:`PINHOLE`, :data:`RADIAL` or :data:`OPENCV`.
     intrinsics : ndarray, shape (V, 8)
-        ``fx fy cx cy k1 k2 p1 p2`` (zeros where a model has fewer).
+        ``fx fy cx cy k1 k2 p1 p2 k3 k4 k5 k6`` (OPENCV_FISHEYE: ``fx fy cx cy k1 k2 k3
+        k4``; zeros where a model has fewer).
     transform : ndarray, shape (V, 12)
         The 3x4 matrix row-major: ``[R | t]`` for COLMAP views, P for linear ones.
     """
@@ -121,9 +124,10 @@ def pack(scene: Scene) -> Packed | None:
     not among :data:`PACKED`."""
     n = len(scene.cameras)
     if scene.camera_models is None or scene.cam_from_world is None:
-        return Packed(np.zeros(n, dtype=np.int64), np.zeros((n, 8)), scene.cameras.reshape(n, 12))
+        return Packed(np.zeros(n, dtype=np.int64), np.zeros((n, 12)),
+                      scene.cameras.reshape(n, 12))
     code = np.zeros(n, dtype=np.int64)
-    intr = np.zeros((n, 8))
+    intr = np.zeros((n, 12))
     for v, cm in enumerate(scene.camera_models):
         if cm.model not in PACKED:
             return None
@@ -138,5 +142,5 @@ def pack(scene: Scene) -> Packed | None:
         elif cm.model == "RADIAL":
             intr[v, :6] = p[0], p[0], p[1], p[2], p[3], p[4]
         else:
-            intr[v, :8] = p[:8]
+            intr[v, :len(p)] = p  # OPENCV, OPENCV_FISHEYE (8), FULL_OPENCV (12)
     return Packed(code, intr, scene.cam_from_world.reshape(n, 12))

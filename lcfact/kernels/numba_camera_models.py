@@ -3,7 +3,8 @@
 The same algorithm and step control as :func:`lcfact.geometry.refine.refine_points` (which is the
 general path, with numeric Jacobians through pycolmap, and the reference in the tests), for
 the camera models whose projection is written out here: a linear camera ``x ~ P X`` (VGG,
-camera lists), and COLMAP's SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL and OPENCV.
+camera lists), and COLMAP's SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV,
+OPENCV_FISHEYE and FULL_OPENCV.
 """
 
 from __future__ import annotations
@@ -12,20 +13,40 @@ import math
 
 import numpy as np
 
-from lcfact.geometry.camera_models import LINEAR, PINHOLE, Packed
+from lcfact.geometry.camera_models import FISHEYE, FULL_OPENCV, LINEAR, PINHOLE, Packed
 from lcfact.geometry.cheirality import Cheirality
 from lcfact.kernels.numba_loader import numba, prange
 from lcfact.types import F64
 
 
 @numba.njit(cache=True, inline="always")
-def _distort(q: F64, u: float, v: float) -> tuple[float, float, float, float, float, float]:
-    """Distorted normalized coordinates and their Jacobian (radial k1, k2; tangential p1, p2;
-    COLMAP's formulas): ``(ud, vd, dud/du, dud/dv, dvd/du, dvd/dv)``."""
-    k1, k2, p1, p2 = q[4], q[5], q[6], q[7]
+def _distort(code: int, q: F64, u: float, v: float,
+             ) -> tuple[float, float, float, float, float, float]:
+    """Distorted normalized coordinates and their Jacobian, COLMAP's formulas for each model
+    (``src/colmap/sensor/models.h``): ``(ud, vd, dud/du, dud/dv, dvd/du, dvd/dv)``."""
     r2 = u * u + v * v
+    if code == FISHEYE:  # equidistant: theta_d = theta (1 + k1 theta^2 + ... + k4 theta^8)
+        r = math.sqrt(r2)
+        if r < 1e-12:  # COLMAP leaves the centre undistorted
+            return u, v, 1.0, 0.0, 0.0, 1.0
+        t = math.atan(r)
+        t2 = t * t
+        poly = 1.0 + t2 * (q[4] + t2 * (q[5] + t2 * (q[6] + t2 * q[7])))
+        dpoly = 1.0 + t2 * (3.0 * q[4] + t2 * (5.0 * q[5] + t2 * (7.0 * q[6] + t2 * 9.0 * q[7])))
+        s = t * poly / r  # ud = s u
+        g = (dpoly / (1.0 + r2) - s) / r2  # ds/dr / r
+        return s * u, s * v, s + g * u * u, g * u * v, g * u * v, s + g * v * v
+    k1, k2, p1, p2 = q[4], q[5], q[6], q[7]
     rad = 1.0 + k1 * r2 + k2 * r2 * r2
     drad = 2.0 * k1 + 4.0 * k2 * r2  # d rad / d u = drad * u
+    if code == FULL_OPENCV:  # rad = (1 + k1 r2 + k2 r4 + k3 r6) / (1 + k4 r2 + k5 r4 + k6 r6)
+        k3, k4, k5, k6 = q[8], q[9], q[10], q[11]
+        num = rad + k3 * r2 * r2 * r2
+        den = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6))
+        dnum = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+        dden = k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2)
+        rad = num / den
+        drad = 2.0 * (dnum * den - num * dden) / (den * den)
     ud = u * rad + 2.0 * p1 * u * v + p2 * (r2 + 2.0 * u * u)
     vd = v * rad + p1 * (r2 + 2.0 * v * v) + 2.0 * p2 * u * v
     du_u = rad + u * drad * u + 2.0 * p1 * v + 6.0 * p2 * u
@@ -39,7 +60,7 @@ def _distort(q: F64, u: float, v: float) -> tuple[float, float, float, float, fl
 def _undistort_kernel(view: np.ndarray, code: np.ndarray, intr: F64, xy: F64,
                       out: F64) -> None:
     """Observed pixels -> pixels of K alone, inverting the distortion as COLMAP does
-    (Newton, exact Jacobian, trust region max(0.1 |x|, 0.1), stop at |step|^2 < 1e-10)."""
+    (Newton, exact Jacobian, trust region max(0.1 |x|, 0.1)), to roundoff: |step|^2 < 1e-20."""
     for o in prange(len(view)):
         v = view[o]
         q = intr[v]
@@ -48,7 +69,7 @@ def _undistort_kernel(view: np.ndarray, code: np.ndarray, intr: F64, xy: F64,
         u, w = u0, v0
         if code[v] != PINHOLE:
             for _ in range(100):
-                ud, vd, j00, j01, j10, j11 = _distort(q, u, w)
+                ud, vd, j00, j01, j10, j11 = _distort(code[v], q, u, w)
                 f0, f1 = ud - u0, vd - v0
                 det = j00 * j11 - j01 * j10
                 if det == 0 or not math.isfinite(det):
@@ -61,7 +82,7 @@ def _undistort_kernel(view: np.ndarray, code: np.ndarray, intr: F64, xy: F64,
                 if norm > radius:
                     s0, s1 = s0 * radius / norm, s1 * radius / norm
                 u, w = u - s0, w - s1
-                if s0 * s0 + s1 * s1 < 1e-10:
+                if s0 * s0 + s1 * s1 < 1e-20:  # to roundoff (COLMAP stops at 1e-10)
                     break
         out[o, 0] = q[0] * u + q[2]
         out[o, 1] = q[1] * w + q[3]
@@ -81,7 +102,7 @@ def _project(code: int, q: F64, m: F64, x0: float, x1: float, x2: float,
         du_u, du_v, dv_u, dv_v = 1.0, 0.0, 0.0, 1.0
         px, py = u, v
     else:
-        ud, vd, du_u, du_v, dv_u, dv_v = _distort(q, u, v)
+        ud, vd, du_u, du_v, dv_u, dv_v = _distort(code, q, u, v)
         px, py = q[0] * ud + q[2], q[1] * vd + q[3]
         du_u, du_v, dv_u, dv_v = q[0] * du_u, q[0] * du_v, q[1] * dv_u, q[1] * dv_v
     # chain: d(px,py)/d(u,v) @ d(u,v)/d(c) @ d(c)/d(X) with d(c)/d(X) = m[:, :3]
