@@ -7,7 +7,7 @@ from enum import Enum
 VERSION = "0.1.0"
 """lcfact's version, written into every JSON document and model marker it writes."""
 
-INPUT_FORMATS = ("colmap", "vgg", "camlist", "factors")
+INPUT_FORMATS = ("colmap", "vgg", "bundler", "nvm", "openmvg", "transforms", "camlist", "factors")
 """The input formats lcfact reads (``--format``)."""
 
 FACTORS_SCHEMA = "lcfact.factors/1"
@@ -43,9 +43,15 @@ PIXEL_ORIGIN = {
         "integer + 0.5"
     ),
     "vgg": "VGG: coordinates as stored in the .corners files (the P matrices map to them)",
+    "bundler": "COLMAP's, converted on reading from Bundler's (origin at the image centre, y up)",
+    "nvm": "COLMAP's, converted on reading from VisualSfM's (origin at the image centre)",
+    "openmvg": "COLMAP's, converted on reading from OpenMVG's (pixel centres at integers)",
+    "transforms": "COLMAP's, converted on reading from the file's (see docs/conventions.md)",
     "camlist": "as defined by the matrices; lcfact never shifts coordinates",
     "factors": "as recorded in the factors file's own input",
 }
-"""Pixel coordinate frame of each input format. lcfact never shifts coordinates."""
+"""Pixel coordinate frame of each input format. lcfact never shifts the coordinates of the
+formats it reads natively (COLMAP, VGG, camera lists); the converted formats are brought to
+COLMAP's frame on reading, as docs/conventions.md states for each."""
 
 PERMUTATIONS = "0: I, 1: swap rows 2,3, 2: swap rows 1,3 (pivot = argmax |l_k|)"

@@ -1,8 +1,9 @@
 """The malformed-input corpus: each file gets exactly its one-line error, exit 2, no output.
 
 Cases live in ``tests/corpus/<case>/`` with their command, input, extra arguments (``args``,
-optional) and expected ``Error:`` line in ``tests/corpus/cases.json``; paths are relative to
-the repository root. Every file beside the input must be byte-identical after the run.
+optional) and expected ``Error:`` line in ``tests/corpus/cases*.json`` (one file per format
+family); paths are relative to the repository root. Every file beside the input must be
+byte-identical after the run.
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ from conftest import ROOT
 
 from lcfact.cli import cli
 
-CASES = json.loads((ROOT / "tests" / "corpus" / "cases.json").read_text())
+CASES = {name: case for f in sorted((ROOT / "tests" / "corpus").glob("cases*.json"))
+         for name, case in json.loads(f.read_text()).items()}
 
 
 def test_corpus_is_large_enough():

@@ -296,7 +296,7 @@ def test_unrecognised_inputs(tmp_path):
     binary.write_bytes(b"\x00\x01\x02")
     with pytest.raises(InputError, match=r"blob.dat: byte 0: unrecognised format: not a text file "
                                          r"\(found a NUL byte\); tried colmap, vgg, "
-                                         r"camlist, factors"):
+                                         r"bundler, nvm, openmvg, transforms, camlist, factors"):
         read_scene(str(binary))
     with pytest.raises(InputError, match=r"nope: no such file or directory"):
         read_scene(str(tmp_path / "nope" / "nope"))

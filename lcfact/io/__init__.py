@@ -1,8 +1,16 @@
 """Readers: every input format -> one :class:`~lcfact.scene.Scene`.
 
 Detection order: a COLMAP model folder (or its parent, or one of its files); a VGG data set
-(folder or file prefix); a factors JSON (``.json`` or text starting with ``{``); otherwise a
-camera-list text file. ``-`` reads a camera list or factors JSON from standard input.
+(folder or file prefix); a file of one of the converted formats (:data:`CONVERTED`, each
+recognised by its content, or a folder holding it under its usual name); a factors JSON
+(``.json`` or text starting with ``{``); otherwise a camera-list text file. ``-`` reads a
+camera list or factors JSON from standard input.
+
+Each converted format is one module with the same shape: ``FORMAT`` (its name), ``locate(path)
+-> Path | None`` (the format's file: ``path`` itself when its content is of the format, or the
+file under its usual name in the folder ``path``), ``files(found) -> tuple[Path, ...]`` (every
+file reading ``found`` reads) and ``read(path) -> Scene`` (converted to COLMAP's conventions,
+with a :class:`~lcfact.io.converted.ConvertedSource`).
 """
 
 from __future__ import annotations
@@ -11,6 +19,7 @@ import os
 import stat
 import sys
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
@@ -22,6 +31,18 @@ from lcfact.io.text import STDIN, decode, read_bytes
 from lcfact.scene import Scene
 
 FORMATS = INPUT_FORMATS
+
+CONVERTED: tuple[ModuleType, ...] = ()
+"""The readers that convert another format to COLMAP's conventions, in detection order."""
+
+
+def _converted(path: Path) -> tuple[ModuleType, Path] | None:
+    """The converted format ``path`` is (or holds), and its file."""
+    for module in CONVERTED:
+        found = module.locate(path)
+        if found is not None:
+            return module, found
+    return None
 
 
 def _looks_like_json(text: str) -> bool:
@@ -43,6 +64,9 @@ def detect(path: str | Path) -> str:
         return "colmap"
     if vgg.locate(p) is not None:
         return "vgg"
+    converted = _converted(p)
+    if converted is not None:
+        return str(converted[0].FORMAT)
     if p.is_dir():
         raise InputError(path, "unrecognised input folder: tried colmap (cameras, images, "
                          "points3D .bin/.txt, also in 0/ or sparse/), vgg (*.P files, also in "
@@ -84,6 +108,11 @@ def input_paths(path: str | Path, fmt: str | None = None) -> tuple[tuple[Path, .
             files = (*found.p_files.values(), *found.corners.values(),
                      *(f for f in (found.nview, found.p3d) if f is not None))
             return files, tuple(dict.fromkeys(f.parent for f in files))
+    for module in CONVERTED:
+        if fmt == module.FORMAT:
+            found = module.locate(Path(path))
+            if found is not None:
+                return tuple(module.files(found)), ()
     return (Path(path),), ()
 
 
@@ -101,7 +130,8 @@ def read_scene(path: str | Path, fmt: str | None = None) -> Scene:
     ----------
     path : str or Path
         File, folder, VGG prefix, or ``-`` for standard input.
-    fmt : {"colmap", "vgg", "camlist", "factors"}, optional
+    fmt : str, optional
+        One of :data:`FORMATS`.
     """
     if fmt is not None and fmt not in FORMATS:
         raise InputError(path, f"unknown format {fmt!r}; expected one of {', '.join(FORMATS)}")
@@ -122,6 +152,9 @@ def _read(path: str | Path, fmt: str | None) -> Scene:
         return colmap.read(path)
     if fmt == "vgg":
         return vgg.read(path)
+    for module in CONVERTED:
+        if fmt == module.FORMAT:
+            return module.read(path)  # type: ignore[no-any-return]
     data = read_bytes(path)
     try:
         text = decode(path, data)

@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from lcfact.errors import InputError
 from lcfact.geometry import camera_models
+from lcfact.geometry.rotations import rotation_from_quaternion
 from lcfact.io.colmap.format import (
     CAMERA_HEADER,
     EXTRA_PARTS,
@@ -692,20 +693,6 @@ def _check_references(
                          f"hold {len(m.track_image_id)} elements")
 
 
-def rotation_from_qvec(q: F64) -> F64:
-    """Rotation matrices from (w, x, y, z) quaternions, normalized first; (N,4) -> (N,3,3)."""
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=-2,
-    )
-
-
 @dataclass(frozen=True)
 class ColmapSource(Source):
     """What a Scene read from COLMAP keeps to write COLMAP (``Scene.source``).
@@ -749,7 +736,7 @@ def _views(cameras: list[tuple[int, int, int, int, F64, str]], image_id: I64,
         ks.append(k)
         models.append(CameraModel(info.name, width, height, tuple(float(x) for x in params),
                                   int(cid)))
-    rot = rotation_from_qvec(qvec)
+    rot = rotation_from_quaternion(qvec)
     rt = np.concatenate([rot, tvec[:, :, None]], axis=2)
     return np.array(ks).reshape(-1, 3, 3) @ rt, tuple(models), rt
 
