@@ -21,6 +21,7 @@ from lcfact.conventions import INPUT_FORMATS
 from lcfact.errors import InputError, LcfactError, UsageError
 
 if TYPE_CHECKING:
+    from lcfact.io.colmap.parse import ColmapModel
     from lcfact.kernels.triangulate import Triangulation
     from lcfact.scene import Scene, Source
 
@@ -79,12 +80,13 @@ def _guard(input: str, fmt: str | None, files: dict[str, str | None],
            folder: str | None = None, overwrite: bool = False) -> None:
     """Refuse, before any work, outputs that would write over what the run reads, and a
     COLMAP model output from an input that is no COLMAP model."""
-    from lcfact.io import detect, input_paths
+    from lcfact.io import CONVERTED, detect, input_paths
     from lcfact.io.outputs import check_outputs
 
-    if folder is not None and (fmt or detect(input)) != "colmap":
-        raise UsageError("--output writes a COLMAP model and needs a COLMAP input; use --ply "
-                         "or --p3d")
+    writable = ("colmap", *(m.FORMAT for m in CONVERTED))
+    if folder is not None and (fmt or detect(input)) not in writable:
+        raise UsageError("--output writes a COLMAP model and needs an input with camera models "
+                         "and poses (COLMAP, Bundler, NVM, OpenMVG); use --ply or --p3d")
     check_outputs(*input_paths(input, fmt), files, ("--output", folder), overwrite=overwrite)
 
 
@@ -245,9 +247,12 @@ def triangulate(
       lcfact triangulate fixtures/vgg-house --refine --plot residuals.png
     """
     from lcfact.io import read_scene
+    from lcfact.io.colmap.convert import model_from_scene
+    from lcfact.io.converted import ConvertedSource
     from lcfact.io.jsonio import dumps, write_text_atomic
     from lcfact.kernels.factorize import factorize as lc_factorize
     from lcfact.kernels.triangulate import triangulate as run_triangulation
+    from lcfact.reports.conversion import Conversion
     from lcfact.reports.triangulation import Gates, build_report, evaluate_gates
 
     _guard(input, fmt, {"--report": report_file, "--ply": ply, "--p3d": p3d, "--plot": plot},
@@ -262,6 +267,10 @@ def triangulate(
         # change the encoding) and the colours (PLY) are kept aside; the scene goes on
         # without them
         source = scene.source if output_dir is not None or ply is not None else None
+        conversion = Conversion.of(scene.source)
+        # a converted input's COLMAP model is built while the scene has its observations
+        model = (model_from_scene(scene, source.point_rgb)
+                 if output_dir is not None and isinstance(source, ConvertedSource) else None)
         scene = replace(scene, source=None)
         step("factorizing")
         factorization = lc_factorize(scene.cameras)
@@ -269,11 +278,12 @@ def triangulate(
         if plot is None:  # every error is computed: the observed pixels are spent
             scene = replace(scene, obs_xy=scene.obs_xy[:0].copy())
         step("reporting")
-        report = build_report(scene, factorization, triangulation, per_image=per_image, worst=worst)
+        report = build_report(scene, factorization, triangulation, per_image=per_image,
+                              worst=worst, conversion=conversion)
         gates = evaluate_gates(report, Gates(max_mean_error, max_rms_error, fail_if_worse),
                                triangulation.original_error)
         report = report.with_gates(gates)
-        _write_points(scene, triangulation, source, output_dir, output_type, ply, p3d)
+        _write_points(scene, triangulation, source, model, output_dir, output_type, ply, p3d)
         if plot is not None:
             from lcfact.reports import plots
 
@@ -298,20 +308,28 @@ def triangulate(
 
 
 def _write_points(scene: Scene, triangulation: Triangulation, source: Source | None,
-                  output_dir: str | None, output_type: str | None, ply: str | None,
-                  p3d: str | None) -> None:
-    """The requested point outputs; untriangulated tracks keep the input's own point."""
+                  model: ColmapModel | None, output_dir: str | None, output_type: str | None,
+                  ply: str | None, p3d: str | None) -> None:
+    """The requested point outputs; untriangulated tracks keep the input's own point.
+
+    ``model`` is the COLMAP model of a converted input (written binary unless ``--output-type
+    txt``); a COLMAP input is written back from its ``source``."""
     from lcfact.io import points
     from lcfact.io.colmap import ColmapSource, write
+    from lcfact.io.converted import ConvertedSource
     from lcfact.kernels.triangulate import output_points
 
     xyz, errors = output_points(scene, triangulation)
     if output_dir is not None:
-        assert isinstance(source, ColmapSource)  # checked after reading
         binary = None if output_type is None else output_type == "bin"
-        write.write_points(source, scene.point_ids, xyz, errors, output_dir, binary=binary)
+        if model is not None:
+            write.write_colmap(model, xyz, errors, output_dir, binary=binary is not False)
+        else:
+            assert isinstance(source, ColmapSource)  # checked before reading
+            write.write_points(source, scene.point_ids, xyz, errors, output_dir, binary=binary)
     if ply is not None:
-        points.write_ply(ply, xyz, source.point_rgb if isinstance(source, ColmapSource) else None)
+        rgb = (source.point_rgb if isinstance(source, ColmapSource | ConvertedSource) else None)
+        points.write_ply(ply, xyz, rgb)
     if p3d is not None:
         points.write_p3d(p3d, xyz)
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from lcfact.conventions import INFO_SCHEMA, VERSION
 from lcfact.geometry.factorize import class_counts, classify
+from lcfact.reports.conversion import Conversion
 from lcfact.scene import CameraModel, Scene
 
 SCHEMA = INFO_SCHEMA
@@ -88,6 +89,8 @@ class Info:
         COLMAP inputs only, by camera id.
     rig_frame_files : tuple of str
         The COLMAP rig and frame files kept as they are.
+    conversion : Conversion or None
+        The variant, notes and unreconstructed images of a converted format.
     """
 
     path: str
@@ -101,15 +104,17 @@ class Info:
     mean_track_length: float | None
     camera_models: tuple[CameraModelUse, ...]
     rig_frame_files: tuple[str, ...]
+    conversion: Conversion | None = None
 
     SCHEMA: ClassVar[str] = SCHEMA
 
     def to_json(self) -> JSON:
         """The ``lcfact.info/1`` document."""
+        conversion = {} if self.conversion is None else self.conversion.input_json()
         return {
             "schema": self.SCHEMA,
             "lcfact_version": VERSION,
-            "input": {"path": self.path, "format": self.format},
+            "input": {"path": self.path, "format": self.format, **conversion},
             "cameras": self.cameras.to_json(),
             "images": self.images,
             "tracks": self.tracks,
@@ -178,6 +183,7 @@ def build_info(scene: Scene) -> Info:
         mean_track_length=float(lengths.mean()) if len(lengths) else None,
         camera_models=models,
         rig_frame_files=tuple(sorted(extra)) if extra else (),
+        conversion=Conversion.of(scene.source),
     )
 
 

@@ -122,6 +122,8 @@ def report_tables(report: Report) -> Group:
     if counts.observations_without_ray:
         summary.add_row("observations without a ray", str(counts.observations_without_ray))
     parts.append(summary)
+    if report.conversion is not None:
+        parts.extend(report.conversion.lines())
     reprojection = report.reprojection
     t = Table(title="reprojection error (px), observations of triangulated tracks")
     for column in ("points", "mean", "rms", "median", "p90", "p99", "max", "n", "COLMAP mean"):
@@ -202,7 +204,8 @@ def info_tables(info: Info | ModelsInfo) -> Group:
     if isinstance(info, ModelsInfo):
         return Group(_models_table(info))
     t = Table(title=f"lcfact info {info.path}", show_header=False)
-    t.add_row("format", info.format)
+    t.add_row("format", info.format if info.conversion is None
+              else f"{info.format} ({info.conversion.variant}), converted to COLMAP's conventions")
     cameras = info.cameras
     t.add_row("cameras", f"{cameras.total} ("
               + ", ".join(f"{n} {k}" for k, n in cameras.items() if n) + ")")
@@ -212,7 +215,7 @@ def info_tables(info: Info | ModelsInfo) -> Group:
     t.add_row("3D points in the input", "yes" if info.points else "no")
     if info.rig_frame_files:
         t.add_row("rigs / frames", ", ".join(info.rig_frame_files))
-    parts: list[Any] = [t]
+    parts: list[Any] = [t, *([] if info.conversion is None else info.conversion.lines())]
     if info.track_lengths:
         lengths = Table(title="track lengths (views per track)")
         lengths.add_column("views", justify="right")

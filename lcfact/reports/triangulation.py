@@ -21,6 +21,7 @@ from lcfact.geometry.factorize import Factorization, class_counts
 from lcfact.geometry.symmedian import DEGENERATE_COND, STATUSES
 from lcfact.kernels.triangulate import Triangulation, track_mean
 from lcfact.reports import quantiles
+from lcfact.reports.conversion import Conversion
 from lcfact.scene import Scene
 from lcfact.types import F64
 
@@ -576,6 +577,8 @@ class Report:
     gates : tuple of GateResult
         The gates that were set, once evaluated (:func:`evaluate_gates`,
         :meth:`with_gates`); empty by default.
+    conversion : Conversion or None
+        The variant, notes and unreconstructed images of a converted format.
     """
 
     path: str
@@ -589,6 +592,7 @@ class Report:
     per_image: tuple[ImageRow, ...] | None = None
     worst: tuple[WorstTrack, ...] | None = None
     gates: tuple[GateResult, ...] = ()
+    conversion: Conversion | None = None
 
     SCHEMA: ClassVar[str] = SCHEMA
 
@@ -601,7 +605,8 @@ class Report:
         out: JSON = {
             "schema": self.SCHEMA,
             "lcfact_version": VERSION,
-            "input": {"path": self.path, "format": self.format},
+            "input": {"path": self.path, "format": self.format,
+                      **({} if self.conversion is None else self.conversion.input_json())},
             "conventions": self.conventions.to_json(),
             "counts": self.counts.to_json(),
             "reprojection": self.reprojection.to_json(),
@@ -681,6 +686,7 @@ def build_report(
     *,
     per_image: bool = False,
     worst: int = 0,
+    conversion: Conversion | None = None,
 ) -> Report:
     """The triangulation report of ``scene``; its gates: :func:`evaluate_gates`.
 
@@ -695,7 +701,11 @@ def build_report(
         Add a row per image.
     worst : int
         Add the ``worst`` tracks with the largest final RMS error.
+    conversion : Conversion, optional
+        What converting the input did (``Conversion.of(scene.source)`` where the scene still
+        has its source; the default reads it from ``scene.source``).
     """
+    conversion = conversion or Conversion.of(scene.source)
     track = scene.obs_track
     code = triangulation.code
     triangulated = (code == STATUSES.index("ok")) | (code == STATUSES.index("behind_camera"))
@@ -726,6 +736,7 @@ def build_report(
                     if triangulation.refined is not None else None),
         per_image=_per_image(scene, sets, observed) if per_image else None,
         worst=_worst(scene, triangulation, sets, worst) if worst else None,
+        conversion=conversion,
     )
 
 
