@@ -25,14 +25,14 @@ import numpy as np
 
 from lcfact.conventions import INPUT_FORMATS
 from lcfact.errors import InputError
-from lcfact.io import camlist, colmap, factors_json, vgg
+from lcfact.io import camlist, colmap, factors_json, openmvg, vgg
 from lcfact.io.outputs import STDIN_PATH
 from lcfact.io.text import STDIN, decode, read_bytes
 from lcfact.scene import Scene
 
 FORMATS = INPUT_FORMATS
 
-CONVERTED: tuple[ModuleType, ...] = ()
+CONVERTED: tuple[ModuleType, ...] = (openmvg,)
 """The readers that convert another format to COLMAP's conventions, in detection order."""
 
 
