@@ -334,6 +334,102 @@ def _write_points(scene: Scene, triangulation: Triangulation, source: Source | N
         points.write_p3d(p3d, xyz)
 
 
+def _filter_options(defaults: bool) -> Callable[[F], F]:
+    """COLMAP's ``point_filtering`` thresholds, shared by ``filter`` and ``triangulate``."""
+    def tail(what: str, default: str) -> str:
+        return f" (default {default})." if defaults else (
+            f"; any of the three filters what --output writes, the others at COLMAP's "
+            f"defaults ({default} here).")
+
+    def apply(func: F) -> F:
+        func = click.option(
+            "--min-track-length", type=click.IntRange(min=0), default=2 if defaults else None,
+            metavar="N", help="Delete points with fewer than N observations"
+            + tail("track", "2"))(func)
+        func = click.option(
+            "--min-tri-angle", type=float, default=1.5 if defaults else None,
+            callback=_threshold, metavar="DEG",
+            help="Delete points whose largest triangulation angle is below DEG degrees"
+            + tail("angle", "1.5"))(func)
+        return click.option(
+            "--max-reproj-error", type=float, default=4.0 if defaults else None,
+            callback=_threshold, metavar="PX",
+            help="Unlink observations with a reprojection error above PX (or at negative "
+            "depth)" + tail("error", "4"))(func)
+    return apply
+
+
+@cli.command("filter")
+@_input_options
+@click.option("-o", "--output", "output_dir", type=click.Path(), required=True,
+              help="Write the filtered COLMAP model to DIR (new, empty, or lcfact's own).")
+@_filter_options(defaults=True)
+@click.option("--overwrite", is_flag=True, help="Let --output replace a non-empty folder "
+              "that lcfact did not write (it is replaced whole).")
+@click.option("--output-type", type=click.Choice(["bin", "txt"]), default=None,
+              help="Encoding of --output (default: the input's; bin for converted inputs).")
+@click.option("--json", "as_json", is_flag=True, help="Write the report as JSON to stdout.")
+@click.option("--report", "report_file", type=click.Path(), default=None,
+              help="Also write the JSON report to FILE.")
+def filter_model(input: str, fmt: str | None, output_dir: str, max_reproj_error: float,
+                 min_tri_angle: float, min_track_length: int, overwrite: bool,
+                 output_type: str | None, as_json: bool, report_file: str | None) -> None:
+    """Clean a model's own points with COLMAP's point filtering, exactly.
+
+    The rules and their order are COLMAP's (ObservationManager.FilterAllPoints3D, then
+    FilterPoints3DWithShortTracks): observations with a reprojection error above
+    --max-reproj-error (through the full camera model) or at negative depth are unlinked,
+    and a point left with fewer than 2 is deleted; then points whose largest triangulation
+    angle is below --min-tri-angle; then points with fewer than --min-track-length
+    observations. Cameras, images, poses, keypoints, rigs and frames are kept; every removed
+    observation's keypoint loses its point.
+
+    \b
+    Examples:
+      lcfact filter model/ -o model_clean/
+      lcfact filter model/ -o model_clean/ --max-reproj-error 2 --min-tri-angle 3
+      lcfact filter bundle.out -o colmap_model/ --json | jq .removed
+    """
+    from lcfact.io import read_scene
+    from lcfact.io.colmap.convert import filtered_model, model_of, scene_order
+    from lcfact.io.colmap.parse import ColmapSource
+    from lcfact.io.colmap.write import write_colmap
+    from lcfact.io.jsonio import dumps, write_text_atomic
+    from lcfact.kernels.filtering import Thresholds, filter_points, view_rays
+    from lcfact.reports.conversion import Conversion
+    from lcfact.reports.filtering import FilterReport, FilterSummary
+
+    _guard(input, fmt, {"--report": report_file}, output_dir, overwrite)
+    thresholds = Thresholds(max_reproj_error, min_tri_angle, min_track_length)
+    with _steps() as step:
+        step("reading")
+        scene = read_scene(input, fmt)
+        if scene.points is None or scene.num_tracks == 0:
+            raise LcfactError(f"{input}: no points to filter (the input has cameras only)")
+        step("filtering")
+        centre, direction = view_rays(scene)
+        filtered = filter_points(scene, scene.points, thresholds, centre, direction)
+        step("writing")
+        model = model_of(scene)
+        track, observation = scene_order(model, scene)
+        keep_point = filtered.keep_point[track]
+        kept = filtered_model(model, filtered.keep_observation[observation], keep_point)
+        binary = (output_type == "bin" if output_type is not None
+                  else not isinstance(scene.source, ColmapSource) or scene.source.binary)
+        write_colmap(kept, kept.point_xyz, filtered.error[track][keep_point], output_dir,
+                     binary=binary)
+    report = FilterReport(scene.path, scene.format, str(output_dir),
+                          FilterSummary.of(filtered, thresholds), Conversion.of(scene.source))
+    if report_file is not None:
+        write_text_atomic(report_file, dumps(report.to_json()))
+    if as_json:
+        click.echo(dumps(report.to_json()), nl=False)
+    else:
+        from lcfact.reports.render import console, filter_table
+
+        console().print(filter_table(report.summary, f"lcfact filter {input} -> {output_dir}"))
+
+
 @cli.command()
 @_input_options
 @click.option("--json", "as_json", is_flag=True, help="Write JSON to stdout.")

@@ -21,6 +21,7 @@ if TYPE_CHECKING:
     from rich.progress import Progress, TaskID
 
     from lcfact.geometry.factorize import Factorization
+    from lcfact.reports.filtering import FilterSummary
     from lcfact.reports.triangulation import Report
     from lcfact.scene import Scene
 
@@ -233,3 +234,11 @@ def info_tables(info: Info | ModelsInfo) -> Group:
                            str(m.images), " ".join(f"{p:.6g}" for p in m.params))
         parts.append(models)
     return Group(*parts)
+
+
+def filter_table(summary: FilterSummary, title: str) -> Table:
+    """What the point filter removed, rule by rule."""
+    t = Table(title=title, show_header=False)
+    for what, count in summary.rows():
+        t.add_row(what, count)
+    return t
