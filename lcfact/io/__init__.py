@@ -25,14 +25,14 @@ import numpy as np
 
 from lcfact.conventions import INPUT_FORMATS
 from lcfact.errors import InputError
-from lcfact.io import camlist, colmap, factors_json, openmvg, vgg
+from lcfact.io import bundler, camlist, colmap, factors_json, nvm, openmvg, transforms, vgg
 from lcfact.io.outputs import STDIN_PATH
 from lcfact.io.text import STDIN, decode, read_bytes
 from lcfact.scene import Scene
 
 FORMATS = INPUT_FORMATS
 
-CONVERTED: tuple[ModuleType, ...] = (openmvg,)
+CONVERTED: tuple[ModuleType, ...] = (bundler, nvm, openmvg, transforms)
 """The readers that convert another format to COLMAP's conventions, in detection order."""
 
 
@@ -70,7 +70,7 @@ def detect(path: str | Path) -> str:
     if p.is_dir():
         raise InputError(path, "unrecognised input folder: tried colmap (cameras, images, "
                          "points3D .bin/.txt, also in 0/ or sparse/), vgg (*.P files, also in "
-                         "2D/ or 3D/)")
+                         "2D/ or 3D/), bundler (bundle.out, bundle/bundle.out), nvm (one *.nvm)")
     if not p.exists():
         raise InputError(path, "no such file or directory")
     if p.suffix == ".json":
