@@ -216,9 +216,12 @@ def test_camera_angle_x_only_sizes_from_images(tmp_path):
     check_projections(scene, xyz, expected)
     files, _ = input_paths(path)
     assert files == (path, *(tmp_path / "train" / f"r_{i}.png" for i in range(4)))
-    (tmp_path / "train" / "r_2.png").unlink()
+    (tmp_path / "train" / "r_2.png").write_bytes(b"GIF89a")
     with pytest.raises(InputError, match=r"frames\[2\]: no image size: w and h not given and "
                        r".*r_2\.png has no readable PNG or JPEG header"):
+        read_scene(path)
+    (tmp_path / "train" / "r_2.png").unlink()
+    with pytest.raises(InputError, match=r"frames\[2\]: .*r_2\.png does not exist"):
         read_scene(path)
 
 

@@ -177,14 +177,15 @@ class _Reader:
         return float(value)
 
     def numbers(self, value: Any, shape: tuple[int, ...], where: str) -> F64:
-        what = "x".join(map(str, shape))
+        what = f"{shape[0]} numbers" if len(shape) == 1 else \
+            f"a {'x'.join(map(str, shape))} array of numbers"
         try:
             a = np.array(value, dtype=np.float64)
         except (ValueError, TypeError):
             a = None
         ok = (a is not None and a.shape == shape and _plain_numbers(value))
         if not ok or a is None:
-            raise self.fail(where, f"expected {what} numbers, found {_found(value)}")
+            raise self.fail(where, f"expected {what}, found {_found(value)}")
         if not np.isfinite(a).all():
             raise self.fail(where, f"expected finite numbers, found {_found(value)}")
         return a
@@ -440,9 +441,10 @@ def _check_rotations(r: _Reader, rot: F64, where: list[str], notes: list[str]) -
     bad = (dev > 1e-3) | (det <= 0)
     if bad.any():
         i = int(np.argmax(bad))
+        found = (f"determinant {det[i]:.6g}" if det[i] <= 0
+                 else f"|R R^T - I| up to {dev[i]:.3g}")
         raise r.fail(f"{where[i]}.rotation", f"expected a rotation matrix (orthonormal, "
-                     f"determinant +1), found determinant {det[i]:.6g}, |R R^T - I| up to "
-                     f"{dev[i]:.3g}")
+                     f"determinant +1), found {found}")
     if dev.max() > 1e-9:
         notes.append(f"rotations orthonormal only to {dev.max():.2g}: used as written (a "
                      "written COLMAP model stores the nearest rotation)")

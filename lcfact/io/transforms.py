@@ -334,8 +334,9 @@ def _size(f: _Frame) -> tuple[int, int, bool]:
     size = image_size(image) if image is not None else None
     if size is None:
         missing = " and ".join(k for k in ("w", "h") if not f.has(k))
-        what = (f"{image} has no readable PNG or JPEG header" if image is not None
-                else "the frame has no file_path")
+        what = ("the frame has no file_path" if image is None
+                else f"{image} does not exist" if not image.exists()
+                else f"{image} has no readable PNG or JPEG header")
         raise InputError(f.path, f"frames[{f.i}]: no image size: {missing} not given and "
                          f"{what}")
     return size[0], size[1], True
