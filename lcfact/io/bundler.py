@@ -187,16 +187,18 @@ def point_block(tokens: Tokens, start: int, count: int, head: int, layout: tuple
     if fast is not None:
         return fast
     n = len(tokens) - start
-    values = tokens.floats(start, len(tokens))
     starts = np.empty(count, np.int64)
     counts = np.empty(count, np.int64)
     pos = 0
     for p in range(count):  # records are found one after the other
         if pos + head > n:
             raise tokens.fail(start + pos, f"file ends in {what} {p} of {count}")
-        c = values[pos + head - 1]
+        k = start + pos + head - 1
+        try:
+            c = float(tokens.tok[k])
+        except ValueError:
+            c = -1.0
         if c != int(c) or c < 0:
-            k = start + pos + head - 1
             raise tokens.fail(k, f"expected the number of measurements of {what} {p} "
                               f"(an integer >= 0), found {tokens.text(k)!r}")
         starts[p], counts[p] = pos, int(c)
@@ -204,7 +206,7 @@ def point_block(tokens: Tokens, start: int, count: int, head: int, layout: tuple
         if pos > n:
             raise tokens.fail(len(tokens), f"file ends in {what} {p} of {count}: "
                               f"{int(c)} measurements announced")
-    return values[:pos], starts, counts, start + pos
+    return tokens.floats(start, start + pos), starts, counts, start + pos
 
 
 def _block_by_lines(tokens: Tokens, start: int, count: int, head: int,
@@ -412,8 +414,8 @@ def read(path: str | Path) -> Scene:
     k += 15 * ncam
     values, starts, counts, end = point_block(t, k, npts, 7, (3, 3, -1), "point")
     if end < len(t):
-        raise t.fail(end, f"expected the end of the file after {npts} points, found "
-                     f"{t.text(end)!r}")
+        raise t.fail(end, f"expected the end of the file after {npts} "
+                     f"{'point' if npts == 1 else 'points'}, found {t.text(end)!r}")
     notes: list[str] = []
     names, image_dir = _names(found, ncam, notes)
 

@@ -108,17 +108,16 @@ def read(path: str | Path) -> Scene:
     if variant not in VARIANTS:
         raise t.fail(0, f"expected {' or '.join(VARIANTS)}, found {variant!r}")
     r9t = variant == "NVM_V3_R9T"
-    k = 1
+    k = int(t.per_line[0])  # the header line: NVM_V3 [FixedK fx cx fy cy]
     fixed: F64 | None = None
-    if k < len(t) and t.tok[k] == b"FixedK":
-        fixed = t.floats(k + 1, min(k + 5, len(t)))
-        if len(fixed) != 4:
-            raise t.fail(k, f"expected 4 numbers after FixedK (fx cx fy cy), found "
-                         f"{len(fixed)}")
+    if k > 1:
+        if t.tok[1] != b"FixedK" or k != 6:
+            raise t.fail(0, f"expected '{variant}' or '{variant} FixedK fx cx fy cy' on the "
+                         f"header line, found {k - 1} more fields")
+        fixed = t.floats(2, 6)
         if fixed[0] <= 0 or fixed[2] <= 0:
-            raise t.fail(k, f"expected FixedK focal lengths > 0, found fx {fixed[0]:g}, "
+            raise t.fail(1, f"expected FixedK focal lengths > 0, found fx {fixed[0]:g}, "
                          f"fy {fixed[2]:g}")
-        k += 5
     models: list[_Model] = []
     while k < len(t):
         ncam = t.integer(k, "the number of cameras of a model")
@@ -148,7 +147,7 @@ def read(path: str | Path) -> Scene:
 
 def _model(t: Tokens, k: int, ncam: int, r9t: bool, index: int) -> tuple[_Model, int]:
     """Model ``index`` from token ``k`` (after its camera count); and the token after it."""
-    width = 15 if r9t else 11
+    width = 16 if r9t else 11
     fields = ("name f R(9) tx ty tz r 0" if r9t else "name f qw qx qy qz cx cy cz r 0")
     names = []
     for i in range(ncam):
@@ -165,6 +164,19 @@ def _model(t: Tokens, k: int, ncam: int, r9t: bool, index: int) -> tuple[_Model,
     for i in range(ncam):
         a = k + i * width
         cams[i] = t.floats(a + 1, a + width)
+    if index == 0:  # the model read (the others give only their image names)
+        _check_cameras(t, k, cams, width, r9t)
+    k += ncam * width
+    npts = t.integer(k, f"the number of points of model {index}")
+    values, starts, counts, end = point_block(t, k + 1, npts, 7, (-1,), "point")
+    return _Model(names, cams, k - ncam * width, values, starts, counts, k + 1), end
+
+
+def _check_cameras(t: Tokens, k: int, cams: F64, width: int, r9t: bool) -> None:
+    """The cameras of the model read: last field 0, f > 0, a quaternion or a rotation."""
+    ncam = len(cams)
+    for i in range(ncam):
+        a = k + i * width
         if cams[i, -1] != 0:
             raise t.fail(a + width - 1, f"expected 0 as the last field of camera {i}, found "
                          f"{t.text(a + width - 1)}")
@@ -180,10 +192,6 @@ def _model(t: Tokens, k: int, ncam: int, r9t: bool, index: int) -> tuple[_Model,
             i = int(np.argmax(bad))
             raise t.fail(k + i * width + 2, f"camera {i}: R is not a rotation (max |R R^T - "
                          f"I| = {dev[i]:.3g}, det R = {det[i]:.6g})")
-    k += ncam * width
-    npts = t.integer(k, f"the number of points of model {index}")
-    values, starts, counts, end = point_block(t, k + 1, npts, 7, (-1,), "point")
-    return _Model(names, cams, k - ncam * width, values, starts, counts, k + 1), end
 
 
 def _scene(path: str | Path, found: Path, t: Tokens, variant: str, fixed: F64 | None,
@@ -214,7 +222,7 @@ def _scene(path: str | Path, found: Path, t: Tokens, variant: str, fixed: F64 | 
     if (radial != 0).any():
         notes.append(UNDISTORTED_NOTE)
 
-    aspect = 1.0
+    fx = fy = 1.0  # y of the square-pixel measurements scaled by fy / fx (FixedK)
     w = np.zeros(n, np.int64)
     h = np.zeros(n, np.int64)
     known = np.zeros(n, bool)
@@ -230,11 +238,10 @@ def _scene(path: str | Path, found: Path, t: Tokens, variant: str, fixed: F64 | 
         cx, cy = w / 2.0, h / 2.0
     else:
         fx, pcx, fy, pcy = (float(v) for v in fixed)
-        aspect = fy / fx
         # pixel centres at integers in VisualSfM's calibration (as OpenMVS's K), +0.5 in
         # COLMAP's frame; the errors do not depend on it
         cx, cy = np.full(n, pcx + 0.5), np.full(n, pcy + 0.5)
-        obs = np.stack([cx[view] + u[:, 0], cy[view] + u[:, 1] * aspect], axis=1)
+        obs = np.stack([cx[view] + u[:, 0], cy[view] + u[:, 1] * fy / fx], axis=1)
         dw, dh = derived_sizes(obs, view, n, cx.copy(), cy.copy())
         w = np.where(known, w, dw)
         h = np.where(known, h, dh)
@@ -248,9 +255,9 @@ def _scene(path: str | Path, found: Path, t: Tokens, variant: str, fixed: F64 | 
                      if not known.any() else
                      f"image sizes of {int((~known).sum())} of {n} images derived from the "
                      "keypoints (the others read from the image files)")
-    obs_xy = np.stack([cx[view] + u[:, 0], cy[view] + u[:, 1] * aspect], axis=1)
-    fy_all = f * aspect
-    shared = fixed is not None and bool((f == f[0]).all()) and bool(known.all() == known[0])
+    obs_xy = np.stack([cx[view] + u[:, 0], cy[view] + u[:, 1] * fy / fx], axis=1)
+    fy_all = f * fy / fx
+    shared = fixed is not None and bool((f == f[0]).all())
     models = tuple(CameraModel("PINHOLE", int(w[i]), int(h[i]),
                                (float(f[i]), float(fy_all[i]), float(cx[i]), float(cy[i])),
                                1 if shared and (w == w[0]).all() and (h == h[0]).all()
