@@ -32,6 +32,7 @@ The token machinery and the image-size reader here are shared with :mod:`lcfact.
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -142,10 +143,10 @@ class Tokens:
         return value
 
 
-def integral(path: Path, tokens: Tokens, values: F64, at: I64, what: str, low: int,
-             high: int | None = None) -> I64:
-    """``values`` (read as floats) as integers in ``low..high-1``; token ``at[i]`` names
-    entry i in the message."""
+def integral(tokens: Tokens, values: F64, at: I64, what: str, low: int,
+             high: int | None = None, where: Callable[[int], str] | None = None) -> I64:
+    """``values`` (read as floats) as integers in ``low..high-1``; token ``at[i]`` and
+    ``where(i)`` (e.g. ``"point 3, measurement 1: "``) name entry i in the message."""
     out = values.astype(np.int64)
     bad = (out != values) | (out < low)
     if high is not None:
@@ -153,11 +154,23 @@ def integral(path: Path, tokens: Tokens, values: F64, at: I64, what: str, low: i
     if bad.any():
         i = int(np.argmax(bad))
         k = int(at[i])
+        prefix = "" if where is None else where(i)
         if out[i] != values[i]:
-            raise tokens.fail(k, f"expected {what} (an integer), found {tokens.text(k)!r}")
-        rng = f">= {low}" if high is None else f"in 0..{high - 1}"
-        raise tokens.fail(k, f"expected {what} {rng}, found {tokens.text(k)}")
+            raise tokens.fail(k, f"{prefix}expected {what} (an integer), found "
+                              f"{tokens.text(k)!r}")
+        rng = f">= {low}" if high is None else f"in {low}..{high - 1}"
+        raise tokens.fail(k, f"{prefix}expected {what} {rng}, found {tokens.text(k)}")
     return out
+
+
+def measurement_label(track: I64, starts: I64, counts: I64) -> Callable[[int], str]:
+    """``where`` for :func:`integral` over measurements: ``"point P, measurement J: "``."""
+    before = np.concatenate(([0], np.cumsum(counts)[:-1]))
+
+    def where(i: int) -> str:
+        p = int(track[i])
+        return f"point {p}, measurement {i - int(before[p])}: "
+    return where
 
 
 def point_block(tokens: Tokens, start: int, count: int, head: int, layout: tuple[int, ...],
@@ -374,8 +387,8 @@ def _names(found: Path, ncam: int, notes: list[str]) -> tuple[list[str], Path | 
         if fields:
             names.append(fields[0].removeprefix("./"))
     if len(names) != ncam:
-        raise InputError(lst, f"{len(names)} images listed, but {found.name} has {ncam} "
-                         "cameras")
+        raise InputError(lst, f"{len(names)} {'image' if len(names) == 1 else 'images'} "
+                         f"listed, but {found.name} has {ncam} cameras")
     return names, lst.parent
 
 
@@ -422,11 +435,12 @@ def read(path: str | Path) -> Scene:
     zero = (cams == 0).all(axis=1)
     kept = np.flatnonzero(~zero)
     track, base = measurements(values, starts, counts, 7)
-    cam = integral(found, t, values[base], base + k, "a camera index", 0, ncam)
-    integral(found, t, values[base + 1], base + k + 1, "a keypoint index", 0)
-    rgb = values[starts[:, None] + np.arange(3, 6)]
-    rgb_i = integral(found, t, rgb.ravel(), (starts[:, None] + np.arange(3, 6)).ravel() + k,
-                     "a colour 0..255", 0, 256).reshape(-1, 3)
+    where = measurement_label(track, starts, counts)
+    cam = integral(t, values[base], base + k, "a camera index", 0, ncam, where)
+    integral(t, values[base + 1], base + k + 1, "a keypoint index", 0, None, where)
+    at = (starts[:, None] + np.arange(3, 6)).ravel()
+    rgb_i = integral(t, values[at], at + k, "a colour", 0, 256,
+                     lambda i: f"point {i // 3}: ").reshape(-1, 3)
     xyz = values[starts[:, None] + np.arange(3)]
     x, y = values[base + 2], values[base + 3]
 

@@ -41,6 +41,7 @@ from lcfact.io.bundler import (
     derived_sizes,
     image_size,
     integral,
+    measurement_label,
     measurements,
     point_block,
     rotation_errors,
@@ -199,10 +200,12 @@ def _scene(path: str | Path, found: Path, t: Tokens, variant: str, fixed: F64 | 
     n = len(m.names)
     values, starts, counts, k = m.values, m.starts, m.counts, m.point_tok
     track, base = measurements(values, starts, counts, 7)
-    view = integral(found, t, values[base], base + k, "an image index", 0, n)
-    integral(found, t, values[base + 1], base + k + 1, "a feature index", 0)
+    where = measurement_label(track, starts, counts)
+    view = integral(t, values[base], base + k, "an image index", 0, n, where)
+    integral(t, values[base + 1], base + k + 1, "a feature index", 0, None, where)
     at = (starts[:, None] + np.arange(3, 6)).ravel()
-    rgb = integral(found, t, values[at], at + k, "a colour 0..255", 0, 256).reshape(-1, 3)
+    rgb = integral(t, values[at], at + k, "a colour", 0, 256,
+                   lambda i: f"point {i // 3}: ").reshape(-1, 3)
     xyz = values[starts[:, None] + np.arange(3)]
     meas = np.stack([values[base + 2], values[base + 3]], axis=1)
 
