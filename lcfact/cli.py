@@ -11,7 +11,7 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager, nullcontext
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
@@ -22,6 +22,8 @@ from lcfact.errors import InputError, LcfactError, UsageError
 
 if TYPE_CHECKING:
     from lcfact.io.colmap.parse import ColmapModel
+    from lcfact.kernels.filtering import Filtered
+    from lcfact.kernels.robust import Consensus
     from lcfact.kernels.triangulate import Triangulation
     from lcfact.scene import Scene, Source
 
@@ -56,6 +58,31 @@ def _plot_option(what: str) -> Callable[[F], F]:
     return click.option("--plot", type=click.Path(), default=None,
                         callback=_check_plot,
                         help=f"Draw {what} to FILE (.png, .svg, .pdf; needs lcfact[plot]).")
+
+
+def _filter_options(defaults: bool) -> Callable[[F], F]:
+    """COLMAP's ``point_filtering`` thresholds, shared by ``filter`` and ``triangulate``."""
+    def tail(what: str, default: str) -> str:
+        return f" (default {default})." if defaults else (
+            f"; any of the three filters what --output writes, the others at COLMAP's "
+            f"defaults ({default} here).")
+
+    def apply(func: F) -> F:
+        func = click.option(
+            "--min-track-length", type=click.IntRange(min=0), default=2 if defaults else None,
+            metavar="N", help="Delete points with fewer than N observations"
+            + tail("track", "2"))(func)
+        func = click.option(
+            "--min-tri-angle", type=float, default=1.5 if defaults else None,
+            callback=_threshold, metavar="DEG",
+            help="Delete points whose largest triangulation angle is below DEG degrees"
+            + tail("angle", "1.5"))(func)
+        return click.option(
+            "--max-reproj-error", type=float, default=4.0 if defaults else None,
+            callback=_threshold, metavar="PX",
+            help="Unlink observations with a reprojection error above PX (or at negative "
+            "depth)" + tail("error", "4"))(func)
+    return apply
 
 
 def _check_plot(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
@@ -189,9 +216,18 @@ def factorize(
 @click.option("--json", "as_json", is_flag=True, help="Write the report as JSON to stdout.")
 @click.option("--report", "report_file", type=click.Path(), default=None,
               help="Also write the JSON report to FILE.")
+@click.option("--robust", is_flag=True, help="Find each track's largest consistent set of "
+              "observations (within --max-reproj-error, default 4 px) and triangulate those "
+              "only; outliers are reported and left out of --output.")
 @click.option("--per-image", is_flag=True, help="Add a per-image breakdown.")
 @click.option("--worst", type=click.IntRange(min=0), default=0, metavar="N",
-              help="List the N tracks with the largest RMS error.")
+              help="List the N tracks with the largest RMS error (see --worst-by).")
+@click.option("--worst-by", type=click.Choice(["error", "angle"], case_sensitive=False),
+              default="error", show_default=True,
+              help="Rank --worst by largest RMS error or by smallest triangulation angle.")
+@click.option("--tracks", "tracks_file", type=click.Path(), default=None,
+              help="Write one row per track (id, status, views, error, angle, outliers) to "
+              "FILE: CSV if it ends in .csv, else JSON lines.")
 @click.option("--max-mean-error", type=float, default=None, callback=_threshold,
               metavar="PX",
               help="Exit 1 if the mean reprojection error exceeds PX.")
@@ -212,6 +248,7 @@ def factorize(
               help="Write the points as a binary PLY file.")
 @click.option("--p3d", type=click.Path(), default=None,
               help="Write the points as a VGG p3d file.")
+@_filter_options(defaults=False)
 @_plot_option("the reprojection errors")
 def triangulate(
     input: str,
@@ -219,8 +256,14 @@ def triangulate(
     refine: bool,
     as_json: bool,
     report_file: str | None,
+    robust: bool,
     per_image: bool,
     worst: int,
+    worst_by: str,
+    tracks_file: str | None,
+    max_reproj_error: float | None,
+    min_tri_angle: float | None,
+    min_track_length: int | None,
     max_mean_error: float | None,
     max_rms_error: float | None,
     fail_if_worse: float | None,
@@ -246,44 +289,78 @@ def triangulate(
       lcfact triangulate model/ --refine --output model_refined/ --ply points.ply
       lcfact triangulate fixtures/vgg-house --refine --plot residuals.png
     """
+    from lcfact.geometry.angles import view_rays
+    from lcfact.geometry.rays import view_geometry
     from lcfact.io import read_scene
-    from lcfact.io.colmap.convert import model_from_scene
+    from lcfact.io.colmap.convert import model_of
     from lcfact.io.converted import ConvertedSource
     from lcfact.io.jsonio import dumps, write_text_atomic
     from lcfact.kernels.factorize import factorize as lc_factorize
+    from lcfact.kernels.filtering import Thresholds, filter_points
+    from lcfact.kernels.robust import robust_triangulate
+    from lcfact.kernels.triangulate import output_points
     from lcfact.kernels.triangulate import triangulate as run_triangulation
     from lcfact.reports.conversion import Conversion
-    from lcfact.reports.triangulation import Gates, build_report, evaluate_gates
+    from lcfact.reports.filtering import FilterSummary
+    from lcfact.reports.triangulation import Gates, RobustSummary, build_report, evaluate_gates
 
-    _guard(input, fmt, {"--report": report_file, "--ply": ply, "--p3d": p3d, "--plot": plot},
-           output_dir, overwrite)
+    _guard(input, fmt, {"--report": report_file, "--ply": ply, "--p3d": p3d, "--plot": plot,
+                        "--tracks": tracks_file}, output_dir, overwrite)
+    filtering = not (max_reproj_error is None and min_tri_angle is None
+                     and min_track_length is None)
+    defaults = Thresholds()
+    thresholds = Thresholds(
+        defaults.max_reproj_error if max_reproj_error is None else max_reproj_error,
+        defaults.min_tri_angle if min_tri_angle is None else min_tri_angle,
+        defaults.min_track_length if min_track_length is None else min_track_length)
     with _steps() as step:
         step("reading")
         scene = read_scene(input, fmt)
         if scene.num_observations == 0:
             raise LcfactError(f"{input}: no observations to triangulate (the input has "
                               "cameras only)")
-        # what writes the COLMAP model back at the end (a streamed copy, or a whole parse to
-        # change the encoding) and the colours (PLY) are kept aside; the scene goes on
-        # without them
+        # what writes the COLMAP model back at the end and the colours (PLY) are kept
+        # aside; the scene goes on without them. A model that changes (converted, robust,
+        # filtered) is taken whole now, while the scene has its observations
         source = scene.source if output_dir is not None or ply is not None else None
         conversion = Conversion.of(scene.source)
-        # a converted input's COLMAP model is built while the scene has its observations
-        model = (model_from_scene(scene, source.point_rgb)
-                 if output_dir is not None and isinstance(source, ConvertedSource) else None)
+        model = (model_of(scene) if output_dir is not None and (
+            isinstance(source, ConvertedSource) or robust or filtering) else None)
         scene = replace(scene, source=None)
+        whole = scene
         step("factorizing")
         factorization = lc_factorize(scene.cameras)
-        triangulation = run_triangulation(scene, factorization, refine=refine, step=step)
+        consensus = None
+        if robust:
+            scene, triangulation, consensus = robust_triangulate(
+                scene, factorization, thresholds.max_reproj_error, refine=refine, step=step)
+        else:
+            triangulation = run_triangulation(scene, factorization, refine=refine, step=step)
+        filtered = None
+        if filtering:
+            step("filtering the points written")
+            xyz, _ = output_points(scene, triangulation)
+            filtered = filter_points(scene, xyz, thresholds, *view_rays(
+                scene.cam_from_world, view_geometry(factorization)))
         if plot is None:  # every error is computed: the observed pixels are spent
             scene = replace(scene, obs_xy=scene.obs_xy[:0].copy())
         step("reporting")
         report = build_report(scene, factorization, triangulation, per_image=per_image,
-                              worst=worst, conversion=conversion)
+                              worst=worst, worst_by=worst_by, conversion=conversion,
+                              robust=None if consensus is None
+                              else RobustSummary.of(whole, consensus))
+        if filtered is not None:
+            report = replace(report, filter=FilterSummary.of(filtered, thresholds))
         gates = evaluate_gates(report, Gates(max_mean_error, max_rms_error, fail_if_worse),
                                triangulation.original_error)
         report = report.with_gates(gates)
-        _write_points(scene, triangulation, source, model, output_dir, output_type, ply, p3d)
+        step("writing")
+        _write_points(scene, triangulation, source, output_dir, output_type, ply, p3d,
+                      _Edits(model, whole, consensus, filtered))
+        if tracks_file is not None:
+            from lcfact.reports.tracks import write_tracks
+
+            write_tracks(tracks_file, scene, triangulation, whole, consensus)
         if plot is not None:
             from lcfact.reports import plots
 
@@ -307,56 +384,61 @@ def triangulate(
         sys.exit(1)
 
 
+@dataclass(frozen=True)
+class _Edits:
+    """What changes the COLMAP model ``--output`` writes: the whole model (None: the input's
+    own is written back with new points), the scene before ``--robust`` kept its inliers,
+    the inliers found, and what the point filter kept."""
+
+    model: ColmapModel | None
+    whole: Scene
+    consensus: Consensus | None
+    filtered: Filtered | None
+
+
 def _write_points(scene: Scene, triangulation: Triangulation, source: Source | None,
-                  model: ColmapModel | None, output_dir: str | None, output_type: str | None,
-                  ply: str | None, p3d: str | None) -> None:
+                  output_dir: str | None, output_type: str | None, ply: str | None,
+                  p3d: str | None, edits: _Edits) -> None:
     """The requested point outputs; untriangulated tracks keep the input's own point.
 
-    ``model`` is the COLMAP model of a converted input (written binary unless ``--output-type
-    txt``); a COLMAP input is written back from its ``source``."""
+    A COLMAP input is written back from its ``source`` with new points; a converted,
+    robust or filtered one as ``edits.model`` with its outliers, the points without
+    consensus and what the filter removed taken out (binary unless ``--output-type txt`` or
+    a text input)."""
+    import numpy as np
+
     from lcfact.io import points
     from lcfact.io.colmap import ColmapSource, write
+    from lcfact.io.colmap.convert import kept_model
     from lcfact.io.converted import ConvertedSource
     from lcfact.kernels.triangulate import output_points
 
     xyz, errors = output_points(scene, triangulation)
     if output_dir is not None:
         binary = None if output_type is None else output_type == "bin"
-        if model is not None:
-            write.write_colmap(model, xyz, errors, output_dir, binary=binary is not False)
-        else:
+        if edits.model is None:
             assert isinstance(source, ColmapSource)  # checked before reading
             write.write_points(source, scene.point_ids, xyz, errors, output_dir, binary=binary)
+        else:
+            whole = edits.whole
+            keep_obs = np.ones(whole.num_observations, dtype=bool)
+            keep_point = np.ones(whole.num_tracks, dtype=bool)
+            if edits.consensus is not None:
+                keep_obs = edits.consensus.inlier.copy()
+                keep_point &= ~edits.consensus.no_consensus
+            if edits.filtered is not None:  # on the scene's (inlier) observations
+                keep_obs[np.flatnonzero(keep_obs)] = edits.filtered.keep_observation
+                keep_point &= edits.filtered.keep_point
+                errors = np.where(edits.filtered.keep_point, edits.filtered.error, errors)
+            model, track = kept_model(edits.model, whole, keep_obs, keep_point)
+            if binary is None:
+                binary = not isinstance(source, ColmapSource) or source.binary
+            write.write_colmap(model, xyz[track], errors[track], output_dir, binary=binary)
     if ply is not None:
         rgb = (source.point_rgb if isinstance(source, ColmapSource | ConvertedSource) else None)
         points.write_ply(ply, xyz, rgb)
     if p3d is not None:
         points.write_p3d(p3d, xyz)
-
-
-def _filter_options(defaults: bool) -> Callable[[F], F]:
-    """COLMAP's ``point_filtering`` thresholds, shared by ``filter`` and ``triangulate``."""
-    def tail(what: str, default: str) -> str:
-        return f" (default {default})." if defaults else (
-            f"; any of the three filters what --output writes, the others at COLMAP's "
-            f"defaults ({default} here).")
-
-    def apply(func: F) -> F:
-        func = click.option(
-            "--min-track-length", type=click.IntRange(min=0), default=2 if defaults else None,
-            metavar="N", help="Delete points with fewer than N observations"
-            + tail("track", "2"))(func)
-        func = click.option(
-            "--min-tri-angle", type=float, default=1.5 if defaults else None,
-            callback=_threshold, metavar="DEG",
-            help="Delete points whose largest triangulation angle is below DEG degrees"
-            + tail("angle", "1.5"))(func)
-        return click.option(
-            "--max-reproj-error", type=float, default=4.0 if defaults else None,
-            callback=_threshold, metavar="PX",
-            help="Unlink observations with a reprojection error above PX (or at negative "
-            "depth)" + tail("error", "4"))(func)
-    return apply
 
 
 @cli.command("filter")
@@ -390,12 +472,13 @@ def filter_model(input: str, fmt: str | None, output_dir: str, max_reproj_error:
       lcfact filter model/ -o model_clean/ --max-reproj-error 2 --min-tri-angle 3
       lcfact filter bundle.out -o colmap_model/ --json | jq .removed
     """
+    from lcfact.geometry.angles import view_rays
     from lcfact.io import read_scene
     from lcfact.io.colmap.convert import filtered_model, model_of, scene_order
     from lcfact.io.colmap.parse import ColmapSource
     from lcfact.io.colmap.write import write_colmap
     from lcfact.io.jsonio import dumps, write_text_atomic
-    from lcfact.kernels.filtering import Thresholds, filter_points, view_rays
+    from lcfact.kernels.filtering import Thresholds, filter_points
     from lcfact.reports.conversion import Conversion
     from lcfact.reports.filtering import FilterReport, FilterSummary
 
@@ -407,7 +490,7 @@ def filter_model(input: str, fmt: str | None, output_dir: str, max_reproj_error:
         if scene.points is None or scene.num_tracks == 0:
             raise LcfactError(f"{input}: no points to filter (the input has cameras only)")
         step("filtering")
-        centre, direction = view_rays(scene)
+        centre, direction = view_rays(scene.cam_from_world)
         filtered = filter_points(scene, scene.points, thresholds, centre, direction)
         step("writing")
         model = model_of(scene)

@@ -13,9 +13,8 @@ from click.testing import CliRunner
 from conftest import COLMAP_MODELS, HOUSE
 
 from lcfact.cli import cli
-from lcfact.geometry.angles import group_pairs, triangulation_angles
+from lcfact.geometry.angles import group_pairs, triangulation_angles, view_rays
 from lcfact.io import read_scene
-from lcfact.kernels.filtering import view_rays
 
 THRESHOLDS = [(4.0, 1.5, 2), (1.0, 3.0, 3), (0.5, 10.0, 4), (2.0, 0.0, 2), (8.0, 20.0, 5),
               (0.3, 1.0, 2)]
@@ -99,7 +98,7 @@ def test_angles_are_pycolmaps(model):
     """The largest angle of each track equals pycolmap.calculate_triangulation_angle taken
     over every pair of its images' projection centres."""
     scene = read_scene(model)
-    centre, direction = view_rays(scene)
+    centre, direction = view_rays(scene.cam_from_world)
     groups = scene.by_track
     got = triangulation_angles(scene.points, groups.offsets, groups.sort(scene.obs_view),
                                centre, direction)

@@ -12,10 +12,38 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from lcfact.geometry.rays import ViewGeometry
 from lcfact.types import F64, I64
 
 PAIR_BLOCK = 1 << 21
 """Pairs of observations handled at once (bounds the temporaries)."""
+
+
+def view_rays(cam_from_world: F64 | None, geometry: ViewGeometry | None = None,
+              ) -> tuple[F64, F64]:
+    """Each view's projection centre and (parallel views) projection direction.
+
+    Posed views (COLMAP and the converted formats) take COLMAP's ``ProjectionCenter()``,
+    ``-R^T t``; other views the LC factors' centre or direction (``geometry``).
+
+    Parameters
+    ----------
+    cam_from_world : ndarray, shape (V, 3, 4), or None
+    geometry : ViewGeometry, optional
+        Needed where ``cam_from_world`` is None.
+
+    Returns
+    -------
+    centre, direction : ndarray, shape (V, 3)
+        NaN rows for the views without one.
+    """
+    if cam_from_world is not None:
+        r, t = cam_from_world[:, :, :3], cam_from_world[:, :, 3]
+        centre: F64 = -np.einsum("nji,nj->ni", r, t)
+        return centre, np.full_like(centre, np.nan)
+    if geometry is None:
+        raise ValueError("views without poses need their LC geometry")
+    return geometry.centre, geometry.direction
 
 
 def pair_counts(sizes: I64) -> I64:

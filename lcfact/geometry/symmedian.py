@@ -29,8 +29,9 @@ angle of about 2e-5 rad (0.001 deg); beyond it the noise-free error of docs/conv
 past 1e-4 of the scene scale and the point is not reported.
 """
 
-STATUSES = ("ok", "too_few_views", "degenerate", "behind_camera")
-"""Track statuses. ``behind_camera`` points are triangulated and kept, but flagged."""
+STATUSES = ("ok", "too_few_views", "degenerate", "behind_camera", "no_consensus")
+"""Track statuses. ``behind_camera`` points are triangulated and kept, but flagged;
+``no_consensus`` (``--robust`` only): fewer than 2 observations agree on a point."""
 
 
 @dataclass(frozen=True)

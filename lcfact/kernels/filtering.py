@@ -14,8 +14,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lcfact.geometry.angles import triangulation_angles
-from lcfact.geometry.rays import ViewGeometry, view_geometry
-from lcfact.kernels.factorize import factorize
 from lcfact.kernels.observations import BLOCK, reproject
 from lcfact.scene import Scene
 from lcfact.types import F64, I64
@@ -98,27 +96,6 @@ def squared_errors(scene: Scene, xyz: F64) -> tuple[F64, NDArray[np.bool_]]:
     return squared, behind
 
 
-def view_rays(scene: Scene, geometry: ViewGeometry | None = None) -> tuple[F64, F64]:
-    """Each view's projection centre and (parallel views) direction, for the angles.
-
-    Posed views (COLMAP and the converted formats) take COLMAP's ``ProjectionCenter()``,
-    ``-R^T t``; other views the LC factors' centre or direction (``geometry``, or the
-    scene's cameras factorized now).
-
-    Returns
-    -------
-    centre, direction : ndarray, shape (V, 3)
-        NaN rows for the views without one.
-    """
-    if scene.cam_from_world is not None:
-        r, t = scene.cam_from_world[:, :, :3], scene.cam_from_world[:, :, 3]
-        centre: F64 = -np.einsum("nji,nj->ni", r, t)
-        return centre, np.full_like(centre, np.nan)
-    if geometry is None:
-        geometry = view_geometry(factorize(scene.cameras))
-    return geometry.centre, geometry.direction
-
-
 def filter_points(scene: Scene, xyz: F64, thresholds: Thresholds, centre: F64,
                   direction: F64) -> Filtered:
     """Apply COLMAP's three rules to the tracks of ``scene`` with points ``xyz``.
@@ -132,7 +109,7 @@ def filter_points(scene: Scene, xyz: F64, thresholds: Thresholds, centre: F64,
         Pixels, degrees, observations.
     centre, direction : ndarray, shape (V, 3)
         Each view's projection centre (NaN rows for parallel views) and each parallel view's
-        projection direction (:func:`lcfact.geometry.angles.triangulation_angles`).
+        projection direction (:func:`lcfact.geometry.angles.view_rays`).
     """
     t = scene.num_tracks
     track = scene.obs_track

@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lcfact.geometry import camera_models
+from lcfact.geometry.angles import triangulation_angles, view_rays
 from lcfact.geometry.cheirality import Cheirality
 from lcfact.geometry.factorize import Factorization
 from lcfact.geometry.rays import view_geometry
@@ -51,6 +52,9 @@ class Triangulation:
         Observations whose symmedian point is at or behind their (pinhole) camera.
     zero_baseline : ndarray of bool, shape (T,)
         Tracks seen only from one centre (all views pinhole, centres within 1e-9): no depth.
+    angle : ndarray, shape (T,)
+        Largest triangulation angle of the final point (radians,
+        :func:`lcfact.geometry.angles.triangulation_angles`); NaN where there is none.
     """
 
     xyz: F64
@@ -64,6 +68,7 @@ class Triangulation:
     rayless: int
     behind: NDArray[np.bool_]
     zero_baseline: NDArray[np.bool_]
+    angle: F64
 
     @property
     def status(self) -> NDArray[np.str_]:
@@ -140,8 +145,13 @@ def triangulate(
         say("refining (L2)")
         refined = refine_scene(scene, points.xyz, jit=jit)
         refined_error = reprojection_errors(scene, refined.xyz, observed, jit=jit)[0]
+    say("measuring triangulation angles")
+    centre, direction = view_rays(scene.cam_from_world, geometry)
+    final = refined.xyz if refined is not None else points.xyz
+    angle = triangulation_angles(final, scene.by_track.offsets, scene.by_track.sort(view),
+                                 centre, direction)
     return Triangulation(points.xyz, code, points.views, points.cond, err, original_error, refined,
-                         refined_error, rayless, behind_obs, zero)
+                         refined_error, rayless, behind_obs, zero, angle)
 
 
 def output_points(scene: Scene, triangulation: Triangulation) -> tuple[F64, F64]:

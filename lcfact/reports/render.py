@@ -146,6 +146,18 @@ def report_tables(report: Report) -> Group:
                              f"{_number(d.median)}, p90 {_number(d.p90)}, max "
                              f"{_number(d.max)} (max {_number(d.relative.max, '.2e')} of the "
                              "scene extent)")
+    if report.robust is not None:
+        r = report.robust
+        parts.append(f"robust (--max-reproj-error {r.threshold:g} px): {r.outliers} of "
+                     f"{r.observations} observations are outliers, left out; "
+                     f"{r.no_consensus} tracks without consensus")
+    if report.filter is not None:
+        parts.append(filter_table(report.filter, "point filter (what --output writes)"))
+    angles = report.angles
+    if angles is not None and angles.points:
+        parts.append(f"triangulation angles (deg): median {_number(angles.median)}, p10 "
+                     f"{_number(angles.p10)}; "
+                     + ", ".join(f"{share:.1%} below {lim:g}" for lim, share in angles.below))
     refinement = report.refinement
     if refinement is not None:
         line = (f"refinement: {refinement.converged} of {refinement.points} points converged "
@@ -163,21 +175,23 @@ def report_tables(report: Report) -> Group:
     if report.per_image is not None:
         images = Table(title="per image (px)")
         names = [name for name, _ in reprojection.sets.items()]
-        for column in ("image", "obs", *[f"{k} mean" for k in names]):
+        for column in ("image", "obs", *[f"{k} mean" for k in names], "median angle"):
             images.add_column(column, justify="left" if column == "image" else "right")
         for row in report.per_image:
             images.add_row(row.name, str(row.observations),
-                           *[_number(s.mean) for _, s in row.errors.items()])
+                           *[_number(s.mean) for _, s in row.errors.items()],
+                           _number(row.median_angle))
         parts.append(images)
     if report.worst is not None:
-        worst = Table(title="worst tracks (RMS px)")
+        worst = Table(title="worst tracks (RMS px)" if report.worst_by == "error"
+                      else "tracks with the smallest triangulation angle")
         # the columns of the sets measured (none when no track is listed)
         sets = [k for k, _ in report.worst[0].rms.items()] if report.worst else []
-        for column in ("track", "views", "status", *[f"{k}_rms" for k in sets]):
+        for column in ("track", "views", "status", *[f"{k}_rms" for k in sets], "angle"):
             worst.add_column(column, justify="right")
         for track in report.worst:
             worst.add_row(str(track.track), str(track.views), track.status,
-                          *[_number(v) for _, v in track.rms.items()])
+                          *[_number(v) for _, v in track.rms.items()], _number(track.angle))
         parts.append(worst)
     return Group(*parts)
 

@@ -19,9 +19,11 @@ from lcfact import conventions
 from lcfact.conventions import TRIANGULATION_SCHEMA, VERSION
 from lcfact.geometry.factorize import Factorization, class_counts
 from lcfact.geometry.symmedian import DEGENERATE_COND, STATUSES
+from lcfact.kernels.robust import Consensus
 from lcfact.kernels.triangulate import Triangulation, track_mean
 from lcfact.reports import quantiles
 from lcfact.reports.conversion import Conversion
+from lcfact.reports.filtering import FilterSummary
 from lcfact.scene import Scene
 from lcfact.types import F64
 
@@ -189,14 +191,93 @@ class StatusCounts:
     too_few_views: int
     degenerate: int
     behind_camera: int
+    no_consensus: int = 0
+    robust: bool = False
 
     def items(self) -> tuple[tuple[str, int], ...]:
-        """(status, count) in the order of ``STATUSES``."""
-        return (("ok", self.ok), ("too_few_views", self.too_few_views),
-                ("degenerate", self.degenerate), ("behind_camera", self.behind_camera))
+        """(status, count) in the order of ``STATUSES``; ``no_consensus`` with ``--robust``."""
+        out = (("ok", self.ok), ("too_few_views", self.too_few_views),
+               ("degenerate", self.degenerate), ("behind_camera", self.behind_camera))
+        return out + ((("no_consensus", self.no_consensus),) if self.robust else ())
 
     def to_json(self) -> JSON:
         return dict(self.items())
+
+
+ANGLE_LIMITS_DEG = (1.5, 5.0)
+"""The angles (degrees) below which the report counts the share of points."""
+
+
+@dataclass(frozen=True)
+class AngleSummary:
+    """Largest triangulation angles of the triangulated tracks' final points (degrees).
+
+    Attributes
+    ----------
+    points : int
+        Triangulated tracks with an angle.
+    median, p10 : float or None
+    below : tuple of (float, float)
+        (limit in degrees, share of the points below it) for :data:`ANGLE_LIMITS_DEG`.
+    """
+
+    points: int
+    median: float | None
+    p10: float | None
+    below: tuple[tuple[float, float], ...]
+
+    @classmethod
+    def of(cls, angle_deg: F64) -> AngleSummary:
+        a = angle_deg[np.isfinite(angle_deg)]
+        if not len(a):
+            return cls(0, None, None, tuple((lim, 0.0) for lim in ANGLE_LIMITS_DEG))
+        median, p10 = np.quantile(a, [0.5, 0.1])
+        return cls(len(a), float(median), float(p10),
+                   tuple((lim, float(np.mean(a < lim))) for lim in ANGLE_LIMITS_DEG))
+
+    def to_json(self) -> JSON:
+        return {"definition": "largest angle between two rays of the track at its final "
+                "point (COLMAP's CalculateTriangulationAngle), degrees",
+                "points": self.points, "median_deg": self.median, "p10_deg": self.p10,
+                **{f"share_below_{lim:g}_deg": share for lim, share in self.below}}
+
+
+@dataclass(frozen=True)
+class RobustSummary:
+    """``--robust``: the inlier threshold and the outliers found, in total and per image.
+
+    Attributes
+    ----------
+    threshold : float
+        Pixels.
+    observations, outliers, no_consensus : int
+        Observations in, outliers removed, tracks without consensus.
+    per_image : tuple of (int, str, int, int)
+        (index, name, observations, outliers) of every image.
+    """
+
+    threshold: float
+    observations: int
+    outliers: int
+    no_consensus: int
+    per_image: tuple[tuple[int, str, int, int], ...]
+
+    @classmethod
+    def of(cls, scene: Scene, consensus: Consensus) -> RobustSummary:
+        """``scene``: the whole input (before its outliers were removed)."""
+        n = len(scene.cameras)
+        obs = np.bincount(scene.obs_view, minlength=n)
+        out = np.bincount(scene.obs_view, ~consensus.inlier, minlength=n)
+        return cls(consensus.threshold, scene.num_observations, consensus.outliers,
+                   int(consensus.no_consensus.sum()),
+                   tuple((v, scene.names[v], int(obs[v]), int(out[v])) for v in range(n)))
+
+    def to_json(self) -> JSON:
+        return {"max_reproj_error_px": self.threshold, "observations": self.observations,
+                "outliers": self.outliers, "inliers": self.observations - self.outliers,
+                "no_consensus_tracks": self.no_consensus,
+                "per_image": [{"index": i, "name": name, "observations": o, "outliers": k}
+                              for i, name, o, k in self.per_image]}
 
 
 @dataclass(frozen=True)
@@ -459,21 +540,26 @@ class ImageRow:
         All of the image's observations.
     errors : PointSets of ErrorStatistics
         Over those of triangulated tracks.
+    median_angle : float or None
+        Median over the image's triangulated tracks of their largest triangulation angle
+        (degrees).
     """
 
     index: int
     name: str
     observations: int
     errors: PointSets[ErrorStatistics]
+    median_angle: float | None
 
     def to_json(self) -> JSON:
         return {"index": self.index, "name": self.name, "observations": self.observations,
-                **{k: s.to_json() for k, s in self.errors.items()}}
+                **{k: s.to_json() for k, s in self.errors.items()},
+                "median_angle_deg": self.median_angle}
 
 
 @dataclass(frozen=True)
 class WorstTrack:
-    """A track among those with the largest final RMS error.
+    """A track among those with the largest final RMS error (or the smallest angle).
 
     Attributes
     ----------
@@ -483,16 +569,19 @@ class WorstTrack:
     status : str
     rms : PointSets of float
         The track's RMS error (px) for each set of points; NaN where it has no point.
+    angle : float
+        Largest triangulation angle of its final point (degrees; NaN without one).
     """
 
     track: int
     views: int
     status: str
     rms: PointSets[float]
+    angle: float
 
     def to_json(self) -> JSON:
         return {"track": self.track, "views": self.views, "status": self.status,
-                **{f"{k}_rms": v for k, v in self.rms.items()}}
+                **{f"{k}_rms": v for k, v in self.rms.items()}, "angle_deg": self.angle}
 
 
 # ----------------------------------------------------------------------------- gates
@@ -579,6 +668,14 @@ class Report:
         :meth:`with_gates`); empty by default.
     conversion : Conversion or None
         The variant, notes and unreconstructed images of a converted format.
+    angles : AngleSummary or None
+    robust : RobustSummary or None
+        With ``--robust`` only; the other sections then describe the inliers.
+    filter : FilterSummary or None
+        With the point-filter options only: what they removed from the points written.
+    worst_by : str
+        What ``worst`` ranks: ``"error"`` (largest final RMS first) or ``"angle"`` (smallest
+        angle first).
     """
 
     path: str
@@ -593,6 +690,10 @@ class Report:
     worst: tuple[WorstTrack, ...] | None = None
     gates: tuple[GateResult, ...] = ()
     conversion: Conversion | None = None
+    angles: AngleSummary | None = None
+    robust: RobustSummary | None = None
+    filter: FilterSummary | None = None
+    worst_by: str = "error"
 
     SCHEMA: ClassVar[str] = SCHEMA
 
@@ -613,12 +714,19 @@ class Report:
             "displacement": None if self.displacement is None else self.displacement.to_json(),
             "problems": [p.to_json() for p in self.problems],
         }
+        if self.angles is not None:
+            out["triangulation_angles"] = self.angles.to_json()
+        if self.robust is not None:
+            out["robust"] = self.robust.to_json()
+        if self.filter is not None:
+            out["filter"] = self.filter.to_json()
         if self.refinement is not None:
             out["refinement"] = self.refinement.to_json()
         if self.per_image is not None:
             out["per_image"] = [row.to_json() for row in self.per_image]
         if self.worst is not None:
             out["worst"] = [row.to_json() for row in self.worst]
+            out["worst_by"] = self.worst_by
         out["gates"] = [g.to_json() for g in self.gates]
         return out
 
@@ -686,7 +794,9 @@ def build_report(
     *,
     per_image: bool = False,
     worst: int = 0,
+    worst_by: str = "error",
     conversion: Conversion | None = None,
+    robust: RobustSummary | None = None,
 ) -> Report:
     """The triangulation report of ``scene``; its gates: :func:`evaluate_gates`.
 
@@ -700,7 +810,11 @@ def build_report(
     per_image : bool
         Add a row per image.
     worst : int
-        Add the ``worst`` tracks with the largest final RMS error.
+        Add the ``worst`` tracks: with the largest final RMS error, or (``worst_by="angle"``)
+        with the smallest triangulation angle.
+    worst_by : {"error", "angle"}
+    robust : RobustSummary, optional
+        ``--robust``: ``scene`` holds the inliers, this the outliers found.
     conversion : Conversion, optional
         What converting the input did (``Conversion.of(scene.source)`` where the scene still
         has its source; the default reads it from ``scene.source``).
@@ -709,6 +823,7 @@ def build_report(
     track = scene.obs_track
     code = triangulation.code
     triangulated = (code == STATUSES.index("ok")) | (code == STATUSES.index("behind_camera"))
+    angle_deg = np.where(triangulated, np.degrees(triangulation.angle), np.nan)
     observed = triangulated[track]
     sets = error_sets(triangulation)
     per_track = scene.by_track.sizes
@@ -728,20 +843,23 @@ def build_report(
         path=scene.path,
         format=scene.format,
         conventions=TriangulationConventions(conventions.PIXEL_ORIGIN[scene.format]),
-        counts=_counts(scene, factors, triangulation, triangulated),
+        counts=_counts(scene, factors, triangulation, triangulated, robust is not None),
         reprojection=Reprojection(sets.map(reprojection_of), stored_error),
         displacement=_displacement(scene, triangulation, triangulated),
         problems=_problems(scene, triangulation),
         refinement=(_refinement(scene, triangulation, triangulated)
                     if triangulation.refined is not None else None),
-        per_image=_per_image(scene, sets, observed) if per_image else None,
-        worst=_worst(scene, triangulation, sets, worst) if worst else None,
+        per_image=_per_image(scene, sets, observed, angle_deg) if per_image else None,
+        worst=_worst(scene, triangulation, sets, worst, worst_by) if worst else None,
         conversion=conversion,
+        angles=AngleSummary.of(angle_deg),
+        robust=robust,
+        worst_by=worst_by,
     )
 
 
 def _counts(scene: Scene, factors: Factorization, triangulation: Triangulation,
-            triangulated: NDArray[np.bool_]) -> Counts:
+            triangulated: NDArray[np.bool_], robust: bool) -> Counts:
     per_status = np.bincount(triangulation.code, minlength=len(STATUSES))
 
     def of_status(s: str) -> int:
@@ -757,7 +875,8 @@ def _counts(scene: Scene, factors: Factorization, triangulation: Triangulation,
         skipped=int((~triangulated).sum()),
         status=StatusCounts(ok=of_status("ok"), too_few_views=of_status("too_few_views"),
                             degenerate=of_status("degenerate"),
-                            behind_camera=of_status("behind_camera")),
+                            behind_camera=of_status("behind_camera"),
+                            no_consensus=of_status("no_consensus"), robust=robust),
     )
 
 
@@ -772,7 +891,9 @@ def _problems(scene: Scene, triangulation: Triangulation) -> tuple[Problem, ...]
     for t in bad:
         status = STATUSES[triangulation.code[t]]
         views = int(triangulation.views[t])
-        if status == "too_few_views":
+        if status == "no_consensus":
+            reason = "fewer than 2 observations agree on a point within --max-reproj-error"
+        elif status == "too_few_views":
             reason = f"{views} projection line(s); 2 are needed"
         elif status == "degenerate" and triangulation.zero_baseline[t]:
             reason = "zero baseline: every view of the track has the same centre"
@@ -865,25 +986,33 @@ def _refinement(scene: Scene, triangulation: Triangulation,
 
 
 def _per_image(scene: Scene, sets: PointSets[F64], observed: NDArray[np.bool_],
-               ) -> tuple[ImageRow, ...]:
+               angle_deg: F64) -> tuple[ImageRow, ...]:
     def row(v: int) -> ImageRow:
         selected = scene.by_view.members(v)
+        angles = angle_deg[scene.obs_track[selected]]
+        angles = angles[np.isfinite(angles)]
         return ImageRow(v, scene.names[v], len(selected),
-                        sets.map(lambda e: error_statistics(e[selected], observed[selected])))
+                        sets.map(lambda e: error_statistics(e[selected], observed[selected])),
+                        float(np.median(angles)) if len(angles) else None)
 
     return tuple(row(v) for v in range(len(scene.cameras)))
 
 
 def _worst(scene: Scene, triangulation: Triangulation, sets: PointSets[F64], n: int,
-           ) -> tuple[WorstTrack, ...]:
+           by: str) -> tuple[WorstTrack, ...]:
     t = scene.num_tracks
     rms = sets.map(lambda e: track_rms(scene.obs_track, e, t))
-    final = rms.final
-    key = np.where(np.isfinite(final), final, -np.inf)
-    idx = np.argsort(-key, kind="stable")[:n]
+    angle = np.degrees(triangulation.angle)
+    if by == "angle":  # smallest first; tracks without an angle last
+        key = np.where(np.isfinite(angle), angle, np.inf)
+    else:
+        final = rms.final
+        key = -np.where(np.isfinite(final), final, -np.inf)
+    idx = np.argsort(key, kind="stable")[:n]
 
     def row(i: int) -> WorstTrack:
         return WorstTrack(int(scene.point_ids[i]), int(triangulation.views[i]),
-                          STATUSES[triangulation.code[i]], rms.map(lambda v: float(v[i])))
+                          STATUSES[triangulation.code[i]], rms.map(lambda v: float(v[i])),
+                          float(angle[i]))
 
     return tuple(row(int(i)) for i in idx)

@@ -166,3 +166,29 @@ def scene_order(model: ColmapModel, scene: Scene) -> tuple[NDArray[np.int64],
     pos = np.arange(int(lengths.sum()), dtype=np.int64) + np.repeat(starts - first, lengths)
     observation: NDArray[np.int64] = pos if groups.order is None else groups.order[pos]
     return track, observation
+
+
+def kept_model(model: ColmapModel, scene: Scene, keep_observation: NDArray[np.bool_],
+               keep_point: NDArray[np.bool_]) -> tuple[ColmapModel, NDArray[np.int64]]:
+    """``model`` with only the scene's observations and points kept (:func:`filtered_model`).
+
+    Parameters
+    ----------
+    model : ColmapModel
+        The model ``scene`` was read from or built from (:func:`model_of`).
+    scene : Scene
+    keep_observation : ndarray of bool, shape (M,)
+        In the scene's order; the observations of points not kept are dropped too.
+    keep_point : ndarray of bool, shape (T,)
+
+    Returns
+    -------
+    model : ColmapModel
+    track : ndarray of int, shape (T',)
+        The scene track of each point of the returned model.
+    """
+    track, observation = scene_order(model, scene)
+    keep = keep_point[track]
+    out = filtered_model(model, keep_observation[observation] & keep[
+        np.repeat(np.arange(len(track)), np.diff(model.track_offsets))], keep)
+    return out, track[keep]
