@@ -349,3 +349,21 @@ def test_locate_ignores_other_files(tmp_path, content):
     f.write_bytes(content)
     assert bundler.locate(f) is None
     assert bundler.locate(tmp_path / "missing") is None
+
+
+def written_model_errors(input_path, out):
+    """``triangulate INPUT --output DIR``: (errors lcfact stored, pycolmap's recomputed)."""
+    res = CliRunner().invoke(cli, ["triangulate", str(input_path), "--output", str(out)])
+    assert res.exit_code == 0, res.output
+    rec = pycolmap.Reconstruction(str(out))
+    stored = {int(pid): float(p.error) for pid, p in rec.points3D.items()}
+    rec.update_point_3d_errors()
+    again = {int(pid): float(p.error) for pid, p in rec.points3D.items()}
+    ids = sorted(stored)
+    return np.array([stored[i] for i in ids]), np.array([again[i] for i in ids])
+
+
+def test_written_colmap_model_agrees_in_pycolmap(tmp_path):
+    stored, again = written_model_errors(KERMIT, tmp_path / "out")
+    assert len(stored) == 631
+    np.testing.assert_allclose(again, stored, rtol=1e-6, atol=1e-9)

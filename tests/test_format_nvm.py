@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from conftest import FIXTURES
-from test_format_bundler import num, png
+from test_format_bundler import num, png, written_model_errors
 
 from lcfact.cli import cli
 from lcfact.io import detect, nvm, read_scene
@@ -327,3 +327,9 @@ def test_locate_ignores_other_files(tmp_path, content):
     f.write_bytes(content)
     assert nvm.locate(f) is None
     assert nvm.locate(tmp_path / "missing.nvm") is None
+
+
+def test_written_colmap_model_agrees_in_pycolmap(tmp_path):
+    stored, again = written_model_errors(FRAMES, tmp_path / "out")
+    assert len(stored) == 779
+    np.testing.assert_allclose(again, stored, rtol=1e-6, atol=1e-9)
