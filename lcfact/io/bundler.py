@@ -165,7 +165,7 @@ def integral(tokens: Tokens, values: F64, at: I64, what: str, low: int,
 
 def measurement_label(track: I64, starts: I64, counts: I64) -> Callable[[int], str]:
     """``where`` for :func:`integral` over measurements: ``"point P, measurement J: "``."""
-    before = np.concatenate(([0], np.cumsum(counts)[:-1]))
+    before = np.cumsum(counts) - counts
 
     def where(i: int) -> str:
         p = int(track[i])
@@ -260,7 +260,7 @@ def measurements(values: F64, starts: I64, counts: I64, head: int) -> tuple[I64,
     """(track of each measurement (M,), offset of its first number in ``values`` (M,))."""
     m = int(counts.sum())
     track = np.repeat(np.arange(len(counts), dtype=np.int64), counts)
-    before = np.concatenate(([0], np.cumsum(counts)[:-1])).astype(np.int64)
+    before = (np.cumsum(counts) - counts).astype(np.int64)
     j = np.arange(m, dtype=np.int64) - np.repeat(before, counts)
     base = np.repeat(starts + head, counts) + 4 * j
     return track, base
@@ -434,6 +434,11 @@ def read(path: str | Path) -> Scene:
 
     zero = (cams == 0).all(axis=1)
     kept = np.flatnonzero(~zero)
+    if len(kept) == 0:
+        raise InputError(found, "no reconstructed camera: "
+                         + ("the camera is" if ncam == 1 else f"all {ncam} cameras are")
+                         + " all zeros"
+                         if ncam else "no camera in the file (num_cameras is 0)", line=2)
     track, base = measurements(values, starts, counts, 7)
     where = measurement_label(track, starts, counts)
     cam = integral(t, values[base], base + k, "a camera index", 0, ncam, where)
