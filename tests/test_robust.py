@@ -9,6 +9,7 @@ import json
 import numpy as np
 import pycolmap
 import pytest
+from benchmarks.outliers import corrupt
 from click.testing import CliRunner
 from conftest import BARTOSZEK, BARTOSZEK_PINHOLE, HEXGP_BIN, HOUSE
 from test_filter import observations, pycolmap_filter
@@ -20,29 +21,6 @@ def run(*args: str) -> dict:
     res = CliRunner().invoke(cli, [*args])
     assert res.exit_code == 0, res.output
     return json.loads(res.stdout) if "--json" in args else {}
-
-
-def corrupt(model, out, seed: int) -> set[tuple[int, int]]:
-    """Move 5 % of the observations, in tracks of >= 4 views and at most a third of any
-    track, by 15-100 px in pycolmap (independent of lcfact); return (point id, track element
-    index) of the moved ones."""
-    rng = np.random.default_rng(seed)
-    rec = pycolmap.Reconstruction(str(model))
-    target = int(0.05 * rec.compute_num_observations())
-    candidates = [(pid, k) for pid in sorted(rec.points3D)
-                  for k in rng.permutation(rec.points3D[pid].track.length())[
-                      :rec.points3D[pid].track.length() // 3]
-                  if rec.points3D[pid].track.length() >= 4]
-    chosen = [candidates[i] for i in rng.permutation(len(candidates))[:target]]
-    assert len(chosen) == target
-    for pid, k in chosen:
-        el = rec.points3D[pid].track.elements[int(k)]
-        angle, size = rng.uniform(0, 2 * np.pi), rng.uniform(15, 100)
-        p2d = rec.images[el.image_id].points2D[el.point2D_idx]
-        p2d.xy = p2d.xy + size * np.array([np.cos(angle), np.sin(angle)])
-    out.mkdir()
-    rec.write(str(out))
-    return {(int(pid), int(k)) for pid, k in chosen}
 
 
 def found_outliers(tracks_file) -> set[tuple[int, int]]:

@@ -1,9 +1,11 @@
 """L2 refinement of points with fixed cameras: vectorized Levenberg-Marquardt per point.
 
 Minimizes each track's sum of squared reprojection errors through the full camera model,
-starting from the symmedian point. The Jacobian is taken by central differences of the same
-vectorized projection, so every camera model pycolmap knows is handled. A step is accepted
-per point only if it lowers that point's cost, so no point ends worse than it started.
+starting from the symmedian point. :func:`refine_packed` takes analytic Jacobians of the
+camera models written out in :mod:`lcfact.geometry.camera_models` (``PACKED``);
+:func:`refine_points` takes central differences of any vectorized projection, so every
+camera model pycolmap knows is handled. A step is accepted per point only if it lowers that
+point's cost, so no point ends worse than it started.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from lcfact.geometry.camera_models import FISHEYE, LINEAR, Packed
 from lcfact.types import F64
 
 Project = Callable[[F64], F64]
@@ -119,3 +122,225 @@ def refine_points(
         converged |= active & ((better & (small | flat)) | (~better & (small | (lam > 1e12))))
         cost = np.where(better, cost_new, cost)
     return Refinement(x, cost_start, cost, np.asarray(converged & live), iterations)
+
+
+def project_packed(models: Packed, view: NDArray[np.int64], x: F64, *,
+                   jacobian: bool = True) -> tuple[F64, F64 | None]:
+    """Pixels of world points through packed camera models, and their analytic Jacobians.
+
+    COLMAP's formulas (``src/colmap/sensor/models.h``), the same as the compiled kernel's
+    (:mod:`lcfact.kernels.numba_camera_models`): one rational radial-tangential form covers
+    SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV and FULL_OPENCV (their missing
+    coefficients are zeros, and terms whose coefficients are zero in every view are skipped),
+    the equidistant fisheye covers OPENCV_FISHEYE; linear views are ``x ~ P X``.
+
+    Parameters
+    ----------
+    models : Packed
+    view : ndarray of int, shape (M,)
+    x : ndarray, shape (M, 3)
+        The point of each observation.
+    jacobian : bool
+        Also return d pixel / d x.
+
+    Returns
+    -------
+    pixel : ndarray, shape (M, 2)
+    jacobian : ndarray, shape (M, 2, 3), or None
+    """
+    t = models.transform
+    m = [t[:, k][view] for k in range(12)]  # contiguous per-entry gathers
+    x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
+    c0 = m[0] * x0 + m[1] * x1 + m[2] * x2 + m[3]
+    c1 = m[4] * x0 + m[5] * x1 + m[6] * x2 + m[7]
+    c2 = m[8] * x0 + m[9] * x1 + m[10] * x2 + m[11]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        iz = 1.0 / c2
+    u, v = c0 * iz, c1 * iz
+    codes = np.unique(models.code)
+    code = models.code[view] if len(codes) > 1 else None
+    # d(ud, vd)/d(u, v): the identity for linear views
+    a, b, c, d = np.ones_like(u), np.zeros_like(u), np.zeros_like(u), np.ones_like(u)
+    out_x, out_y = u, v
+    if not (len(codes) == 1 and codes[0] == LINEAR):
+        q = models.intrinsics
+        ud, vd = u.copy(), v.copy()
+        for kind in codes:
+            if kind == LINEAR:
+                continue
+            at = slice(None) if code is None else np.flatnonzero(code == kind)
+            vw = view[at]
+            coeff = q[:, 4:][models.code == kind]
+            used = np.flatnonzero((coeff != 0).any(axis=0)) + 4
+            k = {int(i): q[:, i][vw] for i in used}
+            part = (_fisheye if kind == FISHEYE else _radial_tangential)(k, u[at], v[at])
+            for arr, val in zip((ud, vd, a, b, c, d), part, strict=True):
+                arr[at] = val
+        if code is None:
+            fx, fy, cx, cy = (q[:, i][view] for i in range(4))
+        else:
+            lin = code == LINEAR
+            fx, fy, cx, cy = (np.where(lin, e, q[:, i][view])
+                              for i, e in enumerate((1.0, 1.0, 0.0, 0.0)))
+        out_x, out_y = fx * ud + cx, fy * vd + cy
+        a, b, c, d = fx * a, fx * b, fy * c, fy * d
+    pixel = np.stack([out_x, out_y], axis=1)
+    if not jacobian:
+        return pixel, None
+    # chain through u = c0 / c2, v = c1 / c2 and c = M X + t
+    r0, r1, r2 = a * iz, b * iz, -(a * u + b * v) * iz
+    s0, s1, s2 = c * iz, d * iz, -(c * u + d * v) * iz
+    jac = np.empty((len(view), 2, 3))
+    for j in range(3):
+        jac[:, 0, j] = r0 * m[j] + r1 * m[4 + j] + r2 * m[8 + j]
+        jac[:, 1, j] = s0 * m[j] + s1 * m[4 + j] + s2 * m[8 + j]
+    return pixel, jac
+
+
+Parts = tuple[F64, F64, F64, F64, F64, F64]
+"""Distorted (ud, vd) and their derivatives (dud/du, dud/dv, dvd/du, dvd/dv)."""
+
+
+def _radial_tangential(k: dict[int, F64], u: F64, v: F64) -> Parts:
+    """FULL_OPENCV's distortion (the simpler models: its terms with zero coefficients);
+    ``k``: intrinsics columns 4..11 (k1 k2 p1 p2 k3 k4 k5 k6) that are not all zero."""
+    r2 = u * u + v * v
+    rad: F64 | float = 1.0
+    drad: F64 | float = 0.0  # d rad / d(r2), times 2
+    if 4 in k or 5 in k or 8 in k:
+        k1, k2, k3 = (k.get(i, 0.0) for i in (4, 5, 8))
+        rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        drad = 2.0 * (k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2))
+    if 9 in k or 10 in k or 11 in k:
+        k4, k5, k6 = (k.get(i, 0.0) for i in (9, 10, 11))
+        den = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6))
+        dden = 2.0 * (k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2))
+        drad = (drad * den - rad * dden) / (den * den)
+        rad = rad / den
+    ud, vd = u * rad, v * rad
+    a = rad + u * u * drad
+    b = u * v * drad
+    c = b
+    d = rad + v * v * drad
+    if 6 in k or 7 in k:
+        p1, p2 = k.get(6, 0.0), k.get(7, 0.0)
+        ud = ud + 2.0 * p1 * u * v + p2 * (r2 + 2.0 * u * u)
+        vd = vd + p1 * (r2 + 2.0 * v * v) + 2.0 * p2 * u * v
+        a = a + 2.0 * p1 * v + 6.0 * p2 * u
+        b = b + 2.0 * p1 * u + 2.0 * p2 * v
+        c = c + 2.0 * p1 * u + 2.0 * p2 * v
+        d = d + 6.0 * p1 * v + 2.0 * p2 * u
+    shape = np.broadcast_to
+    return (shape(ud, u.shape), shape(vd, u.shape), shape(a, u.shape), shape(b, u.shape),
+            shape(c, u.shape), shape(d, u.shape))
+
+
+def _fisheye(k: dict[int, F64], u: F64, v: F64) -> Parts:
+    """OPENCV_FISHEYE's equidistant distortion (``k``: k1..k4 in columns 4..7); the centre,
+    r < 1e-12, is left undistorted as COLMAP does."""
+    k1, k2, k3, k4 = (k.get(i, 0.0) for i in (4, 5, 6, 7))
+    r2 = u * u + v * v
+    r = np.sqrt(r2)
+    centre = r < 1e-12
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.arctan(r)
+        t2 = t * t
+        poly = 1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))
+        dpoly = 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))
+        s = np.where(centre, 1.0, t * poly / r)
+        g = np.where(centre, 0.0, (dpoly / (1.0 + r2) - s) / r2)
+    return s * u, s * v, s + g * u * u, g * u * v, g * u * v, s + g * v * v
+
+
+def refine_packed(models: Packed, offsets: NDArray[np.int64], view: NDArray[np.int64],
+                  observed: F64, start: F64, *, max_iterations: int = 50,
+                  rtol: float = 1e-12) -> Refinement:
+    """Levenberg-Marquardt on every point at once with analytic Jacobians
+    (:func:`project_packed`): the compiled kernel's algorithm and step control, vectorized
+    over the observations of the points still moving.
+
+    Parameters
+    ----------
+    models : Packed
+    offsets : ndarray of int, shape (T + 1,)
+        Track t's observations are ``offsets[t]:offsets[t + 1]`` of ``view`` and ``observed``.
+    view : ndarray of int, shape (M,)
+    observed : ndarray, shape (M, 2)
+    start : ndarray, shape (T, 3)
+        NaN rows are left alone.
+    max_iterations, rtol
+        As :func:`refine_points`.
+    """
+    t_count = len(start)
+    sizes = np.diff(offsets)
+    x = start.copy()
+    live = np.isfinite(x).all(axis=1)
+    # the moving points (act), their observations (obs) and each one's point (tr, 0..n-1);
+    # residuals and Jacobians at the current points, kept from the step that made them
+    act = np.flatnonzero(live)
+    obs = np.arange(int(sizes[act].sum())) + np.repeat(
+        offsets[act] - (np.cumsum(sizes[act]) - sizes[act]), sizes[act])
+    tr = np.repeat(np.arange(len(act)), sizes[act])
+    p, jac = project_packed(models, view[obs], x[act][tr])
+    assert jac is not None
+    r = p - observed[obs]
+    c = np.zeros(t_count)
+    c[act] = np.bincount(tr, r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1], minlength=len(act))
+    cost_start = c.copy()
+    lam = np.full(t_count, 1e-3)
+    converged = np.zeros(t_count, dtype=bool)
+    iterations = 0
+    while iterations < max_iterations and len(act):
+        iterations += 1
+        n = len(act)
+        j0, j1, j2 = jac[:, :, 0], jac[:, :, 1], jac[:, :, 2]
+
+        def total(w: F64, tr: NDArray[np.int64] = tr, n: int = n) -> F64:
+            out: F64 = np.bincount(tr, w, minlength=n).astype(np.float64)
+            return out
+
+        def dot(e: F64, f: F64) -> F64:
+            out: F64 = e[:, 0] * f[:, 0] + e[:, 1] * f[:, 1]
+            return out
+
+        h00, h01, h02 = total(dot(j0, j0)), total(dot(j0, j1)), total(dot(j0, j2))
+        h11, h12, h22 = total(dot(j1, j1)), total(dot(j1, j2)), total(dot(j2, j2))
+        g0, g1, g2 = total(dot(j0, r)), total(dot(j1, r)), total(dot(j2, r))
+        la = lam[act]
+        floor = 1e-12 * np.maximum(np.maximum(h00, h11), h22)
+        d00 = h00 + la * np.maximum(h00, floor)
+        d11 = h11 + la * np.maximum(h11, floor)
+        d22 = h22 + la * np.maximum(h22, floor)
+        c00, c01, c02 = d11 * d22 - h12 * h12, h02 * h12 - h01 * d22, h01 * h12 - h02 * d11
+        c11, c12, c22 = d00 * d22 - h02 * h02, h01 * h02 - d00 * h12, d00 * d11 - h01 * h01
+        det = d00 * c00 + h01 * c01 + h02 * c02
+        solvable = (det != 0) & np.isfinite(det)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / np.where(solvable, det, 1.0)
+            e = -np.stack([c00 * g0 + c01 * g1 + c02 * g2, c01 * g0 + c11 * g1 + c12 * g2,
+                           c02 * g0 + c12 * g1 + c22 * g2], axis=1) * inv[:, None]
+        e[~solvable] = 0.0
+        xa = x[act]
+        cand = xa + e
+        p, jac_new = project_packed(models, view[obs], cand[tr])
+        assert jac_new is not None
+        r_new = p - observed[obs]
+        new = total(r_new[:, 0] * r_new[:, 0] + r_new[:, 1] * r_new[:, 1])
+        old = c[act]
+        small = np.linalg.norm(e, axis=1) <= rtol * (np.linalg.norm(xa, axis=1) + 1e-300)
+        flat = np.abs(old - new) <= rtol * np.maximum(old, 1e-300)
+        better = solvable & (new < old)
+        x[act[better]] = cand[better]
+        c[act[better]] = new[better]
+        la = np.where(better, la * 0.1, la * 10.0)
+        lam[act] = la
+        stop = np.where(better, small | flat, small | (la > 1e12))
+        converged[act] = stop & solvable
+        moved = better[tr]
+        r[moved], jac[moved] = r_new[moved], jac_new[moved]
+        keep = ~(stop | ~solvable)
+        if not keep.all():  # compact to the points still moving
+            kept_obs = keep[tr]
+            act, obs, r, jac = act[keep], obs[kept_obs], r[kept_obs], jac[kept_obs]
+            tr = (np.cumsum(keep) - 1)[tr[kept_obs]]
+    return Refinement(x, cost_start, c, np.asarray(converged & live), iterations)

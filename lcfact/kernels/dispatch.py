@@ -30,12 +30,13 @@ GAIN_US = {
     "factorize": 0.37,
     "symmedian": 0.3,
     "camera_models": 0.15,
-    "refine": 33.0,
+    "refine": 2.0,
     "colmap_records": 2.0,
 }
 """Microseconds the compiled kernel saves per item: per camera to factorize; per observation
-to triangulate, to undistort and reproject, to refine (numeric Jacobians through pycolmap on
-the numpy path, analytic ones compiled); per point record walked in a binary COLMAP file."""
+to triangulate, to undistort and reproject, to refine (analytic Jacobians on both paths:
+numpy about 2.3, compiled about 0.3, per observation); per point record walked in a binary
+COLMAP file."""
 
 
 def pays(work: str, size: int) -> bool:

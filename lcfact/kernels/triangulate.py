@@ -15,7 +15,7 @@ from lcfact.geometry.angles import triangulation_angles, view_rays
 from lcfact.geometry.cheirality import Cheirality
 from lcfact.geometry.factorize import Factorization
 from lcfact.geometry.rays import view_geometry
-from lcfact.geometry.refine import Refinement, refine_points
+from lcfact.geometry.refine import Refinement, refine_packed, refine_points
 from lcfact.geometry.symmedian import STATUSES, track_chunks
 from lcfact.kernels import dispatch
 from lcfact.kernels.observations import BLOCK, reproject, reprojection_errors, undistorted
@@ -196,19 +196,23 @@ def refine_scene(scene: Scene, start: F64, *, max_iterations: int = REFINE_ITERA
                  rtol: float = REFINE_RTOL, jit: bool | None = None) -> Refinement:
     """L2 refinement of every track's point (T, 3), cameras fixed.
 
-    The compiled analytic-Jacobian kernel for the camera models it knows
-    (:mod:`lcfact.kernels.numba_camera_models`) where it pays, else
-    :func:`lcfact.geometry.refine.refine_points` (numeric Jacobians through pycolmap); both
+    For the camera models written out (``camera_models.PACKED``), analytic Jacobians: the
+    compiled kernel (:mod:`lcfact.kernels.numba_camera_models`) where it pays, else
+    :func:`lcfact.geometry.refine.refine_packed` (numpy); for the others
+    :func:`lcfact.geometry.refine.refine_points` (numeric Jacobians through pycolmap). All
     use the same per-point step control.
     """
     track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
     packed = camera_models.pack(scene)
-    if packed is None or not dispatch.use_compiled("refine", len(track), jit):
+    if packed is None:
         return refine_points(lambda x: reproject(scene, x, track, view)[0], observed, track,
+                             start, max_iterations=max_iterations, rtol=rtol)
+    groups = scene.by_track
+    if not dispatch.use_compiled("refine", len(track), jit):
+        return refine_packed(packed, groups.offsets, groups.sort(view), groups.sort(observed),
                              start, max_iterations=max_iterations, rtol=rtol)
     from lcfact.kernels import numba_camera_models
 
-    groups = scene.by_track
     xyz, c0, c1, conv, its = numba_camera_models.refine_tracks(
         groups.offsets, groups.sort(view), groups.sort(observed), start, packed,
         max_iterations, rtol)

@@ -35,7 +35,8 @@ SHAPES = [("SIMPLE_RADIAL", True), ("OPENCV", True), ("OPENCV_FISHEYE", True),
 READ = "import sys, pycolmap; pycolmap.Reconstruction(sys.argv[1])"
 
 
-def wall(command: list[str], env: dict[str, str]) -> float:
+def wall(command: list[str], env: dict[str, str] | None = None) -> float:
+    """Seconds one whole process takes (its output thrown away)."""
     start = time.perf_counter()
     subprocess.run(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
                    check=False)
@@ -71,11 +72,7 @@ def main() -> None:
             if not (out / "points3D.bin").is_file():
                 write_model(out, args.observations, name, per_image=per_image)
             models.append(out)
-    print(f"# {datetime.date.today()} | {platform.machine()} {platform.processor() or ''} | "
-          f"{os.cpu_count()} cores | python {platform.python_version()} | "
-          + " ".join(f"{p} {version(p)}" for p in ("lcfact", "numpy", "pycolmap", "numba")
-                     if _installed(p)))
-    print(f"# {' '.join(sys.argv)}")
+    print(header())
     print("| model | lcfact | pycolmap read | ratio | --refine | ratio | no numba | ratio "
           "| --refine, no numba | ratio |")
     print("|---|---|---|---|---|---|---|---|---|---|")
@@ -89,6 +86,15 @@ def main() -> None:
             cells += [f"{a:.2f} s"] if len(cells) > 1 else [f"{a:.2f} s", f"{b:.2f} s"]
             cells.append(f"{r:.2f}x")
         print("| " + " | ".join(cells) + " |", flush=True)
+
+
+def header() -> str:
+    """The log's first lines: date, machine, versions, and the command."""
+    return (f"# {datetime.date.today()} | {platform.machine()} {platform.processor() or ''} | "
+            f"{os.cpu_count()} cores | python {platform.python_version()} | "
+            + " ".join(f"{p} {version(p)}" for p in ("lcfact", "numpy", "pycolmap", "numba")
+                       if _installed(p))
+            + f"\n# {' '.join(sys.argv)}")
 
 
 def _installed(name: str) -> bool:
