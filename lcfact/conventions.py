@@ -45,8 +45,14 @@ PIXEL_ORIGIN = {
         "integer + 0.5"
     ),
     "vgg": "VGG: coordinates as stored in the .corners files (the P matrices map to them)",
-    "bundler": "COLMAP's, converted on reading from Bundler's (origin at the image centre, y up)",
-    "nvm": "COLMAP's, converted on reading from VisualSfM's (origin at the image centre)",
+    "bundler": (
+        "COLMAP's, converted on reading from Bundler's (origin at the image centre, COLMAP's "
+        "(w/2, h/2); y up)"
+    ),
+    "nvm": (
+        "COLMAP's, converted on reading from VisualSfM's (origin at the image centre, COLMAP's "
+        "(w/2, h/2); y down); keypoints undistorted by VisualSfM's measurement-side radial term"
+    ),
     "openmvg": "COLMAP's, converted on reading from OpenMVG's (pixel centres at integers)",
     "transforms": "COLMAP's, converted on reading from the file's (see docs/conventions.md)",
     "camlist": "as defined by the matrices; lcfact never shifts coordinates",
