@@ -329,3 +329,76 @@ def test_structure_error_names_the_observation(tmp_path):
     with pytest.raises(InputError, match=rf"structure\[{t}\]\.value\.observations\[1\]"
                        r"\.value\.x: expected 2 numbers"):
         read_scene(write(tmp_path, doc))
+
+
+# --- the byte-level reading of structure against the general path ---
+
+def scenes_equal(a, b):
+    for f in ("cameras", "obs_track", "obs_view", "obs_xy", "points", "point_ids",
+              "cam_from_world"):
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
+    assert a.names == b.names and a.camera_models == b.camera_models
+    assert a.source.unreconstructed == b.source.unreconstructed
+    assert a.source.notes == b.source.notes
+
+
+def general_only(monkeypatch, path):
+    with monkeypatch.context() as m:
+        m.setattr(openmvg, "_fast_parse", lambda found, data: (None, None))
+        return read_scene(path)
+
+
+@pytest.mark.parametrize("indent", [None, 1, 4, "\t"])
+def test_fast_structure_equals_the_general_path(indent, tmp_path, monkeypatch):
+    rng = np.random.default_rng(11)
+    doc, *_ = synthetic(list(DISTO), rng)
+    doc["structure"][0]["value"]["observations"] = []  # a landmark without observations
+    doc["structure"][1]["value"]["X"] = [1e-300, -2.5e+17, 0]
+    doc["views"][0]["value"]["ptr_wrapper"]["data"]["filename"] = '"structure": [x].jpg'
+    path = tmp_path / "sfm_data.json"
+    path.write_text(json.dumps(doc, indent=indent))
+    fast_doc, landmarks = openmvg._fast_parse(path, path.read_bytes())
+    assert landmarks is not None and fast_doc["structure"] == openmvg._SENTINEL
+    scenes_equal(read_scene(path), general_only(monkeypatch, path))
+    scenes_equal(read_scene(TURNTABLE), general_only(monkeypatch, TURNTABLE))
+
+
+@pytest.mark.parametrize("edit", ["reordered", "extra_key", "leading_plus", "bool", "string",
+                                  "nan", "negative_id", "no_control_points"])
+def test_other_layouts_go_the_general_way(edit, tmp_path, monkeypatch):
+    rng = np.random.default_rng(12)
+    doc, *_ = synthetic(["pinhole_radial_k1"], rng, extra_views=False)
+    lm = doc["structure"][3]
+    o = lm["value"]["observations"][0]
+    error = None
+    if edit == "reordered":
+        doc["structure"][3] = {"value": lm["value"], "key": lm["key"]}
+    elif edit == "extra_key":
+        lm["value"]["rgb"] = [1, 2, 3]
+    elif edit == "bool":
+        o["value"]["x"][0] = True
+        error = r"structure\[3\]\.value\.observations\[0\]\.value\.x: expected 2 numbers"
+    elif edit == "string":
+        o["value"]["x"][1] = "7"
+        error = r"structure\[3\]\.value\.observations\[0\]\.value\.x: expected 2 numbers"
+    elif edit == "nan":
+        o["value"]["x"][1] = float("nan")
+        error = r"observations\[0\]\.value\.x: expected finite numbers, found \[.*, NaN\]"
+    elif edit == "negative_id":
+        o["key"] = -1
+        error = r"observations\[0\]\.key: expected a view id \(an integer 0\.\.4294967295\)"
+    elif edit == "no_control_points":
+        del doc["control_points"]
+    text = json.dumps(doc, indent=2)
+    if edit == "leading_plus":  # not JSON: the general path says where
+        text = text.replace('"X": [\n          ', '"X": [\n          +', 1)
+        error = r"invalid JSON: Expecting value"
+    path = tmp_path / "sfm_data.json"
+    path.write_text(text)
+    _, landmarks = openmvg._fast_parse(path, path.read_bytes())
+    assert (landmarks is not None) == (edit == "no_control_points")
+    if error is not None:
+        with pytest.raises(InputError, match=error):
+            read_scene(path)
+    else:
+        scenes_equal(read_scene(path), general_only(monkeypatch, path))

@@ -29,6 +29,7 @@ FULL_OPENCV (k1, k2, 0, 0, k3), ``pinhole_brown_t2`` -> FULL_OPENCV (k1, k2, t1,
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import re
@@ -36,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from lcfact.errors import InputError
 from lcfact.io.converted import ConvertedSource, Unreconstructed
@@ -169,6 +171,13 @@ class _Reader:
             raise self.fail(where, f"expected {what}, found {_found(value)}")
         return value
 
+    def index(self, value: Any, where: str, what: str = "an id") -> int:
+        """An OpenMVG ``IndexT``: an integer 0..4294967295."""
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= UNDEFINED:
+            raise self.fail(where, f"expected {what} (an integer 0..{UNDEFINED}), found "
+                            f"{_found(value)}")
+        return value
+
     def number(self, value: Any, where: str) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(where, f"expected a number, found {_found(value)}")
@@ -199,7 +208,7 @@ class _Reader:
         seen: set[int] = set()
         for i, e in enumerate(items):
             where = f"{key}[{i}]"
-            k = self.integer(self.get(e, "key", where), f"{where}.key", "an integer id")
+            k = self.index(self.get(e, "key", where), f"{where}.key")
             if k in seen:
                 raise self.fail(f"{where}.key", f"id {k} given twice")
             seen.add(k)
@@ -253,6 +262,176 @@ def _plain_numbers(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+_NUMBER = (int, float)
+_SENTINEL = "lcfact: structure parsed apart"
+_WHITE = b" \t\r\n"
+_OBS = b'{"key":#,"value":{"id_feat":#,"x":[#,#]}}'
+_LANDMARK_HEAD = b'{"key":#,"value":{"X":[#,#,#],"observations":['
+"""An observation and a landmark's head with their numbers as ``#``, white space removed (an
+``e`` after a non-digit is a key's letter, never an exponent)."""
+_MAX_DIGITS = 18
+_REDUCED = re.compile(rb"\[(?:L(?:@(?:,@)*)?;(?:,L(?:@(?:,@)*)?;)*)?\]")
+
+
+def _fast_parse(found: Path, data: bytes) -> tuple[Any, Landmarks | None]:
+    """The document parsed with ``structure`` read apart, straight from the bytes into arrays,
+    when it is laid out as cereal writes it (any white space, cereal's keys in cereal's
+    order, nothing but numbers in them); (None, None) otherwise: then the general path parses
+    the whole file (and reports what is wrong, with its position).
+
+    No Python object is made per observation: at 10^6 observations (a 416 MB file) this takes
+    about half the general path's time. It accepts a few number spellings JSON does not (a
+    leading zero); everything else not JSON goes the general path."""
+    split = _split_structure(data)
+    if split is None:
+        return None, None
+    rest, span = split
+    landmarks = _span_landmarks(span)
+    if landmarks is None:
+        return None, None
+    try:
+        doc = _loads(decode(found, rest))
+    except (InputError, json.JSONDecodeError, RecursionError):
+        return None, None
+    if not isinstance(doc, dict) or doc.get("structure") != _SENTINEL:
+        return None, None
+    return doc, landmarks
+
+
+def _split_structure(data: bytes) -> tuple[bytes, bytes] | None:
+    """(the file with its ``structure`` array replaced by a sentinel string, that array), the
+    array taken to end at the ``]`` before ``"control_points"`` (cereal's next key) or before
+    the document's closing brace; :func:`_span_landmarks` then checks that it is one whole
+    array, so a wrong guess only sends the file the general way."""
+    match = re.search(rb'"structure"[ \t\r\n]*:[ \t\r\n]*\[', data)
+    if match is None:
+        return None
+    begin = match.end() - 1
+    after = data.find(b'"control_points"', begin)
+    stop = after if after >= 0 else data.rfind(b"}")
+    end = data.rfind(b"]", begin, stop)
+    if end < 0 or data[end + 1:stop].strip(_WHITE + b",") not in (b"",):
+        return None
+    return data[:begin] + json.dumps(_SENTINEL).encode() + data[end + 1:], data[begin:end + 1]
+
+
+def _span_landmarks(span: bytes) -> Landmarks | None:
+    """:data:`Landmarks` of a ``structure`` array's bytes laid out as cereal writes it, or None
+    if it is laid out otherwise (then the general path reads it)."""
+    arr = np.frombuffer(span.translate(None, _WHITE), np.uint8)
+    num = _number_bytes(arr)
+    if num is None:
+        return None
+    start = num & ~_shift(num, False)
+    keep = ~num | start
+    skeleton = np.where(start[keep], np.uint8(ord("#")), arr[keep]).tobytes()
+    reduced = (skeleton.replace(_OBS, b"@").replace(_LANDMARK_HEAD, b"L")
+               .replace(b"]}}", b";"))
+    if _REDUCED.fullmatch(reduced) is None:
+        return None
+    r = np.frombuffer(reduced, np.uint8)
+    heads = np.flatnonzero(r == ord("L"))
+    obs = np.flatnonzero(r == ord("@"))
+    counts = np.diff(np.searchsorted(obs, np.append(heads, len(r)))).astype(np.int64)
+    t, m = len(heads), len(obs)
+    begin = np.flatnonzero(start)
+    if len(begin) != 4 * (t + m):
+        return None
+    end = np.flatnonzero(num & ~_shift(num, False, back=True)) + 1
+    # number runs in file order: per landmark its key and X (3), per observation its view,
+    # id_feat (not needed) and x (2)
+    before = np.cumsum(counts) - counts
+    head = 4 * (np.arange(t) + before)
+    pos = 4 * (np.repeat(np.arange(t), counts) + 1 + np.arange(m))
+    id_runs = np.concatenate([head, pos])
+    ids = _integers(arr, begin[id_runs], end[id_runs])
+    if ids is None or (ids > UNDEFINED).any():
+        return None
+    float_runs = np.sort(np.concatenate([head[:, None] + np.arange(1, 4),
+                                         pos[:, None] + np.arange(2, 4)], axis=None))
+    # the float runs alone, each followed by a space (the byte after a run is no number byte)
+    mark = np.zeros(len(arr) + 1, np.int8)
+    mark[begin[float_runs]] = 1
+    mark[end[float_runs]] = -1
+    inside = np.cumsum(mark[:-1], dtype=np.int8).view(bool)
+    text = arr.copy()
+    text[end[float_runs]] = ord(" ")
+    inside[end[float_runs]] = True
+    try:
+        values = np.fromstring(text[inside].tobytes(), dtype=np.float64, sep=" ")
+    except ValueError:
+        return None
+    if len(values) != 3 * t + 2 * m or not np.isfinite(values).all():
+        return None
+    xyz = values[np.searchsorted(float_runs, head + 1)[:, None] + np.arange(3)]
+    xy = values[np.searchsorted(float_runs, pos + 2)[:, None] + np.arange(2)]
+    return ids[:t], xyz, counts, ids[t:], xy
+
+
+def _shift(a: NDArray[Any], fill: Any, back: bool = False) -> NDArray[Any]:
+    """``a`` moved one place later (each entry sees its predecessor), or earlier."""
+    pad = np.array([fill], dtype=a.dtype)
+    return np.concatenate([a[1:], pad]) if back else np.concatenate([pad, a[:-1]])
+
+
+def _number_bytes(arr: NDArray[np.uint8]) -> NDArray[np.bool_] | None:
+    """Which bytes are in numbers (digits, ``.``, signs, an ``e``/``E`` after a digit; other
+    ``e`` are keys' letters), or None where the runs are not JSON numbers as far as
+    ``np.fromstring`` would take other spellings: a sign only first or after an exponent
+    (``+`` only there), ``.`` between digits, an exponent before a digit or sign. Anything else
+    ``np.fromstring`` rejects or splits into more numbers than the layout has."""
+    if not len(arr):
+        return np.zeros(0, bool)
+    digit = (arr >= ord("0")) & (arr <= ord("9"))
+    e = ((arr | 32) == ord("e")) & _shift(digit, False)
+    sign = (arr == ord("-")) | (arr == ord("+"))
+    dot = arr == ord(".")
+    num = digit | e | sign | dot
+    n = len(arr)
+
+    def at(mask: NDArray[np.bool_], idx: NDArray[np.intp]) -> NDArray[np.bool_]:
+        out: NDArray[np.bool_] = mask[np.clip(idx, 0, n - 1)] & (idx >= 0) & (idx < n)
+        return out
+
+    s_idx, d_idx, e_idx = np.flatnonzero(sign), np.flatnonzero(dot), np.flatnonzero(e)
+    first = ~at(num, s_idx - 1)
+    ok = (((first & (arr[s_idx] == ord("-"))) | at(e, s_idx - 1)).all()
+          and (at(digit, d_idx - 1) & at(digit, d_idx + 1)).all()
+          and (at(digit, e_idx + 1) | at(sign, e_idx + 1)).all())
+    return num if ok else None
+
+
+def _integers(arr: NDArray[np.uint8], begin: I64, end: I64) -> I64 | None:
+    """The non-negative integers written in the runs ``arr[begin:end]``, or None if some run
+    is not all digits (a float, a sign) or too long."""
+    length = end - begin
+    if not len(length):
+        return np.zeros(0, np.int64)
+    if length.max() > _MAX_DIGITS:
+        return None
+    value = np.zeros(len(begin), np.int64)
+    for k in range(int(length.max())):
+        live = length > k
+        d = arr[np.where(live, begin + k, 0)].astype(np.int64) - ord("0")
+        if ((d < 0) | (d > 9))[live].any():
+            return None
+        value = np.where(live, value * 10 + d, value)
+    return value
+
+
+def _loads(text: str) -> Any:
+    """``json.loads`` with the cyclic garbage collector paused: parsing millions of small
+    objects otherwise triggers collections that traverse them all, again and again (2x the
+    parse time at 10^6 observations); JSON objects hold no cycles."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return json.loads(text)
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def read(path: str | Path) -> Scene:
     """Read an OpenMVG ``sfm_data.json`` (or a folder holding one) into COLMAP's conventions.
 
@@ -278,14 +457,20 @@ def read(path: str | Path) -> Scene:
         raise InputError(found, "OpenMVG's binary sfm_data is not read; convert it to JSON "
                          f"first: openMVG_main_ConvertSfM_DataFormat -i {found.name} -o "
                          f"{found.with_suffix('.json').name}")
-    text = decode(found, data)
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(found, f"invalid JSON: {exc.msg} (column {exc.colno})",
-                         line=exc.lineno) from None
-    except RecursionError:
-        raise InputError(found, "invalid JSON: nested too deeply") from None
+    doc, landmarks = _fast_parse(found, data)
+    if doc is None:  # the general path: every object parsed, every error with its position
+        text = decode(found, data)
+        del data
+        try:
+            doc = _loads(text)
+        except json.JSONDecodeError as exc:
+            raise InputError(found, f"invalid JSON: {exc.msg} (column {exc.colno})",
+                             line=exc.lineno) from None
+        except RecursionError:
+            raise InputError(found, "invalid JSON: nested too deeply") from None
+        del text
+    else:
+        del data
     r = _Reader(found)
     if not isinstance(doc, dict) or "sfm_data_version" not in doc:
         raise InputError(found, "expected an OpenMVG sfm_data JSON object with "
@@ -321,7 +506,7 @@ def read(path: str | Path) -> Scene:
         name = filename if local.strip("/") == "" else f"{local.rstrip('/')}/{filename}"
         id_i, i_at = r.field(view, "id_intrinsic", at)
         id_p, p_at = r.field(view, "id_pose", at)
-        id_i, id_p = r.integer(id_i, i_at), r.integer(id_p, p_at)
+        id_i, id_p = r.index(id_i, i_at), r.index(id_p, p_at)
         reason = None
         if id_p == UNDEFINED:
             reason = "no pose (id_pose undefined)"
@@ -354,12 +539,16 @@ def read(path: str | Path) -> Scene:
     _check_rotations(r, rot, pose_paths, notes)
     cam_from_world = np.concatenate([rot, -(rot @ c[:, :, None])], axis=2)
     kmat = np.array([_k(cm) for cm in kept_cams]).reshape(n, 3, 3)
-    track, view, xy, points, point_ids, dropped = _structure(r, doc, view_ids, all_view_ids)
+    if landmarks is None:
+        landmarks = _parsed_landmarks(r, doc.get("structure", []))
+    control_points = doc.get("control_points")
+    control = len(control_points) if isinstance(control_points, list) else 0
+    del doc
+    track, view, xy, points, point_ids, dropped = _tracks(r, landmarks, view_ids, all_view_ids)
     if dropped:
         notes.append(f"{dropped} observations in unreconstructed views dropped")
-    control = doc.get("control_points")
-    if isinstance(control, list) and control:
-        notes.append(f"{len(control)} control points (ground control, with their own "
+    if control:
+        notes.append(f"{control} control points (ground control, with their own "
                      "observations) not read")
     return Scene(
         cameras=kmat @ cam_from_world,
@@ -450,39 +639,61 @@ def _check_rotations(r: _Reader, rot: F64, where: list[str], notes: list[str]) -
                      "written COLMAP model stores the nearest rotation)")
 
 
-def _structure(r: _Reader, doc: dict[str, Any], view_ids: list[int],
-               all_view_ids: set[int]) -> tuple[I64, I64, F64, F64, I64, int]:
-    """Tracks of ``structure`` in file order: (obs_track, obs_view, obs_xy in COLMAP's pixel
-    frame, points (T, 3), landmark ids (T,), observations dropped in unreconstructed views)."""
-    items = doc.get("structure", [])
+Landmarks = tuple[I64, F64, I64, I64, F64]
+"""``structure`` as arrays: landmark ids (T,), X (T, 3), observations per landmark (T,), then
+per observation its view id (M,) and x (M, 2), in file order (OpenMVG's pixel frame)."""
+
+
+def _parsed_landmarks(r: _Reader, items: Any) -> Landmarks:
+    """:data:`Landmarks` of a parsed ``structure``: one pass over the objects, and the slow,
+    precise checks only if that pass fails."""
     if not isinstance(items, list):
         raise r.fail("structure", f"expected a list of key/value entries, found {_found(items)}")
     if not items:
-        return (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 3)),
-                np.zeros(0, np.int64), 0)
-    try:  # one pass over the parsed objects; the slow, precise checks only if this fails
-        keys = np.array([e["key"] for e in items])
+        return (np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, np.int64),
+                np.zeros(0, np.int64), np.zeros((0, 2)))
+    try:
+        key_list = [e["key"] for e in items]
         values = [e["value"] for e in items]
-        xyz = np.array([v["X"] for v in values], dtype=np.float64)
+        x_list = [v["X"] for v in values]
         lists = [v["observations"] for v in values]
-        counts = np.array([len(o) for o in lists], dtype=np.int64)
         flat = [o for obs in lists for o in obs]
-        o_view = np.array([o["key"] for o in flat])
-        o_xy = np.array([o["value"]["x"] for o in flat], dtype=np.float64)
-        fast = (keys.dtype.kind == "i" and o_view.dtype.kind == "i" and xyz.shape == (len(items), 3)
-                and o_xy.shape == (len(flat), 2) and all(isinstance(x, list) for x in lists)
-                and np.isfinite(xyz).all() and np.isfinite(o_xy).all())
+        view_list = [o["key"] for o in flat]
+        xy_list = [o["value"]["x"] for o in flat]
+        # numpy takes true, false and numeric strings as numbers: JSON's types checked first
+        ok = (all(type(k) is int for k in key_list) and all(type(k) is int for k in view_list)
+              and all(type(x) is list for x in lists)
+              and all(type(x) is list and len(x) == 3 and all(type(c) in _NUMBER for c in x)
+                      for x in x_list)
+              and all(type(x) is list and len(x) == 2 and type(x[0]) in _NUMBER
+                      and type(x[1]) in _NUMBER for x in xy_list))
+        if ok:
+            keys = np.array(key_list, dtype=np.int64)
+            xyz = np.array(x_list, dtype=np.float64).reshape(-1, 3)
+            counts = np.array([len(o) for o in lists], dtype=np.int64)
+            o_view = np.array(view_list, dtype=np.int64)
+            o_xy = np.array(xy_list, dtype=np.float64).reshape(-1, 2)
+            ids = np.concatenate([keys, o_view])
+            ok = bool(((ids >= 0) & (ids <= UNDEFINED)).all() and np.isfinite(xyz).all()
+                  and np.isfinite(o_xy).all())
     except (KeyError, TypeError, ValueError, IndexError, OverflowError):
-        fast = False
-    if not fast:
+        ok = False
+    if not ok:
         _find_bad_structure(r, items)
         raise AssertionError("unreachable: structure failed the fast path but passed the checks")
-    keys = keys.astype(np.int64).reshape(-1)
+    return keys, xyz, counts, o_view, o_xy
+
+
+def _tracks(r: _Reader, landmarks: Landmarks, view_ids: list[int],
+            all_view_ids: set[int]) -> tuple[I64, I64, F64, F64, I64, int]:
+    """Tracks of the landmarks in file order: (obs_track, obs_view, obs_xy in COLMAP's pixel
+    frame, points (T, 3), landmark ids (T,), observations dropped in unreconstructed views)."""
+    keys, xyz, counts, o_view, o_xy = landmarks
+    items = keys
     if len(np.unique(keys)) != len(keys):
         uniq, first = np.unique(keys, return_index=True)
         dup = np.setdiff1d(np.arange(len(keys)), first)[0]
         raise r.fail(f"structure[{dup}].key", f"id {keys[dup]} given twice")
-    o_view = o_view.astype(np.int64).reshape(-1)
     o_track = np.repeat(np.arange(len(items), dtype=np.int64), counts)
     known = np.array(sorted(all_view_ids), dtype=np.int64)
     pos = np.searchsorted(known, o_view)
@@ -518,7 +729,7 @@ def _find_bad_structure(r: _Reader, items: list[Any]) -> None:
     """Raise the precise error for the first malformed landmark (the slow path)."""
     for t, e in enumerate(items):
         where = f"structure[{t}]"
-        r.integer(r.get(e, "key", where), f"{where}.key", "an integer id")
+        r.index(r.get(e, "key", where), f"{where}.key")
         value = r.get(e, "value", where)
         at = f"{where}.value"
         r.numbers(r.get(value, "X", at), (3,), f"{at}.X")
@@ -528,6 +739,6 @@ def _find_bad_structure(r: _Reader, items: list[Any]) -> None:
                          f"{_found(obs)}")
         for k, o in enumerate(obs):
             o_at = f"{at}.observations[{k}]"
-            r.integer(r.get(o, "key", o_at), f"{o_at}.key", "a view id")
+            r.index(r.get(o, "key", o_at), f"{o_at}.key", "a view id")
             ov = r.get(o, "value", o_at)
             r.numbers(r.get(ov, "x", f"{o_at}.value"), (2,), f"{o_at}.value.x")
