@@ -53,8 +53,14 @@ PIXEL_ORIGIN = {
         "COLMAP's, converted on reading from VisualSfM's (origin at the image centre, COLMAP's "
         "(w/2, h/2); y down); keypoints undistorted by VisualSfM's measurement-side radial term"
     ),
-    "openmvg": "COLMAP's, converted on reading from OpenMVG's (pixel centres at integers)",
-    "transforms": "COLMAP's, converted on reading from the file's (see docs/conventions.md)",
+    "openmvg": (
+        "COLMAP's, converted on reading from OpenMVG's (pixel centres at integers: x + 0.5, "
+        "y + 0.5)"
+    ),
+    "transforms": (
+        "COLMAP's, as written (colmap2nerf copies COLMAP's principal point; instant-ngp and "
+        "nerfstudio cast rays through pixel centres at integer + 0.5)"
+    ),
     "camlist": "as defined by the matrices; lcfact never shifts coordinates",
     "factors": "as recorded in the factors file's own input",
 }
