@@ -18,6 +18,7 @@ write a model in another encoding.
 
 from __future__ import annotations
 
+import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -407,8 +408,71 @@ def _read_cameras_txt(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
     return out
 
 
+def _bulk_numbers(lines: list[str]) -> tuple[F64, I64] | None:
+    """The numbers of lines whose tokens are separated by single spaces (as COLMAP writes
+    them; one trailing space allowed, as pycolmap writes keypoint lines), parsed in one call,
+    and the count per line; None where the spacing differs or a token is not a number (the
+    caller then parses line by line and names the bad one)."""
+    counts = np.array([ln.count(" ") + 1 - ln.endswith(" ") if ln else 0 for ln in lines],
+                      dtype=np.int64)
+    try:
+        flat = np.array(" ".join(lines).split(), dtype=np.float64)
+    except ValueError:
+        return None
+    if len(flat) != int(counts.sum()):
+        return None
+    return flat, counts
+
+
 def _read_images_txt(path: Path) -> tuple[list[tuple[Any, ...]], list[np.ndarray]]:
     raw = decode(path, read_bytes(path)).splitlines()
+    fast = _read_images_txt_fast(path, raw)
+    return fast if fast is not None else _read_images_txt_lines(path, raw)
+
+
+def _read_images_txt_fast(path: Path, raw: list[str],
+                          ) -> tuple[list[tuple[Any, ...]], list[np.ndarray]] | None:
+    """Image lines one by one (few), every keypoint line in one bulk parse; None where
+    anything is off (then :func:`_read_images_txt_lines` finds and names it)."""
+    records, point_lines = [], []
+    i = 0
+    while i < len(raw):
+        text = raw[i]
+        i += 1
+        if not text or text[0] == "#":
+            continue
+        tok = text.split(maxsplit=9)
+        if len(tok) < 10 or text != text.strip():
+            return None
+        try:
+            vals = [float(t) for t in tok[1:8]]
+            ids = (int(tok[0]), int(tok[8]))
+        except ValueError:
+            return None
+        if not (all(math.isfinite(v) for v in vals) and 0 <= ids[0] <= MAX_ID32
+                and 0 <= ids[1] <= MAX_ID32):
+            return None
+        point_lines.append(raw[i] if i < len(raw) else "")
+        i += 1
+        records.append((ids[0], tuple(vals[:4]), tuple(vals[4:7]), ids[1], tok[9],
+                        f"line {i - 1}"))
+    bulk = _bulk_numbers(point_lines)
+    if bulk is None:
+        return None
+    flat, counts = bulk
+    pid = flat[2::3]
+    if ((counts % 3) != 0).any() or not np.isfinite(flat).all() or not (
+            (pid == np.round(pid)) & (pid >= -1) & (pid < 2**53)).all():
+        return None
+    keypoints = np.zeros(len(flat) // 3, dtype=KEYPOINT)
+    keypoints["x"], keypoints["y"] = flat[0::3], flat[1::3]
+    keypoints["id"] = np.where(pid < 0, INVALID_ID_U64, np.maximum(pid, 0).astype(np.uint64))
+    blocks = np.split(keypoints, np.cumsum(counts // 3)[:-1]) if len(counts) else []
+    return records, blocks
+
+
+def _read_images_txt_lines(path: Path, raw: list[str],
+                           ) -> tuple[list[tuple[Any, ...]], list[np.ndarray]]:
     records, blocks = [], []
     i = 0
     while i < len(raw):
@@ -451,19 +515,16 @@ def _read_points_txt(path: Path) -> tuple[np.ndarray, np.ndarray, I64]:
 
 
 def _read_points_txt_fast(path: Path) -> tuple[np.ndarray, np.ndarray, I64] | None:
-    text = decode(path, read_bytes(path))
-    numbered = [(n, ln) for n, ln in enumerate(text.splitlines(), start=1)
-                if ln.strip() and not ln.lstrip().startswith("#")]
-    if not numbered:
+    lines = decode(path, read_bytes(path)).splitlines()
+    where = np.array([n for n, ln in enumerate(lines, start=1) if ln and ln[0] != "#"],
+                     dtype=np.int64)
+    if not len(where):
         return None
-    where = np.array([n for n, _ in numbered], dtype=np.int64)
-    body = [ln.split() for _, ln in numbered]
-    ntok = np.array([len(t) for t in body], dtype=np.int64)
+    bulk = _bulk_numbers([lines[n - 1] for n in where.tolist()])
+    if bulk is None:
+        return None
+    flat, ntok = bulk
     if ((ntok < 8) | ((ntok - 8) % 2 == 1)).any():
-        return None
-    try:
-        flat = np.array([tok for t in body for tok in t], dtype=np.float64)
-    except ValueError:
         return None
     off = np.concatenate([[0], np.cumsum(ntok)[:-1]])
     head = flat[off[:, None] + np.arange(8)]
