@@ -70,7 +70,10 @@ def detect(path: str | Path) -> str:
     if p.is_dir():
         raise InputError(path, "unrecognised input folder: tried colmap (cameras, images, "
                          "points3D .bin/.txt, also in 0/ or sparse/), vgg (*.P files, also in "
-                         "2D/ or 3D/), bundler (bundle.out, bundle/bundle.out), nvm (one *.nvm)")
+                         "2D/ or 3D/), bundler (bundle.out, bundle/bundle.out), nvm (one *.nvm), "
+                         "openmvg (sfm_data.json, also in reconstruction_sequential/, "
+                         "reconstruction_global/ or reconstruction/), transforms "
+                         "(transforms.json)")
     if not p.exists():
         raise InputError(path, "no such file or directory")
     if p.suffix == ".json":
