@@ -457,3 +457,17 @@ def test_colmap_record_walk_same_in_both_paths(cut):
     assert (wa, ea) == (wb, eb)
     np.testing.assert_array_equal(a[:wa], b[:wb])
     assert (wa == n and ea == len(data)) == (cut == 0)  # else the exact parser names why
+
+
+def test_text_model_spacing_does_not_change_it(tmp_path):
+    """The bulk text parse (single spaces, as COLMAP and pycolmap write) and the line by
+    line one (any white space) read the same model: here with tabs, doubled spaces and
+    trailing blanks in every line."""
+    out = tmp_path / "m"
+    shutil.copytree(HEXGP_TXT, out)
+    for name in ("images.txt", "points3D.txt"):
+        lines = (out / name).read_text().splitlines()
+        (out / name).write_text("\n".join(
+            ln if ln.startswith("#") or not ln else ln.replace(" ", "\t  ", 3) + "  "
+            for ln in lines) + "\n")
+    same_scene(read_scene(out), read_scene(HEXGP_TXT))
