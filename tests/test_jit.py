@@ -152,7 +152,8 @@ def test_symmedian_kernel_equals_numpy(rng):
 
 
 @pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "RADIAL", "OPENCV", "PINHOLE",
-                                   "OPENCV_FISHEYE", "FULL_OPENCV"])
+                                   "OPENCV_FISHEYE", "FULL_OPENCV", "SIMPLE_RADIAL_FISHEYE",
+                                   "RADIAL_FISHEYE", "SIMPLE_FISHEYE", "FISHEYE"])
 def test_refine_kernel_equals_numeric_path(model):
     import sys
     import tempfile
@@ -190,7 +191,9 @@ def test_refine_kernel_on_fixtures(path):
     assert (a.cost <= a.cost_start).all()
 
 
-@pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "OPENCV", "OPENCV_FISHEYE", "FULL_OPENCV"])
+@pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "OPENCV", "OPENCV_FISHEYE", "FULL_OPENCV",
+                                   "SIMPLE_RADIAL_FISHEYE", "RADIAL_FISHEYE", "SIMPLE_FISHEYE",
+                                   "FISHEYE"])
 def test_compiled_projection_equals_pycolmap(model, monkeypatch):
     import sys
     import tempfile
@@ -233,7 +236,8 @@ def test_compiled_projection_equals_pycolmap(model, monkeypatch):
 
 
 @pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "RADIAL", "OPENCV", "OPENCV_FISHEYE",
-                                   "FULL_OPENCV"])
+                                   "FULL_OPENCV", "SIMPLE_RADIAL_FISHEYE", "RADIAL_FISHEYE",
+                                   "SIMPLE_FISHEYE", "FISHEYE"])
 def test_compiled_undistortion_equals_pycolmap(model, monkeypatch):
     import sys
     import tempfile

@@ -21,7 +21,7 @@ sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
 from synth import write_model  # noqa: E402
 
 MODELS = ["SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV", "OPENCV_FISHEYE",
-          "FULL_OPENCV"]
+          "FULL_OPENCV", "SIMPLE_RADIAL_FISHEYE", "RADIAL_FISHEYE", "SIMPLE_FISHEYE", "FISHEYE"]
 
 
 def synthetic(model: str, n: int = 3000):

@@ -97,7 +97,11 @@ LINEAR, PINHOLE, RADIAL, OPENCV, FISHEYE, FULL_OPENCV = 0, 1, 2, 3, 4, 5
 fisheye (equidistant) k1..k4 of OPENCV_FISHEYE, and FULL_OPENCV's rational radial term."""
 PACKED = {"SIMPLE_PINHOLE": PINHOLE, "PINHOLE": PINHOLE, "SIMPLE_RADIAL": RADIAL,
           "RADIAL": RADIAL, "OPENCV": OPENCV, "OPENCV_FISHEYE": FISHEYE,
-          "FULL_OPENCV": FULL_OPENCV}
+          "FULL_OPENCV": FULL_OPENCV, "SIMPLE_RADIAL_FISHEYE": FISHEYE,
+          "RADIAL_FISHEYE": FISHEYE, "SIMPLE_FISHEYE": FISHEYE, "FISHEYE": FISHEYE}
+"""The COLMAP models each code writes out. The four fisheye models are OPENCV_FISHEYE's
+equidistant projection with some of k1..k4 zero (SIMPLE_RADIAL_FISHEYE: k1; RADIAL_FISHEYE:
+k1, k2; SIMPLE_FISHEYE and FISHEYE: none), which pycolmap's projection confirms to 1e-13 px."""
 
 
 class Packed(NamedTuple):
@@ -133,8 +137,12 @@ def pack(scene: Scene) -> Packed | None:
             return None
         code[v] = PACKED[cm.model]
         p = cm.params
-        if cm.model == "SIMPLE_PINHOLE":
+        if cm.model in ("SIMPLE_PINHOLE", "SIMPLE_FISHEYE"):
             intr[v, :4] = p[0], p[0], p[1], p[2]
+        elif cm.model == "SIMPLE_RADIAL_FISHEYE":
+            intr[v, :5] = p[0], p[0], p[1], p[2], p[3]
+        elif cm.model == "RADIAL_FISHEYE":
+            intr[v, :6] = p[0], p[0], p[1], p[2], p[3], p[4]
         elif cm.model == "PINHOLE":
             intr[v, :4] = p[:4]
         elif cm.model == "SIMPLE_RADIAL":
@@ -142,5 +150,6 @@ def pack(scene: Scene) -> Packed | None:
         elif cm.model == "RADIAL":
             intr[v, :6] = p[0], p[0], p[1], p[2], p[3], p[4]
         else:
-            intr[v, :len(p)] = p  # OPENCV, OPENCV_FISHEYE (8), FULL_OPENCV (12)
+            intr[v, :len(p)] = p  # PINHOLE, FISHEYE (4), OPENCV, OPENCV_FISHEYE (8),
+            # FULL_OPENCV (12)
     return Packed(code, intr, scene.cam_from_world.reshape(n, 12))

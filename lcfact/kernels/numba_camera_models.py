@@ -1,10 +1,11 @@
 """Optional compiled refinement (numba): per-track Levenberg-Marquardt, analytic Jacobians.
 
-The same algorithm and step control as :func:`lcfact.geometry.refine.refine_points` (which is the
-general path, with numeric Jacobians through pycolmap, and the reference in the tests), for
-the camera models whose projection is written out here: a linear camera ``x ~ P X`` (VGG,
-camera lists), and COLMAP's SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV,
-OPENCV_FISHEYE and FULL_OPENCV.
+The same formulas, algorithm and step control as :func:`lcfact.geometry.refine.refine_packed`
+(its numpy twin; :func:`lcfact.geometry.refine.refine_points`, with numeric Jacobians through
+pycolmap, is the reference in the tests), for the camera models whose projection is written
+out (``camera_models.PACKED``): a linear camera ``x ~ P X`` (VGG, camera lists), and COLMAP's
+SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV and the equidistant
+fisheyes (OPENCV_FISHEYE, SIMPLE_RADIAL_FISHEYE, RADIAL_FISHEYE, SIMPLE_FISHEYE, FISHEYE).
 """
 
 from __future__ import annotations
