@@ -287,6 +287,7 @@ def _fast_parse(found: Path, data: bytes) -> tuple[Any, Landmarks | None]:
         return None, None
     rest, span = split
     landmarks = _span_landmarks(span)
+    del span
     if landmarks is None:
         return None, None
     try:
@@ -298,27 +299,39 @@ def _fast_parse(found: Path, data: bytes) -> tuple[Any, Landmarks | None]:
     return doc, landmarks
 
 
-def _split_structure(data: bytes) -> tuple[bytes, bytes] | None:
-    """(the file with its ``structure`` array replaced by a sentinel string, that array), the
-    array taken to end at the ``]`` before ``"control_points"`` (cereal's next key) or before
-    the document's closing brace; :func:`_span_landmarks` then checks that it is one whole
-    array, so a wrong guess only sends the file the general way."""
+def _split_structure(data: bytes) -> tuple[bytes, NDArray[np.uint8]] | None:
+    """(the file with its ``structure`` array replaced by a sentinel string, that array's
+    bytes without white space), the array taken to end at the ``]`` before
+    ``"control_points"`` (cereal's next key) or before the document's closing brace;
+    :func:`_span_landmarks` then checks that it is one whole array, so a wrong guess only
+    sends the file the general way. (Outside strings, which cannot hold an unescaped ``"``,
+    the first ``"structure"`` key is the same with and without white space.)"""
     match = re.search(rb'"structure"[ \t\r\n]*:[ \t\r\n]*\[', data)
     if match is None:
         return None
     begin = match.end() - 1
+    end = _array_end(data, begin, _WHITE + b",")
+    squeezed = data.translate(None, _WHITE)  # one pass, no copy of the array's 400 MB
+    s_begin = squeezed.find(b'"structure":[') + len(b'"structure":')
+    s_end = _array_end(squeezed, s_begin, b",")
+    if end is None or s_end is None or s_begin < len(b'"structure":'):
+        return None
+    span = np.frombuffer(squeezed, np.uint8, count=s_end + 1 - s_begin, offset=s_begin)
+    return data[:begin] + json.dumps(_SENTINEL).encode() + data[end + 1:], span
+
+
+def _array_end(data: bytes, begin: int, between: bytes) -> int | None:
+    """The ``]`` before ``"control_points"`` (or before the last ``}``), with only
+    ``between`` bytes after it."""
     after = data.find(b'"control_points"', begin)
     stop = after if after >= 0 else data.rfind(b"}")
     end = data.rfind(b"]", begin, stop)
-    if end < 0 or data[end + 1:stop].strip(_WHITE + b",") not in (b"",):
-        return None
-    return data[:begin] + json.dumps(_SENTINEL).encode() + data[end + 1:], data[begin:end + 1]
+    return end if end >= 0 and not data[end + 1:stop].strip(between) else None
 
 
-def _span_landmarks(span: bytes) -> Landmarks | None:
-    """:data:`Landmarks` of a ``structure`` array's bytes laid out as cereal writes it, or None
-    if it is laid out otherwise (then the general path reads it)."""
-    arr = np.frombuffer(span.translate(None, _WHITE), np.uint8)
+def _span_landmarks(arr: NDArray[np.uint8]) -> Landmarks | None:
+    """:data:`Landmarks` of a ``structure`` array's bytes (white space removed) laid out as
+    cereal writes it, or None if it is laid out otherwise (then the general path reads it)."""
     num = _number_bytes(arr)
     if num is None:
         return None
