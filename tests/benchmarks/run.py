@@ -1,6 +1,14 @@
-"""The scale benchmark: synthetic COLMAP models of several sizes, lcfact vs anchors, one run.
+"""The scale benchmark: synthetic COLMAP models of several sizes, lcfact vs anchors, one run;
+and the corpus of real shapes.
 
     python tests/benchmarks/run.py [--sizes 1e5,1e6,1e7] [--cache DIR] [--subset 20000]
+    python tests/benchmarks/run.py --corpus [--runs 3] [--largest 10000000]
+
+``--corpus`` runs :func:`shapes.corpus`: paired whole-process ratios of ``lcfact triangulate``
+(plain and ``--refine``, with numba and without) against a pycolmap-read process on every
+model of the benchmark corpus (one camera per image with 100-2000 images; OPENCV,
+FULL_OPENCV, OPENCV_FISHEYE and SIMPLE_RADIAL; binary and text; 1e4-1e7 observations; every
+real fixture). Without it:
 
 For each size (observations) a SIMPLE_RADIAL model is generated once into ``--cache``, then,
 in this same process run:
@@ -33,6 +41,7 @@ import pycolmap
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import anchor_rates, best_of  # noqa: E402
+from shapes import corpus  # noqa: E402
 from synth import write_model  # noqa: E402
 
 from lcfact import read_scene  # noqa: E402
@@ -95,7 +104,14 @@ def main() -> None:
     ap.add_argument("--cache", default=str(Path(tempfile.gettempdir()) / "lcfact-bench"))
     ap.add_argument("--subset", type=int, default=20_000)
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--corpus", action="store_true", help="time the corpus of real shapes")
+    ap.add_argument("--runs", type=int, default=3, help="with --corpus: paired runs")
+    ap.add_argument("--largest", type=int, default=10_000_000,
+                    help="with --corpus: leave out synthetic models above this size")
     args = ap.parse_args()
+    if args.corpus:
+        corpus(args)
+        return
     sizes = [int(float(s)) for s in args.sizes.split(",")]
     results = []
     for n in sizes:
