@@ -142,8 +142,9 @@ def _emit(text: str, output: str | None) -> None:
 def cli() -> None:
     """LC factorization of linear cameras and symmedian-point triangulation.
 
-    Reads COLMAP sparse models (binary or text), Oxford VGG multi-view files, camera lists
-    (3x4 matrices) and lcfact's own factors JSON.
+    Reads COLMAP sparse models (binary or text), Oxford VGG multi-view files, Bundler
+    bundle.out, VisualSfM NVM, OpenMVG sfm_data.json, instant-ngp / nerfstudio
+    transforms.json, camera lists (3x4 matrices) and lcfact's own factors JSON.
 
     \b
     Exit status: 0 ok, 1 some cameras/tracks invalid or a gate failed, 2 bad input or usage.
@@ -317,8 +318,8 @@ def triangulate(
         step("reading")
         scene = read_scene(input, fmt)
         if scene.num_observations == 0:
-            raise LcfactError(f"{input}: no observations to triangulate (the input has "
-                              "cameras only)")
+            raise LcfactError(f"{input}: no observations to triangulate: the input has "
+                              "cameras only (info and factorize work on it)")
         # what writes the COLMAP model back at the end and the colours (PLY) are kept
         # aside; the scene goes on without them. A model that changes (converted, robust,
         # filtered) is taken whole now, while the scene has its observations

@@ -105,13 +105,14 @@ class Scene:
     names : tuple of str
         One name per camera.
     format : str
-        Reader that produced the scene (``colmap``, ``vgg``, ``camlist``, ``factors``).
+        Reader that produced the scene (one of ``conventions.INPUT_FORMATS``).
     path : str
         The input as given.
     obs_track, obs_view : ndarray of int, shape (M,)
         For each observation, its track (index into ``points``) and its view (camera index).
     obs_xy : ndarray, shape (M, 2)
-        Observed pixel coordinates, in the input's pixel frame (never shifted).
+        Observed pixel coordinates: in the input's pixel frame for the formats read natively
+        (never shifted), in COLMAP's for the converted ones (docs/conventions.md §9, §11).
     points : ndarray, shape (T, 3), optional
         The input's own 3D points, one per track (NaN rows where a track has none).
     point_ids : ndarray of int, shape (T,)
@@ -119,9 +120,11 @@ class Scene:
     point_errors : ndarray, shape (T,), optional
         COLMAP's stored per-point mean reprojection error (``ERROR``).
     camera_models : tuple of CameraModel, optional
-        One per camera, for inputs with intrinsics and distortion (COLMAP).
+        One per camera, for inputs with intrinsics and distortion (COLMAP and the converted
+        formats).
     cam_from_world : ndarray, shape (N, 3, 4), optional
-        ``[R | t]`` of each view, with ``cameras = K @ cam_from_world`` (COLMAP).
+        ``[R | t]`` of each view, with ``cameras = K @ cam_from_world`` (COLMAP and the
+        converted formats).
     source : Source, optional
         Where the scene was read from, as a writer of the input's format needs it back
         (a COLMAP model's folder, encoding, rig and frame files, colours).

@@ -9,7 +9,7 @@ import numpy as np
 import pycolmap
 import pytest
 from click.testing import CliRunner
-from conftest import COLMAP_MODELS
+from conftest import COLMAP_MODELS, FIXTURES
 
 from lcfact.cli import cli
 from lcfact.io import read_scene
@@ -90,3 +90,31 @@ def test_colmap_output_errors_are_pycolmaps(model, tmp_path):
     assert report["reprojection"]["colmap_convention"]["refined"] == pytest.approx(
         pycolmap.Reconstruction(str(tmp_path / "out")).compute_mean_reprojection_error(),
         rel=1e-9)
+
+
+CONVERTED = [FIXTURES / "bundler-kermit", FIXTURES / "nvm-frames3",
+             FIXTURES / "openmvg-turntable5" / "point_cloud.json"]
+
+
+@pytest.mark.parametrize("path", CONVERTED, ids=lambda p: p.parts[-2 if p.suffix else -1])
+def test_converted_inputs_write_the_colmap_model_pycolmap_measures(path, tmp_path):
+    """Each converted format's COLMAP model: pycolmap measures the file's own points with
+    lcfact's 'original' errors, and the re-triangulated, refined ones with the errors lcfact
+    stored, and refinement is never worse in RMS."""
+    scene = read_scene(path)
+    write_colmap(model_from_scene(scene, scene.source.point_rgb), scene.points,
+                 np.zeros(scene.num_tracks), tmp_path / "own", binary=True)
+    own = pycolmap.Reconstruction(str(tmp_path / "own"))
+    assert own.num_reg_images() == len(scene.cameras)
+    assert own.num_points3D() == scene.num_tracks
+    assert own.compute_num_observations() == scene.num_observations
+    own.update_point_3d_errors()
+    report = written_errors_agree(path, tmp_path, "--refine")
+    rep = report["reprojection"]
+    assert own.compute_mean_reprojection_error() == pytest.approx(
+        rep["colmap_convention"]["original"], rel=1e-6)
+    assert rep["refined"]["rms"] <= rep["original"]["rms"] * (1 + 1e-12)
+    out = pycolmap.Reconstruction(str(tmp_path / "out"))
+    assert out.compute_mean_reprojection_error() == pytest.approx(
+        rep["colmap_convention"]["refined"], rel=1e-6)
+    assert report["input"]["variant"]
