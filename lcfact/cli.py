@@ -95,25 +95,27 @@ def _check_plot(ctx: click.Context, param: click.Parameter, value: str | None) -
 
 
 def _threshold(ctx: click.Context, param: click.Parameter, value: float | None) -> float | None:
-    """A gate's threshold: a finite number >= 0, else a usage error before any work."""
+    """A threshold: a finite number >= 0, else a usage error before any work."""
     if value is None:
         return None
     if not (math.isfinite(value) and value >= 0):
-        raise UsageError(f"{param.opts[0]} {value:g}: expected a finite number >= 0 (pixels)")
+        unit = "degrees" if param.metavar == "DEG" else "pixels"
+        raise UsageError(f"{param.opts[0]} {value:g}: expected a finite number >= 0 ({unit})")
     return value + 0.0  # -0 is 0
 
 
 def _guard(input: str, fmt: str | None, files: dict[str, str | None],
-           folder: str | None = None, overwrite: bool = False) -> None:
+           folder: str | None = None, overwrite: bool = False, instead: str = "") -> None:
     """Refuse, before any work, outputs that would write over what the run reads, and a
-    COLMAP model output from an input that is no COLMAP model."""
+    COLMAP model output from an input that is no COLMAP model (``instead``: what the command
+    offers in its place)."""
     from lcfact.io import CONVERTED, detect, input_paths
     from lcfact.io.outputs import check_outputs
 
     writable = ("colmap", *(m.FORMAT for m in CONVERTED))
     if folder is not None and (fmt or detect(input)) not in writable:
         raise UsageError("--output writes a COLMAP model and needs an input with camera models "
-                         "and poses (COLMAP, Bundler, NVM, OpenMVG); use --ply or --p3d")
+                         "and poses (COLMAP, Bundler, NVM, OpenMVG)" + instead)
     check_outputs(*input_paths(input, fmt), files, ("--output", folder), overwrite=overwrite)
 
 
@@ -219,7 +221,9 @@ def factorize(
               help="Also write the JSON report to FILE.")
 @click.option("--robust", is_flag=True, help="Find each track's largest consistent set of "
               "observations (within --max-reproj-error, default 4 px) and triangulate those "
-              "only; outliers are reported and left out of --output.")
+              "only; outliers are reported and left out of --output. With --robust, "
+              "--max-reproj-error is the inlier threshold only: the point filter runs when "
+              "--min-tri-angle or --min-track-length is given.")
 @click.option("--per-image", is_flag=True, help="Add a per-image breakdown.")
 @click.option("--worst", type=click.IntRange(min=0), default=0, metavar="N",
               help="List the N tracks with the largest RMS error (see --worst-by).")
@@ -306,9 +310,11 @@ def triangulate(
     from lcfact.reports.triangulation import Gates, RobustSummary, build_report, evaluate_gates
 
     _guard(input, fmt, {"--report": report_file, "--ply": ply, "--p3d": p3d, "--plot": plot,
-                        "--tracks": tracks_file}, output_dir, overwrite)
-    filtering = not (max_reproj_error is None and min_tri_angle is None
-                     and min_track_length is None)
+                        "--tracks": tracks_file}, output_dir, overwrite, "; use --ply or --p3d")
+    # --max-reproj-error is --robust's inlier threshold; without --robust it, and with it the
+    # other two, switch on the point filter
+    filtering = not (min_tri_angle is None and min_track_length is None
+                     and (max_reproj_error is None or robust))
     defaults = Thresholds()
     thresholds = Thresholds(
         defaults.max_reproj_error if max_reproj_error is None else max_reproj_error,
@@ -361,7 +367,7 @@ def triangulate(
         if tracks_file is not None:
             from lcfact.reports.tracks import write_tracks
 
-            write_tracks(tracks_file, scene, triangulation, whole, consensus)
+            write_tracks(tracks_file, scene, triangulation, whole, consensus, filtered)
         if plot is not None:
             from lcfact.reports import plots
 
@@ -488,7 +494,7 @@ def filter_model(input: str, fmt: str | None, output_dir: str, max_reproj_error:
     with _steps() as step:
         step("reading")
         scene = read_scene(input, fmt)
-        if scene.points is None or scene.num_tracks == 0:
+        if scene.points is None:
             raise LcfactError(f"{input}: no points to filter (the input has cameras only)")
         step("filtering")
         centre, direction = view_rays(scene.cam_from_world)

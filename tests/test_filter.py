@@ -89,7 +89,8 @@ def test_filter_keeps_the_encoding_and_removes_by_rule(tmp_path):
 def test_filter_needs_a_model_with_poses(tmp_path):
     res = CliRunner().invoke(cli, ["filter", str(HOUSE), "-o", str(tmp_path / "x")])
     assert res.exit_code == 2
-    assert "needs an input with camera models and poses" in res.stderr
+    assert res.stderr == ("Error: --output writes a COLMAP model and needs an input with camera "
+                          "models and poses (COLMAP, Bundler, NVM, OpenMVG)\n")
     assert not (tmp_path / "x").exists()
 
 
@@ -118,3 +119,27 @@ def test_group_pairs_are_every_pair():
     expected = [p for a, b in zip(offsets[:-1], offsets[1:], strict=True)
                 for p in itertools.combinations(range(a, b), 2)]
     assert list(zip(i.tolist(), j.tolist(), strict=True)) == expected
+
+
+def test_filter_edges(tmp_path):
+    """A huge threshold keeps everything (it squares to inf, as in C++); the angle's unit is
+    degrees; a model without points is written unchanged."""
+    res = CliRunner().invoke(cli, ["filter", str(COLMAP_MODELS[0]), "-o", str(tmp_path / "a"),
+                                   "--json", "--max-reproj-error", "1e200",
+                                   "--min-tri-angle", "0"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["removed"]["observations_large_error"] == 0
+    res = CliRunner().invoke(cli, ["filter", str(COLMAP_MODELS[0]), "-o", str(tmp_path / "b"),
+                                   "--min-tri-angle", "nan"])
+    assert res.exit_code == 2
+    assert res.stderr == "Error: --min-tri-angle nan: expected a finite number >= 0 (degrees)\n"
+    rec = pycolmap.Reconstruction(str(COLMAP_MODELS[0]))
+    for pid in list(rec.points3D):
+        rec.delete_point3D(pid)
+    (tmp_path / "empty").mkdir()
+    rec.write(str(tmp_path / "empty"))
+    res = CliRunner().invoke(cli, ["filter", str(tmp_path / "empty"), "-o",
+                                   str(tmp_path / "c"), "--json"])
+    assert res.exit_code == 0, res.output
+    out = pycolmap.Reconstruction(str(tmp_path / "c"))
+    assert out.num_points3D() == 0 and out.num_reg_images() == rec.num_reg_images()

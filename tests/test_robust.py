@@ -111,3 +111,29 @@ def test_angles_of_parallel_views():
     assert 0 < report["triangulation_angles"]["median_deg"] < 90
     report = run("triangulate", str(HOUSE), "--json")
     assert 0 < report["triangulation_angles"]["median_deg"] < 90
+
+
+def test_tracks_say_what_output_writes_and_filter_skips_emptied_tracks(tmp_path):
+    """With --robust and the filter options, --tracks marks the points the filter deletes as
+    not written, and tracks emptied by --robust are not counted again by the filter."""
+    rec = pycolmap.Reconstruction(str(BARTOSZEK))
+    pid = next(p for p in sorted(rec.points3D) if rec.points3D[p].track.length() == 3)
+    for k, el in enumerate(rec.points3D[pid].track.elements):  # no consensus
+        p2d = rec.images[el.image_id].points2D[el.point2D_idx]
+        p2d.xy = p2d.xy + 40.0 * (k + 1) * np.array([1.0, (-1.0) ** k])
+    (tmp_path / "bad").mkdir()
+    rec.write(str(tmp_path / "bad"))
+    report = run("triangulate", str(tmp_path / "bad"), "--robust", "--json", "--min-tri-angle",
+                 "20", "--output", str(tmp_path / "out"), "--tracks", str(tmp_path / "t.jsonl"),
+                 "--max-reproj-error", "8")
+    assert report["robust"]["no_consensus_tracks"] == 1
+    rows = {r["track"]: r for r in map(json.loads,
+                                        (tmp_path / "t.jsonl").read_text().splitlines())}
+    written = {p for p, r in rows.items() if r["written"]}
+    assert written == set(pycolmap.Reconstruction(str(tmp_path / "out")).points3D)
+    assert len(written) < len(rows)
+    removed = report["filter"]["removed"]
+    assert report["filter"]["before"]["points"] == len(rows)
+    assert removed["points_large_error"] == 0 and removed["points_small_angle"] > 0
+    assert not rows[pid]["written"]
+    run("triangulate", str(BARTOSZEK), "--robust", "--max-reproj-error", "1e200", "--json")

@@ -117,10 +117,15 @@ def filter_points(scene: Scene, xyz: F64, thresholds: Thresholds, centre: F64,
     # rule 1, FilterPoints3DWithLargeReprojectionError: `squared_error > max_squared_error`
     # filters an observation (DBL_MAX, here inf, always does); a point keeping fewer than 2
     # observations is deleted whole
-    bad = ~(squared <= thresholds.max_reproj_error ** 2)
+    with np.errstate(over="ignore"):  # a huge threshold squares to inf, as in C++
+        max_squared = np.float64(thresholds.max_reproj_error) * thresholds.max_reproj_error
+    bad = ~(squared <= max_squared)
     length = scene.by_track.sizes
     n_bad = np.bincount(track, bad, minlength=t).astype(np.int64)
-    delete1 = (length < 2) | (n_bad >= length - 1)
+    # a track without observations is no COLMAP point (--robust empties those without
+    # consensus): not kept, and not counted by any rule
+    empty = length == 0
+    delete1 = ~empty & ((length < 2) | (n_bad >= length - 1))
     keep = ~bad & ~delete1[track]
     with np.errstate(invalid="ignore"):
         good_error = np.where(keep, np.sqrt(np.where(keep, squared, 0.0)), 0.0)
@@ -129,7 +134,7 @@ def filter_points(scene: Scene, xyz: F64, thresholds: Thresholds, centre: F64,
     # point if some pair's angle >= min_tri_angle (degrees -> radians as COLMAP's DegToRad)
     angle = _kept_angles(scene, xyz, keep, kept_length, centre, direction)
     min_rad = thresholds.min_tri_angle * np.pi / 180.0
-    alive = ~delete1
+    alive = ~delete1 & ~empty
     delete2 = alive & ~(angle >= min_rad)
     # rule 3, FilterPoints3DWithShortTracks: `track.Length() < min_track_length`
     delete3 = alive & ~delete2 & (kept_length < thresholds.min_track_length)

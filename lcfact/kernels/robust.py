@@ -117,7 +117,8 @@ def consensus(scene: Scene, geometry: ViewGeometry, threshold: float, *,
     point, direction = rays(geometry, view, undistorted(scene, view, observed, jit=jit))
     sizes, starts = groups.sizes, groups.offsets[:-1]
     posed = scene.cam_from_world is not None
-    tau2 = threshold * threshold
+    with np.errstate(over="ignore"):  # a huge threshold squares to inf
+        tau2 = float(np.float64(threshold) * threshold)
 
     def errors(xyz: F64, of: I64, obs: I64) -> F64:
         """Squared error of point ``of`` in observation ``obs`` (inf: behind, unprojectable)."""
@@ -160,15 +161,22 @@ def consensus(scene: Scene, geometry: ViewGeometry, threshold: float, *,
     xyz[best >= 0] = hyp[best[best >= 0]]
     all_obs = np.arange(len(track))
     inlier = errors(xyz, track, all_obs) <= tau2
+    count_in = np.bincount(track, inlier, minlength=scene.num_tracks)
     for _ in range(ITERATIONS):  # local optimization: re-solve on the inliers, re-select
         solved = symmedian_points(track[inlier], point[inlier], direction[inlier],
                                   scene.num_tracks).xyz
         ok: NDArray[np.bool_] = np.asarray(np.isfinite(solved).all(axis=1))
-        xyz = np.where(ok[:, None], solved, xyz)
-        again = errors(xyz, track, all_obs) <= tau2
+        again = errors(np.where(ok[:, None], solved, xyz), track, all_obs) <= tau2
+        count_again = np.bincount(track, again, minlength=scene.num_tracks)
+        # the re-selected set replaces the set unless it would leave fewer than 2 (a set may
+        # shrink: an outlier within the threshold of the hypothesis falls out of the
+        # re-solved point's)
+        take = ok & ((count_again >= 2) | (count_in < 2))
+        again = np.where(take[track], again, inlier)
         if np.array_equal(again, inlier):
             break
-        inlier = again
+        xyz = np.where(take[:, None], solved, xyz)
+        inlier, count_in = again, np.where(take, count_again, count_in)
     n_in = np.bincount(track, inlier, minlength=scene.num_tracks)
     no_consensus = (sizes >= 2) & (n_in < 2)
     inlier &= ~no_consensus[track]

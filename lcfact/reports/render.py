@@ -175,12 +175,16 @@ def report_tables(report: Report) -> Group:
     if report.per_image is not None:
         images = Table(title="per image (px)")
         names = [name for name, _ in reprojection.sets.items()]
-        for column in ("image", "obs", *[f"{k} mean" for k in names], "median angle"):
+        outliers = ({i: k for i, _, _, k in report.robust.per_image}
+                    if report.robust is not None else None)
+        for column in ("image", "obs", *[f"{k} mean" for k in names], "median angle",
+                       *(["outliers"] if outliers is not None else [])):
             images.add_column(column, justify="left" if column == "image" else "right")
         for row in report.per_image:
             images.add_row(row.name, str(row.observations),
                            *[_number(s.mean) for _, s in row.errors.items()],
-                           _number(row.median_angle))
+                           _number(row.median_angle),
+                           *([str(outliers[row.index])] if outliers is not None else []))
         parts.append(images)
     if report.worst is not None:
         worst = Table(title="worst tracks (RMS px)" if report.worst_by == "error"

@@ -9,22 +9,25 @@ import numpy as np
 
 from lcfact.geometry.symmedian import STATUSES
 from lcfact.io.jsonio import write_text_atomic
+from lcfact.kernels.filtering import Filtered
 from lcfact.kernels.robust import Consensus
 from lcfact.kernels.triangulate import Triangulation, track_mean
 from lcfact.scene import Scene
 
 COLUMNS = ("track", "status", "views", "observations", "error_px", "angle_deg", "outliers",
-           "outlier_elements")
+           "outlier_elements", "written")
 """The columns, in order: the input's point id, the status, the projection lines used, the
 observations triangulated (inliers with ``--robust``), the final point's mean reprojection
 error over them (COLMAP's ERROR; empty/null without a point), its largest triangulation
 angle, the number of outliers ``--robust`` removed (0 without it) and which they are: their
 0-based positions in the track as the input lists it (a COLMAP point's TRACK[] element
-index; in CSV separated by ``;``)."""
+index; in CSV separated by ``;``), and whether ``--output`` writes the point (false for the
+tracks without consensus and the points the filter options delete; with the filter options,
+``error_px`` and ``observations`` are those of what is written)."""
 
 
 def write_tracks(path: str | Path, scene: Scene, triangulation: Triangulation, whole: Scene,
-                 consensus: Consensus | None) -> None:
+                 consensus: Consensus | None, filtered: Filtered | None = None) -> None:
     """Write the per-track rows of a triangulation to ``path`` (atomically).
 
     Parameters
@@ -33,10 +36,22 @@ def write_tracks(path: str | Path, scene: Scene, triangulation: Triangulation, w
         The triangulated scene (the inliers with ``--robust``).
     whole : Scene
         The input's scene (before the outliers were removed).
+    consensus : Consensus, optional
+        ``--robust``'s inliers.
+    filtered : Filtered, optional
+        What the filter options keep of ``scene``'s tracks.
     """
     t = scene.num_tracks
     error = track_mean(scene.obs_track, triangulation.final_error, t)
     obs = scene.by_track.sizes
+    written = np.ones(t, dtype=bool)
+    if consensus is not None:
+        written &= ~consensus.no_consensus
+    if filtered is not None:
+        written &= filtered.keep_point
+        error = np.where(filtered.keep_point, filtered.error, error)
+        obs = np.bincount(scene.obs_track, filtered.keep_observation, minlength=t).astype(
+            np.int64)
     outliers = (np.bincount(whole.obs_track, ~consensus.inlier, minlength=t)
                 if consensus is not None else np.zeros(t)).astype(np.int64)
     elements: list[list[int]] = [[] for _ in range(t)]
@@ -53,7 +68,8 @@ def write_tracks(path: str | Path, scene: Scene, triangulation: Triangulation, w
     angle = np.degrees(triangulation.angle)
     status = np.asarray(STATUSES)[triangulation.code]
     columns = [scene.point_ids.tolist(), status.tolist(), triangulation.views.tolist(),
-               obs.tolist(), _floats(error), _floats(angle), outliers.tolist(), elements]
+               obs.tolist(), _floats(error), _floats(angle), outliers.tolist(), elements,
+               written.tolist()]
     rows = zip(*columns, strict=True)
     if str(path).endswith(".csv"):
         text = ",".join(COLUMNS) + "\n" + "".join(
@@ -66,6 +82,8 @@ def write_tracks(path: str | Path, scene: Scene, triangulation: Triangulation, w
 def _cell(v: object) -> str:
     if v is None:
         return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
     if isinstance(v, list):
         return ";".join(map(str, v))
     return str(v)
