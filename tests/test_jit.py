@@ -153,7 +153,9 @@ def test_symmedian_kernel_equals_numpy(rng):
 
 @pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "RADIAL", "OPENCV", "PINHOLE",
                                    "OPENCV_FISHEYE", "FULL_OPENCV", "SIMPLE_RADIAL_FISHEYE",
-                                   "RADIAL_FISHEYE", "SIMPLE_FISHEYE", "FISHEYE"])
+                                   "RADIAL_FISHEYE", "SIMPLE_FISHEYE", "FISHEYE", "FOV",
+                                   "THIN_PRISM_FISHEYE", "RAD_TAN_THIN_PRISM_FISHEYE",
+                                   "SIMPLE_DIVISION", "DIVISION", "EUCM"])
 def test_refine_kernel_equals_numeric_path(model):
     import sys
     import tempfile
@@ -193,7 +195,9 @@ def test_refine_kernel_on_fixtures(path):
 
 @pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "OPENCV", "OPENCV_FISHEYE", "FULL_OPENCV",
                                    "SIMPLE_RADIAL_FISHEYE", "RADIAL_FISHEYE", "SIMPLE_FISHEYE",
-                                   "FISHEYE"])
+                                   "FISHEYE", "FOV", "THIN_PRISM_FISHEYE",
+                                   "RAD_TAN_THIN_PRISM_FISHEYE", "SIMPLE_DIVISION", "DIVISION",
+                                   "EUCM"])
 def test_compiled_projection_equals_pycolmap(model, monkeypatch):
     import sys
     import tempfile
@@ -237,7 +241,9 @@ def test_compiled_projection_equals_pycolmap(model, monkeypatch):
 
 @pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "RADIAL", "OPENCV", "OPENCV_FISHEYE",
                                    "FULL_OPENCV", "SIMPLE_RADIAL_FISHEYE", "RADIAL_FISHEYE",
-                                   "SIMPLE_FISHEYE", "FISHEYE"])
+                                   "SIMPLE_FISHEYE", "FISHEYE", "FOV", "THIN_PRISM_FISHEYE",
+                                   "RAD_TAN_THIN_PRISM_FISHEYE", "SIMPLE_DIVISION", "DIVISION",
+                                   "EUCM"])
 def test_compiled_undistortion_equals_pycolmap(model, monkeypatch):
     import sys
     import tempfile
@@ -258,6 +264,34 @@ def test_compiled_undistortion_equals_pycolmap(model, monkeypatch):
     monkeypatch.setattr(obs, "_compiled_models", lambda s, m, jit=None: pack(s))
     got = obs.undistorted(scene, scene.obs_view, scene.obs_xy)
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-8)
+
+
+@pytest.mark.parametrize("model", ["OPENCV", "OPENCV_FISHEYE", "FOV", "THIN_PRISM_FISHEYE",
+                                   "RAD_TAN_THIN_PRISM_FISHEYE", "SIMPLE_DIVISION", "DIVISION",
+                                   "EUCM"])
+def test_compiled_projection_equals_numpy_centre_wide_and_behind(model, rng):
+    """The compiled projection and Jacobian of a point equal the numpy twin's, also near
+    the axis, at wide angles, behind the camera and at |z| < eps (NaN where it gives NaN)."""
+    import sys
+
+    from conftest import ROOT
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_refine import directions, in_camera_frame, synthetic
+
+    from lcfact.geometry.refine import project_packed
+    from lcfact.kernels.numba_camera_models import _project
+
+    packed = in_camera_frame(synthetic(model, 500))
+    x = directions(rng, 1000)
+    pixel, jac = project_packed(packed, np.zeros(len(x), dtype=np.int64), x)
+    assert jac is not None
+    q, m = packed.intrinsics[0], packed.transform[0]
+    got = np.array([_project(int(packed.code[0]), q, m, *p) for p in x])
+    want = np.concatenate([pixel, jac.reshape(-1, 6)], axis=1)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    ok = ~np.isnan(want)
+    np.testing.assert_allclose(got[ok], want[ok], rtol=1e-12, atol=1e-9)
 
 
 def test_kernel_cache_goes_to_the_user_cache_folder(tmp_path):

@@ -21,7 +21,11 @@ sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
 from synth import write_model  # noqa: E402
 
 MODELS = ["SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV", "OPENCV_FISHEYE",
-          "FULL_OPENCV", "SIMPLE_RADIAL_FISHEYE", "RADIAL_FISHEYE", "SIMPLE_FISHEYE", "FISHEYE"]
+          "FULL_OPENCV", "SIMPLE_RADIAL_FISHEYE", "RADIAL_FISHEYE", "SIMPLE_FISHEYE", "FISHEYE",
+          "FOV", "THIN_PRISM_FISHEYE", "RAD_TAN_THIN_PRISM_FISHEYE", "SIMPLE_DIVISION", "DIVISION",
+          "EUCM"]
+SEEN_BEHIND = ("SIMPLE_DIVISION", "DIVISION", "EUCM")
+"""Models whose projection of a point behind the camera is not its mirror image's."""
 
 
 def synthetic(model: str, n: int = 3000):
@@ -51,10 +55,67 @@ def test_projection_equals_pycolmap_and_jacobian_differences(model):
                                    atol=1e-6 * np.abs(jac).max())
 
 
+def directions(rng, n: int = 4000) -> np.ndarray:
+    """Camera-frame points (n * 3 + 4, 3): out to 85 degrees off the axis, near the axis
+    (1e-9..0.1 rad: r -> 0), behind the camera (95..175 degrees), and at |z| < eps."""
+    ang = np.concatenate([rng.uniform(0, np.radians(85), n), 10 ** rng.uniform(-9, -1, n),
+                          rng.uniform(np.radians(95), np.radians(175), n)])
+    az = rng.uniform(0, 2 * np.pi, len(ang))
+    d = np.stack([np.sin(ang) * np.cos(az), np.sin(ang) * np.sin(az), np.cos(ang)], axis=1)
+    d *= rng.uniform(0.5, 50, (len(ang), 1))
+    return np.concatenate([d, [[0, 0, 1.0], [0.1, 0.2, 1e-17], [0.1, 0.2, -1e-17],
+                               [0.1, 0.2, 3e-16]]])
+
+
+def in_camera_frame(scene) -> Packed:
+    """The scene's packed models with every view at the world frame ([I | 0])."""
+    packed = pack(scene)
+    assert packed is not None
+    eye = np.tile(np.eye(3, 4).ravel(), (len(packed.code), 1))
+    return Packed(packed.code, packed.intrinsics, eye)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_projection_equals_pycolmap_centre_wide_and_behind(model, rng):
+    """pycolmap's ``img_from_cam`` (no cheirality check) to 1e-9 px within 10^3 px of the
+    principal point (the image), to 1e-12 relative beyond (behind the camera the division
+    model's ``z + sqrt(...)`` cancels in pycolmap's formula as in ours); NaN exactly where it
+    gives NaN; the Jacobian equals central differences there too."""
+    from lcfact.kernels import pycolmap
+
+    scene = synthetic(model, 500)
+    packed = in_camera_frame(scene)
+    x = directions(rng)
+    view = np.zeros(len(x), dtype=np.int64)
+    pixel, jac = project_packed(packed, view, x)
+    ref = pycolmap.project(scene.camera_models[0], x)
+    np.testing.assert_array_equal(np.isnan(pixel), np.isnan(ref))
+    ok = ~np.isnan(ref).any(axis=1)
+    assert ok[:8000].all() and (model in SEEN_BEHIND or ok[8000:12001].all())
+    err = np.abs(pixel - ref)[ok].max(axis=1)
+    size = np.abs(ref[ok] - packed.intrinsics[0, 2:4]).max(axis=1)
+    assert (err <= np.maximum(1e-9, 1e-12 * size)).all(), err.max()
+    # central differences, away from |z| ~ 0 and from FOV's switch of formula at r^2 = 1e-4
+    r2 = (x[:, 0] ** 2 + x[:, 1] ** 2) / x[:, 2] ** 2
+    keep = ok & (np.abs(x[:, 2]) > 1e-3 * np.linalg.norm(x, axis=1)) & (
+        np.abs(r2 - 1e-4) > 1e-5)
+    x, jac = x[keep], jac[keep]
+    h = 1e-6 * np.linalg.norm(x, axis=1)
+    scale = np.abs(jac).max(axis=(1, 2))[:, None]
+    for k in range(3):
+        step = np.zeros_like(x)
+        step[:, k] = h
+        numeric = (project_packed(packed, view[keep], x + step, jacobian=False)[0]
+                   - project_packed(packed, view[keep], x - step, jacobian=False)[0]) / (
+            2 * h[:, None])
+        assert (np.abs(jac[:, :, k] - numeric) <= 1e-5 * (np.abs(numeric) + scale)).all()
+
+
 def test_mixed_models_project_as_each_alone():
     """Views with different models in one scene: each observation as its own model gives."""
     scenes = [synthetic(m, 1500) for m in ("OPENCV", "OPENCV_FISHEYE", "FULL_OPENCV",
-                                           "SIMPLE_RADIAL")]
+                                           "SIMPLE_RADIAL", "FOV", "THIN_PRISM_FISHEYE",
+                                           "RAD_TAN_THIN_PRISM_FISHEYE", "DIVISION", "EUCM")]
     parts = [pack(s) for s in scenes]
     assert all(p is not None for p in parts)
     packed = Packed(*(np.concatenate([getattr(p, f) for p in parts]) for f in Packed._fields))

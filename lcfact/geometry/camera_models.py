@@ -92,16 +92,26 @@ def intrinsics(info: ModelInfo, params: F64) -> F64 | None:
 
 
 LINEAR, PINHOLE, RADIAL, OPENCV, FISHEYE, FULL_OPENCV = 0, 1, 2, 3, 4, 5
+FOV, FISHEYE624, DIVISION, EUCM = 6, 7, 8, 9
 """Codes of the projections the compiled kernels write out: a linear camera ``x ~ P X``
 (VGG, camera lists), K alone, K with radial k1 (k2), K with OpenCV's k1 k2 p1 p2, the
-fisheye (equidistant) k1..k4 of OPENCV_FISHEYE, and FULL_OPENCV's rational radial term."""
+fisheye (equidistant) k1..k4 of OPENCV_FISHEYE with THIN_PRISM_FISHEYE's tangential and
+thin-prism terms, FULL_OPENCV's rational radial term, FOV's arctangent, the equidistant
+fisheye k0..k5 with tangential and thin-prism terms after them of RAD_TAN_THIN_PRISM_FISHEYE
+(Aria's Fisheye624), Fitzgibbon's one-parameter division model, and the enhanced unified
+camera model."""
 PACKED = {"SIMPLE_PINHOLE": PINHOLE, "PINHOLE": PINHOLE, "SIMPLE_RADIAL": RADIAL,
           "RADIAL": RADIAL, "OPENCV": OPENCV, "OPENCV_FISHEYE": FISHEYE,
           "FULL_OPENCV": FULL_OPENCV, "SIMPLE_RADIAL_FISHEYE": FISHEYE,
-          "RADIAL_FISHEYE": FISHEYE, "SIMPLE_FISHEYE": FISHEYE, "FISHEYE": FISHEYE}
-"""The COLMAP models each code writes out. The four fisheye models are OPENCV_FISHEYE's
-equidistant projection with some of k1..k4 zero (SIMPLE_RADIAL_FISHEYE: k1; RADIAL_FISHEYE:
-k1, k2; SIMPLE_FISHEYE and FISHEYE: none), which pycolmap's projection confirms to 1e-13 px."""
+          "RADIAL_FISHEYE": FISHEYE, "SIMPLE_FISHEYE": FISHEYE, "FISHEYE": FISHEYE,
+          "THIN_PRISM_FISHEYE": FISHEYE, "FOV": FOV, "RAD_TAN_THIN_PRISM_FISHEYE": FISHEYE624,
+          "SIMPLE_DIVISION": DIVISION, "DIVISION": DIVISION, "EUCM": EUCM}
+"""The COLMAP models each code writes out. The fisheye models are THIN_PRISM_FISHEYE's
+projection with some of its coefficients zero (OPENCV_FISHEYE: p1 p2 sx1 sy1;
+SIMPLE_RADIAL_FISHEYE: all but k1; RADIAL_FISHEYE: all but k1 k2; SIMPLE_FISHEYE and
+FISHEYE: all), which pycolmap's projection confirms to 1e-13 px; SIMPLE_DIVISION is DIVISION
+with fx = fy. Every COLMAP model with a focal length is here; EQUIRECTANGULAR has no linear
+camera."""
 
 
 class Packed(NamedTuple):
@@ -110,10 +120,16 @@ class Packed(NamedTuple):
     Attributes
     ----------
     code : ndarray of int, shape (V,)
-        :data:`LINEAR`, :data:`PINHOLE`, :data:`RADIAL` or :data:`OPENCV`.
-    intrinsics : ndarray, shape (V, 8)
-        ``fx fy cx cy k1 k2 p1 p2 k3 k4 k5 k6`` (OPENCV_FISHEYE: ``fx fy cx cy k1 k2 k3
-        k4``; zeros where a model has fewer).
+        :data:`LINEAR`, :data:`PINHOLE`, :data:`RADIAL`, :data:`OPENCV`, :data:`FISHEYE`,
+        :data:`FULL_OPENCV`, :data:`FOV`, :data:`FISHEYE624`, :data:`DIVISION` or
+        :data:`EUCM`.
+    intrinsics : ndarray, shape (V, 16)
+        ``fx fy cx cy`` then the model's own parameters in COLMAP's order: ``k1 k2 p1 p2
+        k3 k4 k5 k6`` (FULL_OPENCV and the models with fewer of them), ``k1 k2 p1 p2 k3 k4
+        sx1 sy1`` (THIN_PRISM_FISHEYE; OPENCV_FISHEYE's ``k1 k2 k3 k4`` go to columns 4, 5,
+        8, 9), ``omega`` (FOV), ``k0 k1 k2 k3 k4 k5 p0 p1 s0 s1 s2 s3``
+        (RAD_TAN_THIN_PRISM_FISHEYE), ``k`` (DIVISION), ``alpha beta`` (EUCM); zeros where
+        a model has fewer.
     transform : ndarray, shape (V, 12)
         The 3x4 matrix row-major: ``[R | t]`` for COLMAP views, P for linear ones.
     """
@@ -128,28 +144,20 @@ def pack(scene: Scene) -> Packed | None:
     not among :data:`PACKED`."""
     n = len(scene.cameras)
     if scene.camera_models is None or scene.cam_from_world is None:
-        return Packed(np.zeros(n, dtype=np.int64), np.zeros((n, 12)),
+        return Packed(np.zeros(n, dtype=np.int64), np.zeros((n, 16)),
                       scene.cameras.reshape(n, 12))
     code = np.zeros(n, dtype=np.int64)
-    intr = np.zeros((n, 12))
+    intr = np.zeros((n, 16))
     for v, cm in enumerate(scene.camera_models):
         if cm.model not in PACKED:
             return None
         code[v] = PACKED[cm.model]
         p = cm.params
-        if cm.model in ("SIMPLE_PINHOLE", "SIMPLE_FISHEYE"):
-            intr[v, :4] = p[0], p[0], p[1], p[2]
-        elif cm.model == "SIMPLE_RADIAL_FISHEYE":
-            intr[v, :5] = p[0], p[0], p[1], p[2], p[3]
-        elif cm.model == "RADIAL_FISHEYE":
-            intr[v, :6] = p[0], p[0], p[1], p[2], p[3], p[4]
-        elif cm.model == "PINHOLE":
-            intr[v, :4] = p[:4]
-        elif cm.model == "SIMPLE_RADIAL":
-            intr[v, :5] = p[0], p[0], p[1], p[2], p[3]
-        elif cm.model == "RADIAL":
-            intr[v, :6] = p[0], p[0], p[1], p[2], p[3], p[4]
+        info = _KNOWN_BY_NAME[cm.model]
+        if len(info.focal_idxs) == 1:  # f cx cy extra... -> f f cx cy extra...
+            intr[v, :len(p) + 1] = p[0], *p
+        elif cm.model == "OPENCV_FISHEYE":  # k3 k4 in THIN_PRISM_FISHEYE's columns
+            intr[v, :6], intr[v, 8:10] = p[:6], p[6:]
         else:
-            intr[v, :len(p)] = p  # PINHOLE, FISHEYE (4), OPENCV, OPENCV_FISHEYE (8),
-            # FULL_OPENCV (12)
+            intr[v, :len(p)] = p
     return Packed(code, intr, scene.cam_from_world.reshape(n, 12))

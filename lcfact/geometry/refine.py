@@ -16,7 +16,19 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact.geometry.camera_models import FISHEYE, LINEAR, Packed
+from lcfact.geometry.camera_models import (
+    DIVISION,
+    EUCM,
+    FISHEYE,
+    FISHEYE624,
+    FOV,
+    FULL_OPENCV,
+    LINEAR,
+    OPENCV,
+    PINHOLE,
+    RADIAL,
+    Packed,
+)
 from lcfact.types import F64
 
 Project = Callable[[F64], F64]
@@ -132,7 +144,11 @@ def project_packed(models: Packed, view: NDArray[np.int64], x: F64, *,
     (:mod:`lcfact.kernels.numba_camera_models`): one rational radial-tangential form covers
     SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV and FULL_OPENCV (their missing
     coefficients are zeros, and terms whose coefficients are zero in every view are skipped),
-    the equidistant fisheye covers OPENCV_FISHEYE; linear views are ``x ~ P X``.
+    THIN_PRISM_FISHEYE's equidistant fisheye covers it, OPENCV_FISHEYE and the fisheyes with
+    fewer coefficients; FOV, RAD_TAN_THIN_PRISM_FISHEYE, (SIMPLE_)DIVISION and EUCM have a
+    function each; linear views are ``x ~ P X``. As pycolmap's ``img_from_cam`` without its
+    cheirality check, points behind the camera are projected too, and points with camera-frame
+    ``|z|`` below machine epsilon give NaN (except through DIVISION, which projects them).
 
     Parameters
     ----------
@@ -154,11 +170,19 @@ def project_packed(models: Packed, view: NDArray[np.int64], x: F64, *,
     c0 = m[0] * x0 + m[1] * x1 + m[2] * x2 + m[3]
     c1 = m[4] * x0 + m[5] * x1 + m[6] * x2 + m[7]
     c2 = m[8] * x0 + m[9] * x1 + m[10] * x2 + m[11]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        iz = 1.0 / c2
-    u, v = c0 * iz, c1 * iz
     codes = np.unique(models.code)
     code = models.code[view] if len(codes) > 1 else None
+    with np.errstate(divide="ignore", invalid="ignore"):
+        iz = 1.0 / c2
+    # pycolmap refuses |z| < eps (the division model excepted): NaN, not a huge pixel
+    refused = np.isin(codes, (LINEAR, DIVISION), invert=True)
+    if refused.any():
+        near = np.abs(c2) < EPS
+        if code is not None:
+            near &= np.isin(code, codes[refused])
+        iz[near] = np.nan
+    with np.errstate(invalid="ignore"):  # 0 * inf: a point on the axis, z = 0
+        u, v = c0 * iz, c1 * iz
     # d(ud, vd)/d(u, v): the identity for linear views
     a, b, c, d = np.ones_like(u), np.zeros_like(u), np.zeros_like(u), np.ones_like(u)
     out_x, out_y = u, v
@@ -173,7 +197,7 @@ def project_packed(models: Packed, view: NDArray[np.int64], x: F64, *,
             coeff = q[:, 4:][models.code == kind]
             used = np.flatnonzero((coeff != 0).any(axis=0)) + 4
             k = {int(i): q[:, i][vw] for i in used}
-            part = (_fisheye if kind == FISHEYE else _radial_tangential)(k, u[at], v[at])
+            part = FAMILIES[int(kind)](k, u[at], v[at], c2[at])
             for arr, val in zip((ud, vd, a, b, c, d), part, strict=True):
                 arr[at] = val
         if code is None:
@@ -199,9 +223,48 @@ def project_packed(models: Packed, view: NDArray[np.int64], x: F64, *,
 
 Parts = tuple[F64, F64, F64, F64, F64, F64]
 """Distorted (ud, vd) and their derivatives (dud/du, dud/dv, dvd/du, dvd/dv)."""
+Family = Callable[[dict[int, F64], F64, F64, F64], Parts]
+"""``(k, u, v, z) -> Parts``: ``k`` the intrinsics columns (4..15) of the family's views that
+are not all zero, (u, v) = (x/z, y/z) and z the camera-frame depth of each observation (used
+by the models that see behind the image plane, DIVISION and EUCM)."""
+EPS = float(np.finfo(np.float64).eps)
+"""COLMAP's ``std::numeric_limits<double>::epsilon()``."""
 
 
-def _radial_tangential(k: dict[int, F64], u: F64, v: F64) -> Parts:
+def _shaped(u: F64, *parts: F64 | float) -> Parts:
+    """``parts`` broadcast to ``u``'s shape (a term may be a scalar when no view has it)."""
+    ud, vd, a, b, c, d = (np.broadcast_to(p, u.shape) for p in parts)
+    return ud, vd, a, b, c, d
+
+
+def _radial(u: F64, v: F64, s: F64 | float, g: F64 | float,
+            ) -> tuple[F64, F64, F64, F64, F64]:
+    """The radial map ``s(r) (u, v)`` and its Jacobian ``s I + g (u, v) (u, v)^T``
+    (``g = s'(r) / r``): (ud, vd, dud/du, dud/dv = dvd/du, dvd/dv)."""
+    b = g * u * v
+    return s * u, s * v, s + g * u * u, b, s + g * v * v
+
+
+def _equidistant(cs: tuple[F64 | float, ...], r2: F64) -> tuple[F64, F64]:
+    """The equidistant fisheye's radial scale ``s = theta (1 + c1 theta^2 + c2 theta^4 +
+    ...) / r`` (``theta = atan(r)``) and ``g = s'(r) / r``; the centre, r < 1e-12, is left
+    undistorted as COLMAP does (``FisheyeFromNormal``)."""
+    r = np.sqrt(r2)
+    centre = r < 1e-12
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.arctan(r)
+        t2 = t * t
+        poly: F64 | float = 0.0
+        dpoly: F64 | float = 0.0
+        for i in range(len(cs), 0, -1):
+            poly = t2 * (cs[i - 1] + poly)
+            dpoly = t2 * ((2 * i + 1) * cs[i - 1] + dpoly)
+        s = np.where(centre, 1.0, t * (1.0 + poly) / r)
+        g = np.where(centre, 0.0, ((1.0 + dpoly) / (1.0 + r2) - s) / r2)
+    return s, g
+
+
+def _radial_tangential(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
     """FULL_OPENCV's distortion (the simpler models: its terms with zero coefficients);
     ``k``: intrinsics columns 4..11 (k1 k2 p1 p2 k3 k4 k5 k6) that are not all zero."""
     r2 = u * u + v * v
@@ -230,26 +293,123 @@ def _radial_tangential(k: dict[int, F64], u: F64, v: F64) -> Parts:
         b = b + 2.0 * p1 * u + 2.0 * p2 * v
         c = c + 2.0 * p1 * u + 2.0 * p2 * v
         d = d + 6.0 * p1 * v + 2.0 * p2 * u
-    shape = np.broadcast_to
-    return (shape(ud, u.shape), shape(vd, u.shape), shape(a, u.shape), shape(b, u.shape),
-            shape(c, u.shape), shape(d, u.shape))
+    return _shaped(u, ud, vd, a, b, c, d)
 
 
-def _fisheye(k: dict[int, F64], u: F64, v: F64) -> Parts:
-    """OPENCV_FISHEYE's equidistant distortion (``k``: k1..k4 in columns 4..7); the centre,
-    r < 1e-12, is left undistorted as COLMAP does."""
-    k1, k2, k3, k4 = (k.get(i, 0.0) for i in (4, 5, 6, 7))
+def _fisheye(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
+    """THIN_PRISM_FISHEYE's distortion (OPENCV_FISHEYE and the fisheyes with fewer
+    coefficients: its terms with zero coefficients). ``k``: columns 4..11, ``k1 k2 p1 p2 k3
+    k4 sx1 sy1``: the equidistant point (uu, vv) = atan(r) (u, v) / r gets the radial
+    k1..k4 (powers of theta^2 = uu^2 + vv^2), OpenCV's tangential p1 p2 and the thin prism
+    sx1 theta^2, sy1 theta^2 (COLMAP's ``ThinPrismFisheyeCameraModel::Distortion``)."""
     r2 = u * u + v * v
-    r = np.sqrt(r2)
-    centre = r < 1e-12
+    cs = tuple(k.get(i, 0.0) for i in (4, 5, 8, 9))
+    s, g = _equidistant(cs, r2)
+    ud, vd, a, b, d = _radial(u, v, s, g)
+    c: F64 = b
+    if any(i in k for i in (6, 7, 10, 11)):
+        p1, p2, sx, sy = (k.get(i, 0.0) for i in (6, 7, 10, 11))
+        e, h = _equidistant((), r2)
+        uu, vv, ea, eb, ed = _radial(u, v, e, h)  # (uu, vv) and d(uu, vv)/d(u, v)
+        t2 = uu * uu + vv * vv
+        ud = ud + 2.0 * p1 * uu * vv + p2 * (t2 + 2.0 * uu * uu) + sx * t2
+        vd = vd + 2.0 * p2 * uu * vv + p1 * (t2 + 2.0 * vv * vv) + sy * t2
+        # d(tangential + prism)/d(uu, vv), then through d(uu, vv)/d(u, v)
+        ta = 2.0 * p1 * vv + 6.0 * p2 * uu + 2.0 * sx * uu
+        tb = 2.0 * p1 * uu + 2.0 * p2 * vv + 2.0 * sx * vv
+        tc = 2.0 * p2 * vv + 2.0 * p1 * uu + 2.0 * sy * uu
+        td = 2.0 * p2 * uu + 6.0 * p1 * vv + 2.0 * sy * vv
+        a, b = a + ta * ea + tb * eb, b + ta * eb + tb * ed
+        c, d = c + tc * ea + td * eb, d + tc * eb + td * ed
+    return _shaped(u, ud, vd, a, b, c, d)
+
+
+def _fisheye624(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
+    """RAD_TAN_THIN_PRISM_FISHEYE's distortion (``k``: columns 4..15, ``k0..k5 p0 p1 s0..s3``):
+    the equidistant fisheye with radial k0..k5 gives (x, y); then tangential ``2 p1 x y + p0
+    (r^2 + 2 x^2)``, ``2 p0 x y + p1 (r^2 + 2 y^2)`` and thin prism ``s0 r^2 + s1 r^4``,
+    ``s2 r^2 + s3 r^4`` of (x, y), r^2 = x^2 + y^2 (COLMAP's
+    ``RadTanThinPrismFisheyeModel::Distortion``)."""
+    r2 = u * u + v * v
+    s, g = _equidistant(tuple(k.get(i, 0.0) for i in range(4, 10)), r2)
+    x, y, a, b, d = _radial(u, v, s, g)
+    if not any(i in k for i in range(10, 16)):
+        return _shaped(u, x, y, a, b, b, d)
+    p0, p1, s0, s1, s2, s3 = (k.get(i, 0.0) for i in range(10, 16))
+    q2 = x * x + y * y
+    xd = x + 2.0 * p1 * x * y + p0 * (q2 + 2.0 * x * x) + q2 * (s0 + s1 * q2)
+    yd = y + 2.0 * p0 * x * y + p1 * (q2 + 2.0 * y * y) + q2 * (s2 + s3 * q2)
+    sx, sy = 2.0 * (s0 + 2.0 * s1 * q2), 2.0 * (s2 + 2.0 * s3 * q2)
+    ca = 1.0 + 2.0 * p1 * y + 6.0 * p0 * x + sx * x
+    cb = 2.0 * p1 * x + 2.0 * p0 * y + sx * y
+    cc = 2.0 * p0 * y + 2.0 * p1 * x + sy * x
+    cd = 1.0 + 2.0 * p0 * x + 6.0 * p1 * y + sy * y
+    return _shaped(u, xd, yd, ca * a + cb * b, ca * b + cb * d, cc * a + cd * b,
+                   cc * b + cd * d)
+
+
+def _fov(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
+    """FOV's distortion ``(u, v) atan(2 r tan(omega / 2)) / (r omega)`` (``k``: omega in
+    column 4), with COLMAP's second-order Taylor factors where omega^2 < 1e-4 or else
+    r^2 < 1e-4 (``FOVCameraModel::Distortion``), each differentiated as it is."""
+    om = k.get(4, 0.0)
+    r2 = u * u + v * v
+    om2 = om * om
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.arctan(r)
-        t2 = t * t
-        poly = 1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))
-        dpoly = 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))
-        s = np.where(centre, 1.0, t * poly / r)
-        g = np.where(centre, 0.0, (dpoly / (1.0 + r2) - s) / r2)
-    return s * u, s * v, s + g * u * u, g * u * v, g * u * v, s + g * v * v
+        tau = np.tan(om / 2.0)
+        r = np.sqrt(r2)
+        atn = np.arctan(r * 2.0 * tau)
+        f = np.where(om2 < 1e-4, (om2 * r2) / 3.0 - om2 / 12.0 + 1.0, np.where(
+            r2 < 1e-4, (-2.0 * tau * (4.0 * r2 * tau * tau - 3.0)) / (3.0 * om),
+            atn / (r * om)))
+        fp = np.where(om2 < 1e-4, om2 / 3.0, np.where(  # d f / d(r^2)
+            r2 < 1e-4, -8.0 * tau ** 3 / (3.0 * om),
+            (2.0 * tau * r / (1.0 + 4.0 * r2 * tau * tau) - atn) / (2.0 * r2 * r * om)))
+    ud, vd, a, b, d = _radial(u, v, f, 2.0 * fp)
+    return _shaped(u, ud, vd, a, b, b, d)
+
+
+def _division(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
+    """Fitzgibbon's division model (``k`` in column 4) as COLMAP projects it: the camera
+    point ``X`` goes to ``2 (x, y) / (z + sqrt(z^2 - 4 k (x^2 + y^2)))``, i.e. ``2 (u, v) /
+    (1 + sign(z) sqrt(1 - 4 k r^2))``, also behind the camera (``DivisionCameraModel::
+    ImgFromCam``). NaN where the root is imaginary (COLMAP), zero (where the Jacobian is
+    infinite) or the denominator zero."""
+    kk = k.get(4, 0.0)
+    r2 = u * u + v * v
+    sign = np.where(z < 0, -1.0, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = np.sqrt(1.0 - 4.0 * kk * r2)
+        den = 1.0 + sign * root
+        f = np.where((root > 0) & (den != 0), 2.0 / den, np.nan)
+        fp = 4.0 * kk * sign / (den * den * root)  # d f / d(r^2)
+    ud, vd, a, b, d = _radial(u, v, f, 2.0 * fp)
+    return _shaped(u, ud, vd, a, b, b, d)
+
+
+def _eucm(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
+    """The enhanced unified camera model (``k``: alpha, beta in columns 4, 5) as COLMAP
+    projects it: ``(x, y) / (alpha rho + (1 - alpha) z)``, ``rho = sqrt(beta (x^2 + y^2) +
+    z^2)``, i.e. ``(u, v) / (alpha sign(z) sqrt(beta r^2 + 1) + 1 - alpha)``, also behind
+    the camera (``EUCMCameraModel::ImgFromCam``). NaN where the denominator is below machine
+    epsilon or rho^2 < 0 (COLMAP), or rho = 0 (where the Jacobian is infinite)."""
+    alpha, beta = k.get(4, 0.0), k.get(5, 0.0)
+    r2 = u * u + v * v
+    sign = np.where(z < 0, -1.0, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = np.sqrt(beta * r2 + 1.0)
+        den = alpha * sign * root + 1.0 - alpha
+        f = np.where((root > 0) & (z * den >= EPS), 1.0 / den, np.nan)
+        fp = -alpha * sign * beta / (2.0 * root * den * den)  # d f / d(r^2)
+    ud, vd, a, b, d = _radial(u, v, f, 2.0 * fp)
+    return _shaped(u, ud, vd, a, b, b, d)
+
+
+FAMILIES: dict[int, Family] = {
+    PINHOLE: _radial_tangential, RADIAL: _radial_tangential, OPENCV: _radial_tangential,
+    FULL_OPENCV: _radial_tangential, FISHEYE: _fisheye, FISHEYE624: _fisheye624, FOV: _fov,
+    DIVISION: _division, EUCM: _eucm}
+"""The distortion function of each code but LINEAR."""
 
 
 def refine_packed(models: Packed, offsets: NDArray[np.int64], view: NDArray[np.int64],

@@ -3,9 +3,11 @@
 The same formulas, algorithm and step control as :func:`lcfact.geometry.refine.refine_packed`
 (its numpy twin; :func:`lcfact.geometry.refine.refine_points`, with numeric Jacobians through
 pycolmap, is the reference in the tests), for the camera models whose projection is written
-out (``camera_models.PACKED``): a linear camera ``x ~ P X`` (VGG, camera lists), and COLMAP's
-SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV and the equidistant
-fisheyes (OPENCV_FISHEYE, SIMPLE_RADIAL_FISHEYE, RADIAL_FISHEYE, SIMPLE_FISHEYE, FISHEYE).
+out (``camera_models.PACKED``): a linear camera ``x ~ P X`` (VGG, camera lists), and every
+COLMAP model with a focal length: SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV,
+FULL_OPENCV, the equidistant fisheyes (THIN_PRISM_FISHEYE, OPENCV_FISHEYE,
+SIMPLE_RADIAL_FISHEYE, RADIAL_FISHEYE, SIMPLE_FISHEYE, FISHEYE, RAD_TAN_THIN_PRISM_FISHEYE),
+FOV, SIMPLE_DIVISION, DIVISION and EUCM.
 """
 
 from __future__ import annotations
@@ -14,29 +16,127 @@ import math
 
 import numpy as np
 
-from lcfact.geometry.camera_models import FISHEYE, FULL_OPENCV, LINEAR, PINHOLE, Packed
+from lcfact.geometry.camera_models import (
+    DIVISION,
+    EUCM,
+    FISHEYE,
+    FISHEYE624,
+    FOV,
+    FULL_OPENCV,
+    LINEAR,
+    PINHOLE,
+    Packed,
+)
 from lcfact.geometry.cheirality import Cheirality
 from lcfact.kernels.numba_loader import numba, prange
 from lcfact.types import F64
 
+EPS = 2.220446049250313e-16
+"""COLMAP's ``std::numeric_limits<double>::epsilon()``."""
+NAN6 = (math.nan, math.nan, math.nan, math.nan, math.nan, math.nan)
+
 
 @numba.njit(cache=True, inline="always")
-def _distort(code: int, q: F64, u: float, v: float,
+def _equidistant(r2: float, c1: float, c2: float, c3: float, c4: float, c5: float,
+                 c6: float) -> tuple[float, float, float, float]:
+    """The equidistant fisheye's radial scales (as :func:`lcfact.geometry.refine._equidistant`):
+    ``s = theta (1 + c1 theta^2 + ... + c6 theta^12) / r``, ``g = s'(r) / r``, and the same
+    of the bare ``theta / r``; the centre, r < 1e-12, is left undistorted."""
+    r = math.sqrt(r2)
+    if r < 1e-12:
+        return 1.0, 0.0, 1.0, 0.0
+    t = math.atan(r)
+    t2 = t * t
+    poly = t2 * (c1 + t2 * (c2 + t2 * (c3 + t2 * (c4 + t2 * (c5 + t2 * c6)))))
+    dpoly = t2 * (3.0 * c1 + t2 * (5.0 * c2 + t2 * (7.0 * c3 + t2 * (9.0 * c4 + t2 * (
+        11.0 * c5 + t2 * 13.0 * c6)))))
+    e = t / r
+    s = e * (1.0 + poly)
+    return s, ((1.0 + dpoly) / (1.0 + r2) - s) / r2, e, (1.0 / (1.0 + r2) - e) / r2
+
+
+@numba.njit(cache=True, inline="always")
+def _distort(code: int, q: F64, u: float, v: float, z: float,
              ) -> tuple[float, float, float, float, float, float]:
     """Distorted normalized coordinates and their Jacobian, COLMAP's formulas for each model
-    (``src/colmap/sensor/models.h``): ``(ud, vd, dud/du, dud/dv, dvd/du, dvd/dv)``."""
+    (``src/colmap/sensor/models.h``; the numpy twins in :mod:`lcfact.geometry.refine`):
+    ``(ud, vd, dud/du, dud/dv, dvd/du, dvd/dv)``; ``z``: the camera-frame depth, whose sign
+    DIVISION and EUCM use."""
     r2 = u * u + v * v
-    if code == FISHEYE:  # equidistant: theta_d = theta (1 + k1 theta^2 + ... + k4 theta^8)
-        r = math.sqrt(r2)
-        if r < 1e-12:  # COLMAP leaves the centre undistorted
-            return u, v, 1.0, 0.0, 0.0, 1.0
-        t = math.atan(r)
-        t2 = t * t
-        poly = 1.0 + t2 * (q[4] + t2 * (q[5] + t2 * (q[6] + t2 * q[7])))
-        dpoly = 1.0 + t2 * (3.0 * q[4] + t2 * (5.0 * q[5] + t2 * (7.0 * q[6] + t2 * 9.0 * q[7])))
-        s = t * poly / r  # ud = s u
-        g = (dpoly / (1.0 + r2) - s) / r2  # ds/dr / r
-        return s * u, s * v, s + g * u * u, g * u * v, g * u * v, s + g * v * v
+    if code == FISHEYE:  # THIN_PRISM_FISHEYE: k1 k2 p1 p2 k3 k4 sx1 sy1
+        s, g, e, h = _equidistant(r2, q[4], q[5], q[8], q[9], 0.0, 0.0)
+        ud, vd = s * u, s * v
+        a, b, c, d = s + g * u * u, g * u * v, g * u * v, s + g * v * v
+        p1, p2, sx, sy = q[6], q[7], q[10], q[11]
+        if p1 != 0.0 or p2 != 0.0 or sx != 0.0 or sy != 0.0:
+            uu, vv = e * u, e * v
+            ea, eb, ed = e + h * u * u, h * u * v, e + h * v * v
+            t2 = uu * uu + vv * vv
+            ud += 2.0 * p1 * uu * vv + p2 * (t2 + 2.0 * uu * uu) + sx * t2
+            vd += 2.0 * p2 * uu * vv + p1 * (t2 + 2.0 * vv * vv) + sy * t2
+            ta = 2.0 * p1 * vv + 6.0 * p2 * uu + 2.0 * sx * uu
+            tb = 2.0 * p1 * uu + 2.0 * p2 * vv + 2.0 * sx * vv
+            tc = 2.0 * p2 * vv + 2.0 * p1 * uu + 2.0 * sy * uu
+            td = 2.0 * p2 * uu + 6.0 * p1 * vv + 2.0 * sy * vv
+            a, b = a + ta * ea + tb * eb, b + ta * eb + tb * ed
+            c, d = c + tc * ea + td * eb, d + tc * eb + td * ed
+        return ud, vd, a, b, c, d
+    if code == FISHEYE624:  # k0..k5 p0 p1 s0..s3
+        s, g, _, _ = _equidistant(r2, q[4], q[5], q[6], q[7], q[8], q[9])
+        x, y = s * u, s * v
+        a, b, d = s + g * u * u, g * u * v, s + g * v * v
+        p0, p1, s0, s1, s2, s3 = q[10], q[11], q[12], q[13], q[14], q[15]
+        q2 = x * x + y * y
+        xd = x + 2.0 * p1 * x * y + p0 * (q2 + 2.0 * x * x) + q2 * (s0 + s1 * q2)
+        yd = y + 2.0 * p0 * x * y + p1 * (q2 + 2.0 * y * y) + q2 * (s2 + s3 * q2)
+        sx, sy = 2.0 * (s0 + 2.0 * s1 * q2), 2.0 * (s2 + 2.0 * s3 * q2)
+        ca = 1.0 + 2.0 * p1 * y + 6.0 * p0 * x + sx * x
+        cb = 2.0 * p1 * x + 2.0 * p0 * y + sx * y
+        cc = 2.0 * p0 * y + 2.0 * p1 * x + sy * x
+        cd = 1.0 + 2.0 * p0 * x + 6.0 * p1 * y + sy * y
+        return xd, yd, ca * a + cb * b, ca * b + cb * d, cc * a + cd * b, cc * b + cd * d
+    if code in (FOV, DIVISION, EUCM):  # radial: f(r^2) (u, v)
+        if code == FOV:
+            om = q[4]
+            om2 = om * om
+            if om2 < 1e-4:
+                f = (om2 * r2) / 3.0 - om2 / 12.0 + 1.0
+                fp = om2 / 3.0
+            elif r2 < 1e-4:
+                tau = math.tan(om / 2.0)
+                f = (-2.0 * tau * (4.0 * r2 * tau * tau - 3.0)) / (3.0 * om)
+                fp = -8.0 * tau ** 3 / (3.0 * om)
+            else:
+                tau = math.tan(om / 2.0)
+                r = math.sqrt(r2)
+                atn = math.atan(r * 2.0 * tau)
+                f = atn / (r * om)
+                fp = (2.0 * tau * r / (1.0 + 4.0 * r2 * tau * tau) - atn) / (2.0 * r2 * r * om)
+        elif code == DIVISION:
+            sign = -1.0 if z < 0 else 1.0
+            qq = 1.0 - 4.0 * q[4] * r2
+            if qq <= 0.0:
+                return NAN6
+            root = math.sqrt(qq)
+            den = 1.0 + sign * root
+            if den == 0.0:
+                return NAN6
+            f = 2.0 / den
+            fp = 4.0 * q[4] * sign / (den * den * root)
+        else:
+            alpha, beta = q[4], q[5]
+            sign = -1.0 if z < 0 else 1.0
+            rr = beta * r2 + 1.0
+            if rr <= 0.0:
+                return NAN6
+            root = math.sqrt(rr)
+            den = alpha * sign * root + 1.0 - alpha
+            if z * den < EPS:
+                return NAN6
+            f = 1.0 / den
+            fp = -alpha * sign * beta / (2.0 * root * den * den)
+        g = 2.0 * fp
+        return f * u, f * v, f + g * u * u, g * u * v, g * u * v, f + g * v * v
     k1, k2, p1, p2 = q[4], q[5], q[6], q[7]
     rad = 1.0 + k1 * r2 + k2 * r2 * r2
     drad = 2.0 * k1 + 4.0 * k2 * r2  # d rad / d u = drad * u
@@ -57,20 +157,59 @@ def _distort(code: int, q: F64, u: float, v: float,
     return ud, vd, du_u, du_v, dv_u, dv_v
 
 
+@numba.njit(cache=True, inline="always")
+def _lift(code: int, q: F64, u0: float, v0: float) -> tuple[float, float]:
+    """COLMAP's closed-form ``CamFromImg`` of FOV, DIVISION and EUCM on normalized
+    coordinates (NaN where it fails); FOV's Taylor branches are not the exact inverses of
+    its projection's, so Newton would not give pycolmap's answer there."""
+    r2 = u0 * u0 + v0 * v0
+    if code == FOV:  # FOVCameraModel::Undistortion
+        om = q[4]
+        om2 = om * om
+        if om2 < 1e-4:
+            f = (om2 * r2) / 3.0 - om2 / 12.0 + 1.0
+        elif r2 < 1e-4:
+            f = (om * (om * om * r2 + 3.0)) / (6.0 * math.tan(om / 2.0))
+        else:
+            r = math.sqrt(r2)
+            f = math.tan(r * om) / (r * 2.0 * math.tan(om / 2.0))
+        return u0 * f, v0 * f
+    if code == DIVISION:
+        den = 1.0 + q[4] * r2
+        if den == 0.0:
+            return math.nan, math.nan
+        return u0 / den, v0 / den
+    alpha, beta = q[4], q[5]  # EUCM
+    gamma = 1.0 - alpha
+    radicand = 1.0 - (alpha - gamma) * beta * r2
+    if radicand < 0.0:
+        return math.nan, math.nan
+    den = alpha * math.sqrt(radicand) + gamma
+    if den < EPS:
+        return math.nan, math.nan
+    helper = (1.0 - alpha * alpha * beta * r2) / den
+    if helper < EPS:
+        return math.nan, math.nan
+    return u0 / helper, v0 / helper
+
+
 @numba.njit(parallel=True, cache=True)
 def _undistort_kernel(view: np.ndarray, code: np.ndarray, intr: F64, xy: F64,
                       out: F64) -> None:
-    """Observed pixels -> pixels of K alone, inverting the distortion as COLMAP does
-    (Newton, exact Jacobian, trust region max(0.1 |x|, 0.1)), to roundoff: |step|^2 < 1e-20."""
+    """Observed pixels -> pixels of K alone: closed forms where COLMAP has them
+    (:func:`_lift`), else inverting the distortion as COLMAP does (Newton, exact Jacobian,
+    trust region max(0.1 |x|, 0.1)), to roundoff: |step|^2 < 1e-20."""
     for o in prange(len(view)):
         v = view[o]
         q = intr[v]
         u0 = (xy[o, 0] - q[2]) / q[0]
         v0 = (xy[o, 1] - q[3]) / q[1]
         u, w = u0, v0
-        if code[v] != PINHOLE:
+        if code[v] in (FOV, DIVISION, EUCM):
+            u, w = _lift(code[v], q, u0, v0)
+        elif code[v] != PINHOLE:
             for _ in range(100):
-                ud, vd, j00, j01, j10, j11 = _distort(code[v], q, u, w)
+                ud, vd, j00, j01, j10, j11 = _distort(code[v], q, u, w, 1.0)
                 f0, f1 = ud - u0, vd - v0
                 det = j00 * j11 - j01 * j10
                 if det == 0 or not math.isfinite(det):
@@ -96,6 +235,8 @@ def _project(code: int, q: F64, m: F64, x0: float, x1: float, x2: float,
     c0 = m[0] * x0 + m[1] * x1 + m[2] * x2 + m[3]
     c1 = m[4] * x0 + m[5] * x1 + m[6] * x2 + m[7]
     c2 = m[8] * x0 + m[9] * x1 + m[10] * x2 + m[11]
+    if code != LINEAR and (abs(c2) < EPS if code != DIVISION else c2 == 0.0):
+        return math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan
     iz = 1.0 / c2
     u, v = c0 * iz, c1 * iz
     # d(u, v)/d(c): [[iz, 0, -u iz], [0, iz, -v iz]]
@@ -103,7 +244,7 @@ def _project(code: int, q: F64, m: F64, x0: float, x1: float, x2: float,
         du_u, du_v, dv_u, dv_v = 1.0, 0.0, 0.0, 1.0
         px, py = u, v
     else:
-        ud, vd, du_u, du_v, dv_u, dv_v = _distort(code, q, u, v)
+        ud, vd, du_u, du_v, dv_u, dv_v = _distort(code, q, u, v, c2)
         px, py = q[0] * ud + q[2], q[1] * vd + q[3]
         du_u, du_v, dv_u, dv_v = q[0] * du_u, q[0] * du_v, q[1] * dv_u, q[1] * dv_v
     # chain: d(px,py)/d(u,v) @ d(u,v)/d(c) @ d(c)/d(X) with d(c)/d(X) = m[:, :3]
