@@ -67,3 +67,9 @@ def quaternion_from_rotation(r: F64) -> F64:
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     out: F64 = np.where(q[:, :1] < 0, -q, q)
     return out
+
+
+def rotation_errors(r: F64) -> tuple[F64, F64]:
+    """(max |R R^T - I| (N,), det R (N,)) of (N, 3, 3) matrices."""
+    dev = np.abs(r @ np.swapaxes(r, 1, 2) - np.eye(3)).max(axis=(1, 2))
+    return dev, np.linalg.det(r)

@@ -1,4 +1,5 @@
-"""An image's size in pixels from its file header (PNG or JPEG), with the standard library only.
+"""An image's size in pixels: from its file header (PNG or JPEG, with the standard library
+only), or derived from its keypoints where the file is not there.
 
 The size is the one stored in the file (the pixel grid COLMAP, instant-ngp and nerfstudio
 load); an EXIF orientation tag is not applied, as none of them applies it.
@@ -8,6 +9,10 @@ from __future__ import annotations
 
 import struct
 from pathlib import Path
+
+import numpy as np
+
+from lcfact.types import F64, I64
 
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _JPEG_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
@@ -67,3 +72,24 @@ def _jpeg(head: bytes) -> tuple[int, int] | None:
             return None
         i += 2 + length
     return None
+
+
+def derived_sizes(xy: F64, view: I64, n: int, cx: F64 | None = None,
+                  cy: F64 | None = None) -> tuple[I64, I64]:
+    """Image sizes from centred keypoints: ``2 ceil(max |x|)`` (at least 2) per image, or,
+    with principal points ``cx, cy`` (COLMAP frame) given, the smallest even size holding
+    them and every keypoint (``xy`` then in COLMAP's frame)."""
+    if cx is None or cy is None:
+        ax = np.zeros(n)
+        ay = np.zeros(n)
+        np.maximum.at(ax, view, np.abs(xy[:, 0]))
+        np.maximum.at(ay, view, np.abs(xy[:, 1]))
+        w = np.maximum(2, 2 * np.ceil(ax)).astype(np.int64)
+        h = np.maximum(2, 2 * np.ceil(ay)).astype(np.int64)
+        return w, h
+    mx = 2 * cx
+    my = 2 * cy
+    np.maximum.at(mx, view, xy[:, 0])
+    np.maximum.at(my, view, xy[:, 1])
+    return (np.maximum(2, np.ceil(mx)).astype(np.int64),
+            np.maximum(2, np.ceil(my)).astype(np.int64))

@@ -35,20 +35,18 @@ from pathlib import Path
 import numpy as np
 
 from lcfact.errors import InputError
-from lcfact.geometry.rotations import rotation_from_quaternion
-from lcfact.io.bundler import (
+from lcfact.geometry.rotations import rotation_errors, rotation_from_quaternion
+from lcfact.io.converted import ConvertedSource, Unreconstructed
+from lcfact.io.imagesize import derived_sizes, image_size
+from lcfact.io.text import decode, read_bytes
+from lcfact.io.tokens import (
     Tokens,
-    derived_sizes,
-    image_size,
     integral,
     measurement_label,
     measurements,
     point_block,
-    rotation_errors,
     sniff,
 )
-from lcfact.io.converted import ConvertedSource, Unreconstructed
-from lcfact.io.text import decode, read_bytes
 from lcfact.scene import CameraModel, Scene
 from lcfact.types import F64, I64
 
