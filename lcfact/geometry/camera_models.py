@@ -1,11 +1,12 @@
 """COLMAP's camera models: the table of models, their linear cameras K, and their
-parameters packed for the compiled projection kernels.
+parameters packed for the projections written out with analytic Jacobians.
 
 Models are identified by COLMAP's numeric id or name. Intrinsics of the linear camera
 ``K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` come from each model's focal-length and
-principal-point parameters. Distortion is applied or removed by the kernels
-(:mod:`lcfact.kernels.numba_camera_models` for the models packed here, pycolmap's own
-``img_from_cam`` / ``cam_from_img`` for the others: :mod:`lcfact.kernels.pycolmap`).
+principal-point parameters. Distortion is applied or removed by the kernels: the packed
+models' formulas (:func:`lcfact.geometry.refine.project_packed` and its compiled twin
+:mod:`lcfact.kernels.numba_camera_models`), or pycolmap's own ``img_from_cam`` /
+``cam_from_img`` on the numpy paths (:mod:`lcfact.kernels.pycolmap`).
 """
 
 from __future__ import annotations
