@@ -99,9 +99,9 @@ def test_fox_commands():
     assert info["input"]["format"] == "transforms" and info["images"] == 67
     res = runner.invoke(cli, ["factorize", str(FOX)])
     assert res.exit_code == 0, res.output
-    assert len(json.loads(res.stdout)["cameras"]) == 67
+    assert len(json.loads(res.stdout)["images"]) == 67
     res = runner.invoke(cli, ["triangulate", str(FOX)])
-    assert res.exit_code == 2 and "no observations" in res.stderr
+    assert res.exit_code == 2 and "no points to triangulate" in res.stderr
 
 
 def test_detection(tmp_path):
@@ -111,10 +111,39 @@ def test_detection(tmp_path):
     split = tmp_path / "transforms_train.json"
     split.write_text(FOX.read_text())
     assert detect(split) == "transforms"
-    assert transforms.locate(tmp_path) is None  # a folder does not choose a split
-    other = tmp_path / "x.json"
-    other.write_text('{"frames": []}')
-    assert transforms.locate(other) is None
+    assert transforms.locate(tmp_path) == split  # the folder's only transforms file
+    (tmp_path / "transforms_val.json").write_text(FOX.read_text())
+    assert transforms.locate(tmp_path) is None  # a folder does not choose among splits
+    empty = tmp_path / "x.json"
+    empty.write_text('{"frames": []}')
+    assert transforms.locate(empty) == empty  # detected, then refused with a clear message
+    with pytest.raises(InputError, match=r"x.json: no camera: frames is empty"):
+        read_scene(empty)
+
+
+def test_nerfstudio_takes_the_files_intrinsics_over_the_frames(tmp_path):
+    """nerfstudio's dataparser: a value in the file is fixed for every frame (fx_fixed, ...),
+    and any distortion key in the file fixes the whole distortion; instant-ngp lets a frame's
+    own keys win."""
+    c2w = np.eye(4).tolist()
+    base = {"fl_x": 1200.0, "fl_y": 1200.0, "cx": 500.0, "cy": 400.0, "w": 1000, "h": 800,
+            "k1": 0.01}
+    frames = [{"file_path": "a.png", "transform_matrix": c2w, "fl_x": 900.0, "fl_y": 900.0,
+               "k2": 0.5}, {"file_path": "b.png", "transform_matrix": c2w}]
+    for variant, expected_f, expected_k2 in (("nerfstudio", 1200.0, 0.0),
+                                            ("instant-ngp", 900.0, 0.5)):
+        doc = {**base, "frames": frames}
+        if variant == "nerfstudio":
+            doc["camera_model"] = "OPENCV"
+        else:
+            doc["aabb_scale"] = 4
+        path = tmp_path / f"{variant}.json"
+        path.write_text(json.dumps(doc))
+        scene = read_scene(path)
+        first = scene.camera_models[0]
+        assert scene.source.variant == variant
+        assert first.params[0] == expected_f
+        assert first.params[5] == expected_k2
 
 
 # --- synthetic files with known cameras ---

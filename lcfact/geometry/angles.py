@@ -1,10 +1,11 @@
 """Triangulation angles: the largest angle between two of a track's rays at its point.
 
-Between two pinhole views the angle is COLMAP's ``CalculateTriangulationAngle(C1, C2, X)``
-(law of cosines on the baseline and the two ray lengths, the argument of ``acos`` clamped to
-[-1, 1], then ``min(angle, pi - angle)``: in [0, pi/2]). A parallel (affine or general
-rank-2) view has no centre, so its ray is its projection direction; a pair with such a view
-takes the angle between the two ray directions, folded the same way. docs/conventions.md §12.
+Between two pinhole views the angle is COLMAP's ``CalculateTriangulationAngle(C1, C2, X)``:
+the angle at X of the triangle C1 X C2, folded to ``min(angle, pi - angle)`` in [0, pi/2]
+(COLMAP takes it by the law of cosines; here it is ``arccos |cos|`` of the unit rays
+``X - C``, the same angle to roundoff, so the largest over a track's pairs is one arccos of
+the smallest |cos|). A parallel (affine or general rank-2) view has no centre, so its ray is
+its projection direction. docs/conventions.md §12.
 """
 
 from __future__ import annotations
@@ -113,40 +114,34 @@ def triangulation_angles(
     while a < t:  # blocks of whole tracks holding about PAIR_BLOCK pairs
         b = int(np.searchsorted(cum, cum[a] + PAIR_BLOCK, side="right")) - 1
         b = min(max(b, a + 1), t)
-        i, j = group_pairs(offsets[a:b + 1])
-        if len(i):
-            track = np.repeat(np.arange(a, b), pairs[a:b])
-            angle = _pair_angles(xyz[track], view[i], view[j], centre, direction, pinhole)
-            has = pairs[a:b] > 0
+        o0, o1 = int(offsets[a]), int(offsets[b])
+        has = pairs[a:b] > 0
+        if has.any():
+            track = np.repeat(np.arange(a, b), np.diff(offsets[a:b + 1]))
+            wx, wy, wz, zero = _unit_rays(xyz[track], view[o0:o1], centre, direction,
+                                          pinhole)
+            i, j = group_pairs(offsets[a:b + 1] - o0)
+            # |cos| of each pair (1 where a ray has no length: COLMAP's angle 0), then the
+            # largest angle is the arccos of the smallest |cos| (min(angle, pi - angle) is
+            # arccos |cos|, decreasing in |cos|)
+            cos = np.abs(wx[i] * wx[j] + wy[i] * wy[j] + wz[i] * wz[j])
+            cos[zero[i] | zero[j]] = 1.0
             first = (cum[a:b] - cum[a])[has]
-            out[a:b][has] = np.maximum.reduceat(np.nan_to_num(angle, nan=-1.0), first)
+            smallest = np.fmin.reduceat(np.minimum(cos, 1.0), first)
+            out[a:b][has] = np.arccos(smallest)
         a = b
-    out[out < 0] = np.nan
     out[~np.isfinite(xyz).all(axis=1)] = np.nan
     return out
 
 
-def _pair_angles(x: F64, v1: I64, v2: I64, centre: F64, direction: F64,
-                 pinhole: NDArray[np.bool_]) -> F64:
-    """Angle of each pair of rays at its point, shape (P,)."""
-    p1, p2 = pinhole[v1], pinhole[v2]
-    out = np.empty(len(x))
-    both = p1 & p2
-    if both.any():
-        c1, c2, xb = centre[v1[both]], centre[v2[both]], x[both]
-        baseline = np.sum((c1 - c2) ** 2, axis=1)
-        r1 = np.sum((xb - c1) ** 2, axis=1)
-        r2 = np.sum((xb - c2) ** 2, axis=1)
-        den = 2.0 * np.sqrt(r1 * r2)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            ang = np.arccos(np.clip((r1 + r2 - baseline) / den, -1.0, 1.0))
-        out[both] = np.where(den == 0.0, 0.0, np.minimum(ang, np.pi - ang))
-    other = ~both
-    if other.any():
-        w1 = np.where(p1[other, None], x[other] - centre[v1[other]], direction[v1[other]])
-        w2 = np.where(p2[other, None], x[other] - centre[v2[other]], direction[v2[other]])
-        den = np.linalg.norm(w1, axis=1) * np.linalg.norm(w2, axis=1)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            ang = np.arccos(np.clip(np.sum(w1 * w2, axis=1) / den, -1.0, 1.0))
-        out[other] = np.where(den == 0.0, 0.0, np.minimum(ang, np.pi - ang))
-    return out
+def _unit_rays(x: F64, view: I64, centre: F64, direction: F64,
+               pinhole: NDArray[np.bool_]) -> tuple[F64, F64, F64, NDArray[np.bool_]]:
+    """Unit ray of each observation at its point, as three (M,) arrays (``X - C`` for a
+    pinhole view, the projection direction for a parallel one; NaN for views without
+    either), and which rays have zero length."""
+    p = pinhole[view]
+    comps = [np.where(p, x[:, k] - centre[view, k], direction[view, k]) for k in range(3)]
+    norm = np.sqrt(comps[0] * comps[0] + comps[1] * comps[1] + comps[2] * comps[2])
+    zero: NDArray[np.bool_] = np.asarray(norm == 0)
+    inv = 1.0 / np.where(zero, 1.0, norm)
+    return comps[0] * inv, comps[1] * inv, comps[2] * inv, zero

@@ -60,11 +60,13 @@ UNDISTORTED_NOTE = ("keypoints undistorted with VisualSfM's measurement-side rad
 
 def locate(path: Path) -> Path | None:
     """The NVM file: ``path`` itself if it starts with ``NVM_V3``, or the only ``*.nvm``
-    file in the folder ``path`` that does; None otherwise (never raises)."""
+    file (any case: ``.NVM`` too) in the folder ``path`` that does; None otherwise (never
+    raises)."""
     p = Path(path)
     try:
         if p.is_dir():
-            found = [f for f in sorted(p.glob("*.nvm")) if sniff(f, MAGIC)]
+            found = [f for f in sorted(p.iterdir())
+                     if f.suffix.lower() == ".nvm" and sniff(f, MAGIC)]
             return found[0] if len(found) == 1 else None
     except OSError:
         return None
@@ -206,6 +208,10 @@ def _scene(path: str | Path, found: Path, t: Tokens, variant: str, fixed: F64 | 
                    lambda i: f"point {i // 3}: ").reshape(-1, 3)
     xyz = values[starts[:, None] + np.arange(3)]
     meas = np.stack([values[base + 2], values[base + 3]], axis=1)
+    if len(meas) >= 10 and (meas >= 0).all():
+        notes.append("every measurement is >= 0: the file may hold absolute pixels (as "
+                     "COLMAP's ExportNVM writes them) instead of offsets from the image "
+                     "centre; then the errors are off by the principal point")
 
     c = m.cams
     f = c[:, 0]

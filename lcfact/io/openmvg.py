@@ -97,7 +97,8 @@ def _is_binary(head: bytes) -> bool:
 
 
 def locate(path: Path) -> Path | None:
-    """The ``sfm_data`` file ``path`` is, or holds under one of :data:`USUAL_NAMES`.
+    """The ``sfm_data`` file ``path`` is, or holds under one of :data:`USUAL_NAMES` (else as
+    the only ``*.json`` file of the folder that is one).
 
     A file is recognised by its first MiB: a JSON object naming ``"sfm_data_version"``, or a
     cereal portable binary archive named ``*.bin`` (recognised to be refused with a message).
@@ -109,7 +110,10 @@ def locate(path: Path) -> Path | None:
                 f = p / name
                 if f.is_file() and locate(f) is not None:
                     return f
-            return None
+            # else the only *.json of the folder that is an sfm_data file (any name)
+            found = [f for f in sorted(p.glob("*.json")) if f.is_file()
+                     and (head := _head(f)) is not None and _is_json(head)]
+            return found[0] if len(found) == 1 else None
         if not p.is_file():
             return None
     except OSError:
@@ -708,6 +712,16 @@ def _tracks(r: _Reader, landmarks: Landmarks, view_ids: list[int],
         dup = np.setdiff1d(np.arange(len(keys)), first)[0]
         raise r.fail(f"structure[{dup}].key", f"id {keys[dup]} given twice")
     o_track = np.repeat(np.arange(len(items), dtype=np.int64), counts)
+    if len(o_view):  # a landmark's observations are a map: one per view
+        pair = o_track * (int(o_view.max()) + 1) + o_view
+        order_pair = np.argsort(pair, kind="stable")
+        same = np.flatnonzero(np.diff(pair[order_pair]) == 0)
+        if len(same):
+            m = int(order_pair[same[0] + 1])
+            t = int(o_track[m])
+            k = m - int(counts[:t].sum())
+            raise r.fail(f"structure[{t}].value.observations[{k}].key",
+                         f"view {o_view[m]} given twice")
     known = np.array(sorted(all_view_ids), dtype=np.int64)
     pos = np.searchsorted(known, o_view)
     unknown = (pos >= len(known)) | (known[np.minimum(pos, len(known) - 1)] != o_view) \

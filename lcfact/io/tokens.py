@@ -7,6 +7,7 @@ of numbers ending with a measurement count, then four numbers per measurement.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -168,14 +169,15 @@ def point_block(tokens: Tokens, start: int, count: int, head: int, layout: tuple
             c = float(tokens.tok[k])
         except ValueError:
             c = -1.0
-        if c != int(c) or c < 0:
+        if not (math.isfinite(c) and c >= 0 and c == int(c)):
             raise tokens.fail(k, f"expected the number of measurements of {what} {p} "
                               f"(an integer >= 0), found {tokens.text(k)!r}")
+        if pos + head + 4 * c > n:  # compared as a float: a huge count is never converted
+            left = (n - pos - head) // 4
+            raise tokens.fail(k, f"{what} {p} of {count} announces {tokens.text(k)} "
+                              f"measurements; the file ends after {left} of them")
         starts[p], counts[p] = pos, int(c)
         pos += head + 4 * int(c)
-        if pos > n:
-            raise tokens.fail(len(tokens), f"file ends in {what} {p} of {count}: "
-                              f"{int(c)} measurements announced")
     return tokens.floats(start, start + pos), starts, counts, start + pos
 
 
@@ -204,9 +206,9 @@ def _block_by_lines(tokens: Tokens, start: int, count: int, head: int,
     rel = tokens.first[lines].reshape(count, len(layout)) - start
     starts = rel[:, 0]
     c = values[starts + head - 1]
+    if not ((c >= 0) & (c <= len(values)) & (c == np.round(c))).all():
+        return None  # the walk names the bad count
     counts = c.astype(np.int64)
-    if (counts != c).any() or (counts < 0).any():
-        return None
     per_head = per[:, :var].sum(axis=1)
     if not ((per[:, var] == head - per_head + 4 * counts).all()):
         return None

@@ -69,17 +69,24 @@ def _sniff(path: Path) -> bool:
             head = f.read(_SNIFF_BYTES)
     except OSError:
         return False
+    # "frames" alone (an empty or broken frame list is still this format, and gets its own
+    # message); lcfact's own JSON never has it
     return (head.lstrip(b"\xef\xbb\xbf \t\r\n").startswith(b"{") and b'"frames"' in head
-            and b'"transform_matrix"' in head)
+            and b'"schema": "lcfact.' not in head)
 
 
 def locate(path: Path) -> Path | None:
-    """The ``transforms.json`` ``path`` is (a JSON object whose first MiB names ``"frames"``
-    and ``"transform_matrix"``), or holds as :data:`USUAL_NAME`."""
+    """The ``transforms.json`` ``path`` is (a JSON object whose first MiB names ``"frames"``),
+    or holds as :data:`USUAL_NAME` (else as the only ``*.json`` of the folder that is one)."""
     p = Path(path)
     try:
         if p.is_dir():
-            p = p / USUAL_NAME
+            if (p / USUAL_NAME).is_file():
+                return p / USUAL_NAME if _sniff(p / USUAL_NAME) else None
+            # else the only *.json of the folder that is one (NeRF-synthetic's three splits
+            # are not chosen among: name one)
+            found = [f for f in sorted(p.glob("*.json")) if f.is_file() and _sniff(f)]
+            return found[0] if len(found) == 1 else None
         if not p.is_file():
             return None
     except OSError:
@@ -122,11 +129,27 @@ def _variant(doc: dict[str, Any]) -> str:
     return "nerf-synthetic"
 
 
-class _Frame:
-    """One frame's keys over the file's: the checks name the JSON path of each value."""
+_NERFSTUDIO_FIXED = ("fl_x", "fl_y", "cx", "cy", "w", "h")
+"""nerfstudio's dataparser takes these from the file whenever the file has them
+(``fx_fixed = "fl_x" in meta``, ...), a frame's own value only otherwise."""
+_NERFSTUDIO_DISTORTION_FIXED = ("k1", "k2", "k3", "k4", "p1", "p2")
+"""Any of these in a nerfstudio file fixes the whole distortion for every frame
+(``distort_fixed``): the frames' own distortion keys are then not read."""
 
-    def __init__(self, path: Path, doc: dict[str, Any], frame: dict[str, Any], i: int) -> None:
-        self.path, self.doc, self.frame, self.i = path, doc, frame, i
+
+class _Frame:
+    """One frame's keys over the file's (instant-ngp: a frame's value wins; nerfstudio: the
+    file's, where its dataparser fixes it): the checks name the JSON path of each value."""
+
+    def __init__(self, path: Path, doc: dict[str, Any], frame: dict[str, Any], i: int,
+                 nerfstudio: bool = False) -> None:
+        self.path, self.doc, self.i = path, doc, i
+        self.frame = frame
+        if nerfstudio:
+            fixed = {k for k in _NERFSTUDIO_FIXED if k in doc}
+            if any(k in doc for k in _NERFSTUDIO_DISTORTION_FIXED):
+                fixed |= set(_NERFSTUDIO_DISTORTION_FIXED)
+            self.frame = {k: v for k, v in frame.items() if k not in fixed}
 
     def where(self, key: str) -> str:
         return f"frames[{self.i}].{key}" if key in self.frame else key
@@ -193,7 +216,7 @@ def read(path: str | Path) -> Scene:
     for i, frame in enumerate(frames):
         if not isinstance(frame, dict):
             raise InputError(found, f"frames[{i}]: expected an object, found {_found(frame)}")
-        f = _Frame(found, doc, frame, i)
+        f = _Frame(found, doc, frame, i, nerfstudio=variant == "nerfstudio")
         name = _name(f)
         matrix = _matrix(f)
         reason = _refusal(f)
@@ -228,6 +251,11 @@ def read(path: str | Path) -> Scene:
         c2w.append(matrix)
         names.append(name)
     n = len(names)
+    if n == 0:
+        first = (f": {unreconstructed[0].name}: {unreconstructed[0].reason}"
+                 if unreconstructed else "")
+        raise InputError(found, "no camera: " + (f"none of the {len(frames)} frames has a "
+                         f"camera lcfact converts{first}" if frames else "frames is empty"))
     exact, cam_from_world = _poses(np.array(c2w).reshape(n, 3, 4), notes)
     ids = {key: j + 1 for j, key in enumerate(dict.fromkeys(intrinsics))}
     models = tuple(CameraModel(m, w, h, params, ids[(m, w, h, params)])

@@ -283,6 +283,12 @@ def write_colmap(
         ``.bin`` files, else ``.txt``.
     """
     ext = ".bin" if binary else ".txt"
+    if not binary:
+        spaced = [n for n in model.image_name if any(c.isspace() for c in n)]
+        if spaced:
+            raise LcfactError(f"image name {spaced[0]!r} holds white space, which COLMAP's "
+                              "text format cannot hold (it reads up to the first space); "
+                              "write the model binary (--output-type bin)")
 
     def fill(tmp: Path) -> None:
         (tmp / f"cameras{ext}").write_bytes(_cameras(model, binary))
