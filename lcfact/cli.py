@@ -47,10 +47,39 @@ class _Group(click.Group):
 
 def _input_options(func: F) -> F:
     func = click.option(
-        "--format", "fmt", type=click.Choice(INPUT_FORMATS), default=None,
+        "--format", "fmt", type=click.Choice(INPUT_FORMATS, case_sensitive=False), default=None,
         help="Input format (default: detected).",
     )(func)
     return click.argument("input", metavar="INPUT")(func)
+
+
+def _output_options(report: bool = True) -> Callable[[F], F]:
+    """``--json``, ``--table`` and (``report``) ``--report FILE``: the same in every command.
+
+    On a terminal the tables are the default, elsewhere (a pipe, a file) the JSON."""
+    def apply(func: F) -> F:
+        if report:
+            func = click.option("--report", "report_file", type=click.Path(), default=None,
+                                help="Also write the JSON report to FILE.")(func)
+        func = click.option("--table", is_flag=True, help="Print the tables for people "
+                            "(the default on a terminal).")(func)
+        return click.option("--json", "as_json", is_flag=True, help="Print JSON to stdout "
+                            "(the default when stdout is not a terminal).")(func)
+    return apply
+
+
+def _tables(as_json: bool, table: bool) -> bool:
+    """Whether stdout gets the tables (else the JSON): ``--table``, ``--json``, or the tables
+    on a terminal and JSON elsewhere."""
+    if as_json and table:
+        raise UsageError("--json and --table: give one of them")
+    return table or (not as_json and sys.stdout.isatty())
+
+
+def _print_tables(renderable: Any) -> None:
+    from lcfact.reports.render import console
+
+    console().print(renderable)
 
 
 def _plot_option(what: str) -> Callable[[F], F]:
@@ -119,11 +148,15 @@ def _guard(input: str, fmt: str | None, files: dict[str, str | None],
     check_outputs(*input_paths(input, fmt), files, ("--output", folder), overwrite=overwrite)
 
 
-def _steps() -> AbstractContextManager[Callable[[str], None]]:
+def _silent(name: str, total: int | None = None) -> None:
+    """No progress (stderr is not a terminal)."""
+
+
+def _steps() -> AbstractContextManager[Callable[..., None]]:
     """Progress on stderr where it is a terminal (rich's :class:`~lcfact.reports.render.Steps`);
     elsewhere nothing, without loading rich."""
     if not sys.stderr.isatty() and not os.environ.get("FORCE_COLOR"):
-        return nullcontext(lambda _name: None)
+        return nullcontext(_silent)
     from lcfact.reports.render import Steps
 
     return Steps()
@@ -156,17 +189,19 @@ def cli() -> None:
 @cli.command()
 @_input_options
 @click.option("-o", "--output", type=click.Path(), default=None,
-              help="Write the JSON to FILE (atomically) instead of stdout.")
-@click.option("--mirror", type=click.Choice(["plus", "minus"]), default="plus",
-              show_default=True, help="Mirror plane of the reflection factor (pi +- xoy).")
-@click.option("--f-sign", type=click.Choice(["negative", "positive"]), default="negative",
-              show_default=True, help="Sign of the oriented focal length f.")
+              help="Write the JSON to FILE (atomically); stdout then gets only what --json "
+              "or --table asks for.")
+@click.option("--mirror", type=click.Choice(["plus", "minus"], case_sensitive=False),
+              default="plus", show_default=True,
+              help="Mirror plane of the reflection factor (pi +- xoy).")
+@click.option("--f-sign", type=click.Choice(["negative", "positive"], case_sensitive=False),
+              default="negative", show_default=True, help="Sign of the oriented focal length f.")
 @click.option("--matrices", is_flag=True, help="Add every factor matrix, three2two and "
               "two2three.")
-@click.option("--krt", is_flag=True, help="Add K, R, t and the centre (pinhole cameras) "
+@click.option("--krt", is_flag=True, help="Add K, R, t and the centre (pinhole projections) "
               "and their difference to an RQ decomposition.")
-@click.option("--table", is_flag=True, help="Print a table for people instead of JSON.")
-@_plot_option("the cameras' LC geometry")
+@_output_options(report=False)
+@_plot_option("the images' LC geometry")
 def factorize(
     input: str,
     fmt: str | None,
@@ -175,39 +210,50 @@ def factorize(
     f_sign: str,
     matrices: bool,
     krt: bool,
+    as_json: bool,
     table: bool,
     plot: str | None,
 ) -> None:
-    """LC-factorize every camera of INPUT and write the parameters as JSON.
+    """LC-factorize the 3x4 projection of every image of INPUT.
 
     \b
     Examples:
       lcfact factorize cameras.txt
       lcfact factorize fixtures/vgg-house --krt -o house.json
       lcfact factorize model/ --table
-      cat cameras.txt | lcfact factorize - | jq '.cameras[].params.f'
+      cat cameras.txt | lcfact factorize - | jq '.images[].params.f'
       lcfact factorize fixtures/vgg-house --plot cameras.png
     """
     from lcfact.io import read_scene
     from lcfact.io.jsonio import dumps
     from lcfact.kernels.factorize import factorize as lc_factorize
 
+    tables = _tables(as_json, table)
     _guard(input, fmt, {"-o": output, "--plot": plot})
-    scene = read_scene(input, fmt)
-    factorization = lc_factorize(scene.cameras, mirror=mirror, f_sign=f_sign)
-    if plot is not None:
-        from lcfact.reports import plots
+    with _steps() as step:
+        step("reading")
+        scene = read_scene(input, fmt)
+        step("factorizing", len(scene.cameras))
+        factorization = lc_factorize(scene.cameras, mirror=mirror, f_sign=f_sign)
+        if plot is not None:
+            from lcfact.reports import plots
 
-        plots.plot_cameras(scene, factorization, plot)
-    if table:
-        from lcfact.reports.render import console, factors_table
+            step("plotting")
+            plots.plot_cameras(scene, factorization, plot)
+        text = None
+        if not tables or output is not None or as_json:
+            from lcfact.reports.factors import factors_document
 
-        console().print(factors_table(scene, factorization))
-    else:
-        from lcfact.reports.factors import factors_document
+            step("writing")
+            text = dumps(factors_document(scene, factorization, matrices=matrices, krt=krt))
+            if output is not None and output != "-":
+                _emit(text, output)
+    if tables:
+        from lcfact.reports.render import factors_table
 
-        doc = factors_document(scene, factorization, matrices=matrices, krt=krt)
-        _emit(dumps(doc), output)
+        _print_tables(factors_table(scene, factorization))
+    elif text is not None and (as_json or output is None or output == "-"):
+        click.echo(text, nl=False)
     if not factorization.ok.all():
         sys.exit(1)
 
@@ -216,23 +262,23 @@ def factorize(
 @_input_options
 @click.option("--refine", is_flag=True, help="L2-refine every point (Levenberg-Marquardt, "
               "cameras fixed) starting from its symmedian point.")
-@click.option("--json", "as_json", is_flag=True, help="Write the report as JSON to stdout.")
-@click.option("--report", "report_file", type=click.Path(), default=None,
-              help="Also write the JSON report to FILE.")
-@click.option("--robust", is_flag=True, help="Find each track's largest consistent set of "
+@_output_options()
+@click.option("--robust", is_flag=True, help="Find each point's largest consistent set of "
               "observations (within --max-reproj-error, default 4 px) and triangulate those "
               "only; outliers are reported and left out of --output. With --robust, "
               "--max-reproj-error is the inlier threshold only: the point filter runs when "
               "--min-tri-angle or --min-track-length is given.")
 @click.option("--per-image", is_flag=True, help="Add a per-image breakdown.")
 @click.option("--worst", type=click.IntRange(min=0), default=0, metavar="N",
-              help="List the N tracks with the largest RMS error (see --worst-by).")
+              help="List the N points with the largest RMS error (see --worst-by).")
 @click.option("--worst-by", type=click.Choice(["error", "angle"], case_sensitive=False),
               default="error", show_default=True,
               help="Rank --worst by largest RMS error or by smallest triangulation angle.")
-@click.option("--tracks", "tracks_file", type=click.Path(), default=None,
-              help="Write one row per track (id, status, views, error, angle, outliers) to "
-              "FILE: CSV if it ends in .csv, else JSON lines.")
+@click.option("--points", "points_file", type=click.Path(), default=None,
+              help="Write one row per point (id, status, lines, observations, error, angle, "
+              "outliers) to FILE: CSV if it ends in .csv, else JSON lines.")
+@click.option("--tracks", "tracks_file", type=click.Path(), default=None, hidden=True,
+              help="The former name of --points.")
 @click.option("--max-mean-error", type=float, default=None, callback=_threshold,
               metavar="PX",
               help="Exit 1 if the mean reprojection error exceeds PX.")
@@ -242,13 +288,13 @@ def factorize(
 @click.option("--fail-if-worse", type=float, default=None, callback=_threshold,
               metavar="TOL",
               help="Exit 1 if the mean error exceeds the original points' by more than TOL px.")
-@click.option("--output", "output_dir", type=click.Path(), default=None,
+@click.option("-o", "--output", "output_dir", type=click.Path(), default=None,
               help="Write a COLMAP model with the re-triangulated points to DIR (new, empty, "
               "or lcfact's own earlier output).")
 @click.option("--overwrite", is_flag=True, help="Let --output replace a non-empty folder "
               "that lcfact did not write (it is replaced whole).")
-@click.option("--output-type", type=click.Choice(["bin", "txt"]), default=None,
-              help="Encoding of --output (default: the input's).")
+@click.option("--output-type", type=click.Choice(["bin", "txt"], case_sensitive=False),
+              default=None, help="Encoding of --output (default: the input's).")
 @click.option("--ply", type=click.Path(), default=None,
               help="Write the points as a binary PLY file.")
 @click.option("--p3d", type=click.Path(), default=None,
@@ -260,11 +306,13 @@ def triangulate(
     fmt: str | None,
     refine: bool,
     as_json: bool,
+    table: bool,
     report_file: str | None,
     robust: bool,
     per_image: bool,
     worst: int,
     worst_by: str,
+    points_file: str | None,
     tracks_file: str | None,
     max_reproj_error: float | None,
     min_tri_angle: float | None,
@@ -279,19 +327,21 @@ def triangulate(
     p3d: str | None,
     plot: str | None,
 ) -> None:
-    """Re-triangulate every track with symmedian points and report reprojection errors.
+    """Re-triangulate every point from its track with symmedian points and report
+    reprojection errors.
 
-    Projection lines come from the LC factors of every camera (pinhole, affine and general
-    rank-2 alike); errors are measured through the full camera model against the observed
-    pixels, for the input's own points, the symmedian points and (--refine) refined points.
+    Projection lines come from the LC factors of every image's projection (pinhole, affine
+    and general rank-2 alike); errors are measured through the full camera model against the
+    observed pixels, for the input's own points, the symmedian points and (--refine) refined
+    points.
 
     \b
     Examples:
       lcfact triangulate fixtures/vgg-house
       lcfact triangulate model/ --refine --per-image --worst 10
-      lcfact triangulate model/ --json | jq .reprojection.symmedian.mean
+      lcfact triangulate model/ | jq .reprojection.symmedian.mean
       lcfact triangulate model/ --max-mean-error 1.0       # a CI gate
-      lcfact triangulate model/ --refine --output model_refined/ --ply points.ply
+      lcfact triangulate model/ --refine -o model_refined/ --ply points.ply
       lcfact triangulate fixtures/vgg-house --refine --plot residuals.png
     """
     from lcfact.geometry.angles import view_rays
@@ -309,8 +359,13 @@ def triangulate(
     from lcfact.reports.filtering import FilterSummary
     from lcfact.reports.triangulation import Gates, RobustSummary, build_report, evaluate_gates
 
+    tables = _tables(as_json, table)
+    if tracks_file is not None:
+        if points_file is not None:
+            raise UsageError("--tracks is the former name of --points: give one of them")
+        points_file = tracks_file
     _guard(input, fmt, {"--report": report_file, "--ply": ply, "--p3d": p3d, "--plot": plot,
-                        "--tracks": tracks_file}, output_dir, overwrite, "; use --ply or --p3d")
+                        "--points": points_file}, output_dir, overwrite, "; use --ply or --p3d")
     # --max-reproj-error is --robust's inlier threshold; without --robust it, and with it the
     # other two, switch on the point filter
     filtering = not (min_tri_angle is None and min_track_length is None
@@ -324,8 +379,12 @@ def triangulate(
         step("reading")
         scene = read_scene(input, fmt)
         if scene.num_observations == 0:
-            raise LcfactError(f"{input}: no observations to triangulate: the input has "
-                              "cameras only (info and factorize work on it)")
+            from lcfact.io.vgg import without_tracks
+
+            why = without_tracks(input) if scene.format == "vgg" else None
+            raise LcfactError(f"{input}: no points to triangulate: " + (
+                why or "the input has cameras and images only") +
+                " (info and factorize work on it)")
         # what writes the COLMAP model back at the end and the colours (PLY) are kept
         # aside; the scene goes on without them. A model that changes (converted, robust,
         # filtered) is taken whole now, while the scene has its observations
@@ -364,10 +423,10 @@ def triangulate(
         step("writing")
         _write_points(scene, triangulation, source, output_dir, output_type, ply, p3d,
                       _Edits(model, whole, consensus, filtered))
-        if tracks_file is not None:
+        if points_file is not None:
             from lcfact.reports.tracks import write_tracks
 
-            write_tracks(tracks_file, scene, triangulation, whole, consensus, filtered)
+            write_tracks(points_file, scene, triangulation, whole, consensus, filtered)
         if plot is not None:
             from lcfact.reports import plots
 
@@ -375,17 +434,17 @@ def triangulate(
             plots.plot_residuals(scene, triangulation, plot)
     if report_file is not None:
         write_text_atomic(report_file, dumps(report.to_json()))
-    if as_json:
-        click.echo(dumps(report.to_json()), nl=False)
-    else:
-        from lcfact.reports.render import console, report_tables
+    if tables:
+        from lcfact.reports.render import report_tables
 
-        console().print(report_tables(report))
+        _print_tables(report_tables(report))
+    else:
+        click.echo(dumps(report.to_json()), nl=False)
     failed = [g for g in gates if not g.passed]
     for g in failed:
         click.echo(f"Gate failed: {g.reason}", err=True)
     if not factorization.ok.all():
-        click.echo(f"Warning: {int((~factorization.ok).sum())} cameras have no LC factors; their "
+        click.echo(f"Warning: {int((~factorization.ok).sum())} images have no LC factors; their "
                    "observations were not used", err=True)
     if failed or not factorization.ok.all():
         sys.exit(1)
@@ -455,14 +514,14 @@ def _write_points(scene: Scene, triangulation: Triangulation, source: Source | N
 @_filter_options(defaults=True)
 @click.option("--overwrite", is_flag=True, help="Let --output replace a non-empty folder "
               "that lcfact did not write (it is replaced whole).")
-@click.option("--output-type", type=click.Choice(["bin", "txt"]), default=None,
+@click.option("--output-type", type=click.Choice(["bin", "txt"], case_sensitive=False),
+              default=None,
               help="Encoding of --output (default: the input's; bin for converted inputs).")
-@click.option("--json", "as_json", is_flag=True, help="Write the report as JSON to stdout.")
-@click.option("--report", "report_file", type=click.Path(), default=None,
-              help="Also write the JSON report to FILE.")
+@_output_options()
 def filter_model(input: str, fmt: str | None, output_dir: str, max_reproj_error: float,
                  min_tri_angle: float, min_track_length: int, overwrite: bool,
-                 output_type: str | None, as_json: bool, report_file: str | None) -> None:
+                 output_type: str | None, as_json: bool, table: bool,
+                 report_file: str | None) -> None:
     """Clean a model's own points with COLMAP's point filtering, exactly.
 
     The rules and their order are COLMAP's (ObservationManager.FilterAllPoints3D, then
@@ -477,7 +536,7 @@ def filter_model(input: str, fmt: str | None, output_dir: str, max_reproj_error:
     Examples:
       lcfact filter model/ -o model_clean/
       lcfact filter model/ -o model_clean/ --max-reproj-error 2 --min-tri-angle 3
-      lcfact filter bundle.out -o colmap_model/ --json | jq .removed
+      lcfact filter bundle.out -o colmap_model/ | jq .removed
     """
     from lcfact.geometry.angles import view_rays
     from lcfact.io import read_scene
@@ -489,13 +548,15 @@ def filter_model(input: str, fmt: str | None, output_dir: str, max_reproj_error:
     from lcfact.reports.conversion import Conversion
     from lcfact.reports.filtering import FilterReport, FilterSummary
 
+    tables = _tables(as_json, table)
     _guard(input, fmt, {"--report": report_file}, output_dir, overwrite)
     thresholds = Thresholds(max_reproj_error, min_tri_angle, min_track_length)
     with _steps() as step:
         step("reading")
         scene = read_scene(input, fmt)
         if scene.points is None:
-            raise LcfactError(f"{input}: no points to filter (the input has cameras only)")
+            raise LcfactError(f"{input}: no points to filter (the input has cameras and "
+                              "images only)")
         step("filtering")
         centre, direction = view_rays(scene.cam_from_world)
         filtered = filter_points(scene, scene.points, thresholds, centre, direction)
@@ -512,21 +573,26 @@ def filter_model(input: str, fmt: str | None, output_dir: str, max_reproj_error:
                           FilterSummary.of(filtered, thresholds), Conversion.of(scene.source))
     if report_file is not None:
         write_text_atomic(report_file, dumps(report.to_json()))
-    if as_json:
-        click.echo(dumps(report.to_json()), nl=False)
-    else:
-        from lcfact.reports.render import console, filter_table
+    if tables:
+        from lcfact.reports.render import filter_table
 
-        console().print(filter_table(report.summary, f"lcfact filter {input} -> {output_dir}"))
+        _print_tables(filter_table(report.summary, f"lcfact filter {input} -> {output_dir}"))
+    else:
+        click.echo(dumps(report.to_json()), nl=False)
 
 
 @cli.command()
 @_input_options
-@click.option("--json", "as_json", is_flag=True, help="Write JSON to stdout.")
-def info(input: str, fmt: str | None, as_json: bool) -> None:
-    """Show what INPUT holds: format, cameras by class, tracks, track lengths, camera models.
+@_output_options()
+def info(input: str, fmt: str | None, as_json: bool, table: bool,
+         report_file: str | None) -> None:
+    """Show what INPUT holds, as colmap model_analyzer does, and more.
 
-    A folder holding several COLMAP models (sparse/0, sparse/1, ...) lists each of them.
+    Cameras (with and without images), rigs, frames, images, points, observations, mean
+    track length, mean observations per image, mean reprojection error (the stored one, and
+    whether it is current), the LC classes of the images, the track-length and
+    observations-per-image histograms. A folder holding several COLMAP models (sparse/0,
+    sparse/1, ...) lists each of them.
 
     \b
     Examples:
@@ -545,17 +611,35 @@ def info(input: str, fmt: str | None, as_json: bool) -> None:
         except InputError as exc:  # one damaged model does not hide the others
             return UnreadableModel(folder, str(exc))
 
+    tables = _tables(as_json, table)
+    if report_file is not None:
+        try:
+            _guard(input, fmt, {"--report": report_file})
+        except SeveralModels as several:  # the report must not be written over any of them
+            for d in several.models:
+                try:
+                    _guard(str(d), "colmap", {"--report": report_file})
+                except InputError:  # a damaged model is listed as such, and read nothing
+                    continue
     found: Info | ModelsInfo
-    try:
-        found = build_info(read_scene(input, fmt))
-    except SeveralModels as several:  # a parent of models: list each with its counts
-        found = models_info(input, [model(str(d)) for d in several.models])
-    if as_json:
-        click.echo(dumps(found.to_json()), nl=False)
-    else:
-        from lcfact.reports.render import console, info_tables
+    with _steps() as step:
+        step("reading")
+        try:
+            scene = read_scene(input, fmt)
+            step("measuring the stored errors")
+            found = build_info(scene)
+        except SeveralModels as several:  # a parent of models: list each with its counts
+            found = models_info(input, [model(str(d)) for d in several.models])
+    if report_file is not None:
+        from lcfact.io.jsonio import write_text_atomic
 
-        console().print(info_tables(found))
+        write_text_atomic(report_file, dumps(found.to_json()))
+    if tables:
+        from lcfact.reports.render import info_tables
+
+        _print_tables(info_tables(found))
+    else:
+        click.echo(dumps(found.to_json()), nl=False)
 
 
 def main(argv: Sequence[str] | None = None) -> None:

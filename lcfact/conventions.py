@@ -10,13 +10,16 @@ VERSION = "0.1.0"
 INPUT_FORMATS = ("colmap", "vgg", "bundler", "nvm", "openmvg", "transforms", "camlist", "factors")
 """The input formats lcfact reads (``--format``)."""
 
-FACTORS_SCHEMA = "lcfact.factors/1"
+FACTORS_SCHEMA = "lcfact.factors/2"
 """``lcfact factorize``'s JSON (read back by the ``factors`` reader)."""
-TRIANGULATION_SCHEMA = "lcfact.triangulation/1"
+FACTORS_SCHEMAS = ("lcfact.factors/1", FACTORS_SCHEMA)
+"""The factors documents the ``factors`` reader accepts: ``/1`` (``cameras[]`` with
+``type``) and ``/2`` (``images[]`` with ``class``)."""
+TRIANGULATION_SCHEMA = "lcfact.triangulation/2"
 """``lcfact triangulate``'s JSON report."""
-FILTER_SCHEMA = "lcfact.filter/1"
+FILTER_SCHEMA = "lcfact.filter/2"
 """``lcfact filter``'s JSON report."""
-INFO_SCHEMA = "lcfact.info/1"
+INFO_SCHEMA = "lcfact.info/2"
 """``lcfact info``'s JSON."""
 MODEL_SCHEMA = "lcfact.model/1"
 """The marker file in every COLMAP model folder lcfact writes."""

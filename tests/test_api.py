@@ -336,7 +336,7 @@ def test_from_params_is_the_inverse(rng, mirror, f_sign):
     assert np.all(rel_err(g.as_matrix(), p[lcfact.factorize(p).ok]) <= TOL)
     # the image plane's side is derived from the parameters alone
     doc_f, doc_g = json.loads(f.to_json()), json.loads(g.to_json())
-    for a, b in zip(doc_f["cameras"], doc_g["cameras"], strict=True):
+    for a, b in zip(doc_f["images"], doc_g["images"], strict=True):
         assert a["image_plane_in_front"] == b["image_plane_in_front"]
         assert a["params"] == b["params"] and a["derived"] == b["derived"]
     # factorizing the rebuilt cameras gives the parameters back
@@ -468,15 +468,15 @@ def test_to_json_without_a_scene(rng, tmp_path):
     p = mixed(rng)
     f = lcfact.factorize(p)
     doc = json.loads(f.to_json())
-    assert doc["schema"] == "lcfact.factors/1"
+    assert doc["schema"] == "lcfact.factors/2"
     assert doc["input"] == {"path": None, "format": "camlist"}
-    assert [c["name"] for c in doc["cameras"]] == [f"cam{i}" for i in range(8)]
-    assert [c["type"] for c in doc["cameras"]] == list(f.kind)
-    assert doc["cameras"][6]["status"] == "invalid"
-    assert doc["summary"]["types"] == {"pinhole": 3, "affine": 2, "general": 2, "invalid": 1,
+    assert [c["name"] for c in doc["images"]] == [f"cam{i}" for i in range(8)]
+    assert [c["class"] for c in doc["images"]] == list(f.kind)
+    assert doc["images"][6]["status"] == "invalid"
+    assert doc["summary"]["classes"] == {"pinhole": 3, "affine": 2, "general": 2, "invalid": 1,
                                        "refused": 0}
     names = [f"v{i}" for i in range(8)]
-    assert [c["name"] for c in json.loads(f.to_json(names=names))["cameras"]] == names
+    assert [c["name"] for c in json.loads(f.to_json(names=names))["images"]] == names
     # read back as a factors file: the cameras are rebuilt from the stored factors
     (tmp_path / "f.json").write_text(f.to_json())
     scene = lcfact.read(tmp_path / "f.json")
@@ -484,7 +484,7 @@ def test_to_json_without_a_scene(rng, tmp_path):
     ok = f.ok
     assert np.all(rel_err(scene.cameras[ok], p[ok]) <= TOL)
     single = json.loads(f[0].to_json())
-    assert len(single["cameras"]) == 1 and single["cameras"][0]["name"] == "cam0"
+    assert len(single["images"]) == 1 and single["images"][0]["name"] == "cam0"
     with pytest.raises(ValueError, match="Expected `names` to have 8 entries, got 2"):
         f.to_json(names=["a", "b"])
     with pytest.raises(ValueError, match="Expected `scene` to have 8 camera"):
@@ -513,9 +513,9 @@ def test_triangulate_and_report_the_house(house):
     assert np.nanmean(tri.error) == pytest.approx(0.374, abs=1e-3)
     rep = lcfact.report(scene, f, tri, per_image=True, worst=3)
     assert isinstance(rep, lcfact.Report)
-    assert rep.counts.tracks == 672 and rep.counts.triangulated == 672
+    assert rep.counts.points == 672 and rep.counts.triangulated == 672
     doc = json.loads(dumps(rep.to_json()))
-    assert doc["schema"] == "lcfact.triangulation/1"
+    assert doc["schema"] == "lcfact.triangulation/2"
     assert doc["reprojection"]["symmedian"]["mean"] == pytest.approx(np.nanmean(tri.error),
                                                                      rel=1e-12)
     assert len(doc["per_image"]) == 10 and len(doc["worst"]) == 3

@@ -36,15 +36,15 @@ def test_factorize_house_json():
     res = run("factorize", str(HOUSE))
     assert res.exit_code == 0, res.output
     doc = json.loads(res.output)
-    assert doc["schema"] == "lcfact.factors/1"
+    assert doc["schema"] == "lcfact.factors/2"
     assert doc["input"] == {"path": str(HOUSE), "format": "vgg"}
     assert doc["conventions"]["mirror"] == "plus"
     assert doc["conventions"]["f_sign"] == "negative"
     assert doc["conventions"]["angle_unit"] == "radians"
-    cams = doc["cameras"]
+    cams = doc["images"]
     assert [c["name"] for c in cams] == [f"house.{i:03d}" for i in range(10)]
     for c in cams:
-        assert c["type"] == "pinhole" and c["status"] == "ok"
+        assert c["class"] == "pinhole" and c["status"] == "ok"
         assert list(c["params"]) == sorted(["f", "sigma", "tau", "u", "v", "alpha", "x_s",
                                             "y_s", "z_s", "r", "theta"])
         assert set(c["derived"]) == {"c", "d", "u_s", "v_s"}
@@ -84,17 +84,17 @@ def test_golden_house_json():
 
 def test_factorize_affine_and_krt_keys():
     doc = json.loads(run("factorize", str(DINO), "--krt", "--matrices").output)
-    c = doc["cameras"][0]
-    assert c["type"] == "affine" and c["image_plane_in_front"] is None
+    c = doc["images"][0]
+    assert c["class"] == "affine" and c["image_plane_in_front"] is None
     assert list(c["params"]) == sorted(["u", "v", "sigma", "tau", "rho", "alpha", "theta",
                                         "r"])
     assert "krt" not in c
     assert {"0_parallel_projection", "three2two", "two2three"} <= set(c["matrices"])
     doc = json.loads(run("factorize", str(HEXGP_BIN), "--krt", "--matrices").output)
-    k = doc["cameras"][0]["krt"]
+    k = doc["images"][0]["krt"]
     assert np.allclose(np.linalg.det(k["R"]), 1)
     assert k["rq_difference"]["K"] <= 1e-10 and k["rq_difference"]["R"] <= 1e-10
-    assert set(doc["cameras"][0]["matrices"]) >= {
+    assert set(doc["images"][0]["matrices"]) >= {
         "1_central_projection", "2_reflection", "3_cutting", "4_translation", "5_rotation",
         "6_scaling", "7_shearing", "8_translation", "three2two", "two2three"}
 
@@ -104,11 +104,11 @@ def test_stdin_and_output_file(tmp_path):
     res = run("factorize", "-", input=text)
     assert res.exit_code == 0
     doc = json.loads(res.output)
-    assert doc["cameras"][0]["name"] == "stdin"
+    assert doc["images"][0]["name"] == "stdin"
     out = tmp_path / "f.json"
     res = run("factorize", str(HOUSE), "-o", str(out))
     assert res.exit_code == 0 and res.output == ""
-    assert json.loads(out.read_text())["summary"]["cameras"] == 10
+    assert json.loads(out.read_text())["summary"]["images"] == 10
     assert [p.name for p in tmp_path.iterdir()] == ["f.json"]  # no temp file left
 
 
@@ -119,10 +119,10 @@ def test_some_invalid_exit_1(tmp_path):
     res = run("factorize", str(f))
     assert res.exit_code == 1
     doc = json.loads(res.output)
-    bad = doc["cameras"][1]
+    bad = doc["images"][1]
     assert bad["status"] == "invalid" and bad["params"] is None
     assert bad["error"].startswith("rank P < 3")
-    assert doc["summary"]["types"]["invalid"] == 1
+    assert doc["summary"]["classes"]["invalid"] == 1
     res = run("factorize", str(f), "--table")
     assert res.exit_code == 1 and "rank P < 3" in res.output
 
@@ -132,8 +132,8 @@ def test_minus_mirror_refusal_exit_1(tmp_path):
     f.write_text("800 0 320 10\n0 800 240 20\n0 0 1 5\n")
     res = run("factorize", str(f), "--mirror", "minus")
     assert res.exit_code == 1
-    c = json.loads(res.output)["cameras"][0]
-    assert c["status"] == "refused" and c["type"] == "pinhole"
+    c = json.loads(res.output)["images"][0]
+    assert c["status"] == "refused" and c["class"] == "pinhole"
     assert "mirror 'minus' is undefined" in c["error"]
 
 

@@ -98,7 +98,7 @@ def test_kermit_reproduces_source(tmp_path):
         assert abs(orig[key] - SOURCE[key]) < 1e-4, key
     assert abs(orig["max"] - SOURCE["max"]) < 5e-4  # SOURCE.md prints 3 decimals
     assert orig["n"] == 2033
-    assert doc["counts"]["images"] == 9 and doc["counts"]["tracks"] == 631
+    assert doc["counts"]["images"] == 9 and doc["counts"]["points"] == 631
     assert doc["input"]["format"] == "bundler" and doc["input"]["variant"] == "v0.3"
     assert [u["name"] for u in doc["input"]["unreconstructed_images"]] == ["image_0004",
                                                                            "image_0006"]
@@ -151,7 +151,7 @@ def test_kermit_refine_never_worse():
 def test_kermit_factorize_and_info():
     res = CliRunner().invoke(cli, ["factorize", str(KERMIT_OUT)])
     assert res.exit_code == 0, res.output
-    assert len(json.loads(res.stdout)["cameras"]) == 9
+    assert len(json.loads(res.stdout)["images"]) == 9
     res = CliRunner().invoke(cli, ["info", str(KERMIT), "--json"])
     assert res.exit_code == 0, res.output
     info = json.loads(res.stdout)

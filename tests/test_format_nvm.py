@@ -92,7 +92,7 @@ def test_frames3_reproduces_source():
         assert abs(orig[key] - SOURCE[key]) < 1e-4, key
     assert abs(orig["max"] - SOURCE["max"]) < 5e-4  # SOURCE.md prints 3 decimals
     assert orig["n"] == 2047
-    assert doc["counts"]["images"] == 3 and doc["counts"]["tracks"] == 779
+    assert doc["counts"]["images"] == 3 and doc["counts"]["points"] == 779
     assert doc["input"]["variant"] == "NVM_V3"
     assert nvm.UNDISTORTED_NOTE in doc["input"]["notes"]
 
@@ -125,7 +125,7 @@ def test_frames3_refine_factorize_info():
     assert rep["refined"]["rms"] <= rep["original"]["rms"]
     res = CliRunner().invoke(cli, ["factorize", str(FRAMES_NVM)])
     assert res.exit_code == 0, res.output
-    assert len(json.loads(res.stdout)["cameras"]) == 3
+    assert len(json.loads(res.stdout)["images"]) == 3
     res = CliRunner().invoke(cli, ["info", str(FRAMES), "--json"])
     assert res.exit_code == 0, res.output
     assert "PINHOLE" in res.stdout

@@ -167,7 +167,7 @@ def test_turntable_reproduces_source_md():
                       ("max", 58.951)):
         assert abs(orig[key] - want) < 1e-4 if key != "max" else abs(orig[key] - want) < 1e-3
     assert orig["n"] == 180
-    assert doc["counts"]["images"] == 5 and doc["counts"]["tracks"] == 60
+    assert doc["counts"]["images"] == 5 and doc["counts"]["points"] == 60
     assert doc["counts"]["observations"] == 180
     assert doc["input"]["format"] == "openmvg"
     assert doc["input"]["variant"] == "sfm_data_version 0.3"

@@ -40,7 +40,7 @@ from conftest import (
 GOLDEN = Path(__file__).parent / "golden"
 EPS = np.finfo(float).eps
 HOUSE_DOC = json.loads((GOLDEN / "house_factors.json").read_text())
-HOUSE_IDS = [c["name"] for c in HOUSE_DOC["cameras"]]
+HOUSE_IDS = [c["name"] for c in HOUSE_DOC["images"]]
 
 
 @pytest.fixture(scope="module")
@@ -98,25 +98,25 @@ def rq_krt(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
 
 def test_house_document_header():
     doc = HOUSE_DOC
-    assert doc["schema"] == "lcfact.factors/1"
+    assert doc["schema"] == "lcfact.factors/2"
     assert doc["input"] == {"path": "fixtures/vgg-house", "format": "vgg"}
     assert doc["conventions"]["mirror"] == "plus"  # the checks below are written for it
     assert doc["conventions"]["f_sign"] == "negative"
     files = sorted((HOUSE / "3D").glob("house.*.P"))
     assert [p.name[:-2] for p in files] == HOUSE_IDS
-    assert [c["index"] for c in doc["cameras"]] == list(range(len(files)))
-    assert doc["summary"]["cameras"] == len(files) == 10
-    assert doc["summary"]["types"] == {"pinhole": 10, "affine": 0, "general": 0, "invalid": 0,
+    assert [c["index"] for c in doc["images"]] == list(range(len(files)))
+    assert doc["summary"]["images"] == len(files) == 10
+    assert doc["summary"]["classes"] == {"pinhole": 10, "affine": 0, "general": 0, "invalid": 0,
                                        "refused": 0}
-    assert doc["summary"]["max_residual"] == max(c["residual"] for c in doc["cameras"])
+    assert doc["summary"]["max_residual"] == max(c["residual"] for c in doc["images"])
     assert doc["summary"]["warnings"] == 0
 
 
 @pytest.mark.parametrize("index", range(len(HOUSE_IDS)), ids=HOUSE_IDS)
 def test_house_camera_independently(index):
-    cam = HOUSE_DOC["cameras"][index]
+    cam = HOUSE_DOC["images"][index]
     params, derived = cam["params"], cam["derived"]
-    assert cam["type"] == "pinhole" and cam["status"] == "ok" and not cam["warnings"]
+    assert cam["class"] == "pinhole" and cam["status"] == "ok" and not cam["warnings"]
     # the stored P is the fixture's P file, digit for digit (shortest round-trip floats)
     p = np.loadtxt(HOUSE / "3D" / f"{cam['name']}.P")
     np.testing.assert_array_equal(np.array(cam["P"]), p)
@@ -221,7 +221,7 @@ def info_golden(case: str) -> dict:
 
 
 def histogram(lengths) -> list[dict[str, int]]:
-    return [{"views": k, "tracks": v} for k, v in sorted(Counter(lengths).items())]
+    return [{"length": k, "points": v} for k, v in sorted(Counter(lengths).items())]
 
 
 COLMAP_CASES = {"colmap-bartoszek": BARTOSZEK, "colmap-bartoszek/dense/0": BARTOSZEK_PINHOLE,
@@ -243,7 +243,7 @@ def test_info_colmap_against_pycolmap(case):
     doc = info_golden(case)
     model = COLMAP_CASES[case]
     rec = pycolmap.Reconstruction(str(model))
-    assert doc["schema"] == "lcfact.info/1"
+    assert doc["schema"] == "lcfact.info/2"
     assert doc["input"] == {"path": f"fixtures/{case}", "format": "colmap"}
     reg = sorted(rec.reg_image_ids())
     assert doc["images"] == len(reg) == rec.num_reg_images()
@@ -252,11 +252,11 @@ def test_info_colmap_against_pycolmap(case):
         im = rec.images[iid]
         left = (im.camera.calibration_matrix() @ im.cam_from_world().matrix())[:, :3]
         assert abs(np.linalg.det(left)) > 1e-9 * np.linalg.norm(left) ** 3
-    assert doc["cameras"] == {"total": len(reg), "pinhole": len(reg), "affine": 0,
-                              "general": 0, "invalid": 0}
-    assert doc["tracks"] == rec.num_points3D()
+    assert doc["classes"] == {"pinhole": len(reg), "affine": 0, "general": 0, "invalid": 0}
+    assert doc["cameras"] == rec.num_cameras()
+    assert doc["points"] == rec.num_points3D()
     assert doc["observations"] == rec.compute_num_observations()
-    assert doc["points"] is (rec.num_points3D() > 0)
+    assert doc["point_coordinates"] is True
     lengths = [p.track.length() for p in rec.points3D.values()]
     assert doc["track_lengths"] == histogram(lengths)
     assert doc["mean_track_length"] == pytest.approx(rec.compute_mean_track_length(),
@@ -269,7 +269,7 @@ def test_info_colmap_against_pycolmap(case):
     assert doc["camera_models"] == expected
     files = sorted(p.name for p in model.iterdir() if p.stem in ("rigs", "frames"))
     assert doc["rig_frame_files"] == files
-    assert (doc["images"], doc["tracks"], doc["observations"]) == source_counts(case)
+    assert (doc["images"], doc["points"], doc["observations"]) == source_counts(case)
 
 
 def hand_count(nview: Path, p_files: list[Path]) -> dict:
@@ -302,19 +302,19 @@ def test_info_vgg_by_hand(case):
     p_files = sorted(pdir.glob(f"{stem}.*.P"))
     count = hand_count(nview, p_files)
     doc = info_golden(case)
-    assert doc["schema"] == "lcfact.info/1"
+    assert doc["schema"] == "lcfact.info/2"
     assert doc["input"] == {"path": f"fixtures/{case}", "format": "vgg"}
     kind = "pinhole" if case == "vgg-house" else "affine"
     assert count["kinds"] == {kind: count["views"]}
-    assert doc["cameras"] == {"total": count["views"], "pinhole": 0, "affine": 0, "general": 0,
-                              "invalid": 0, kind: count["views"]}
-    assert doc["images"] == count["views"]
-    assert doc["tracks"] == count["tracks"]
+    assert doc["classes"] == {"pinhole": 0, "affine": 0, "general": 0, "invalid": 0,
+                              kind: count["views"]}
+    assert doc["images"] == doc["cameras"] == count["views"]
+    assert doc["points"] == count["tracks"]
     assert doc["observations"] == sum(count["lengths"])
     assert doc["track_lengths"] == histogram(count["lengths"])
     assert doc["mean_track_length"] == sum(count["lengths"]) / count["tracks"]
     p3d = pdir / f"{stem}.p3d"
-    assert doc["points"] is True
+    assert doc["point_coordinates"] is True
     assert len([line for line in p3d.read_text().splitlines() if line.strip()]) == count[
         "tracks"]
     assert doc["camera_models"] == [] and doc["rig_frame_files"] == []
@@ -379,22 +379,22 @@ def test_comparison_is_strict_where_it_should_be(regenerate):
     a round-off measure above its bound, a changed string."""
     house = next(g for g in regenerate.GOLDENS if g.name == "house_factors.json")
     raw = (GOLDEN / house.name).read_bytes()
-    cam = json.loads(raw)["cameras"][3]
+    cam = json.loads(raw)["images"][3]
     f, residual = cam["params"]["f"], cam["residual"]
     assert regenerate.differences(house, raw, raw, None) == []
     bigger = replace_number(raw, f, f * (1 + 1e-6))
     assert regenerate.differences(house, raw, bigger, 1e-9) == [
-        f"$.cameras[3].params.f: {f!r} != {f * (1 + 1e-6)!r}"]
+        f"$.images[3].params.f: {f!r} != {f * (1 + 1e-6)!r}"]
     assert regenerate.differences(house, raw, bigger, None)[0] == "not byte-identical:"
     last_digits = replace_number(raw, f, f * (1 + 1e-13))
     assert regenerate.differences(house, raw, last_digits, 1e-9) == []  # another CPU
     assert regenerate.differences(house, raw, last_digits, None) != []  # bytes by default
     assert regenerate.differences(house, raw, replace_number(raw, residual, 4e-16), 1e-9) == []
     assert regenerate.differences(house, raw, replace_number(raw, residual, 1e-6), 1e-9) == [
-        f"$.cameras[3].residual: round-off {residual!r} / 1e-06 above 1e-12"]
+        f"$.images[3].residual: round-off {residual!r} / 1e-06 above 1e-12"]
     renamed = raw.replace(b'"house.003"', b'"house.103"')
     assert regenerate.differences(house, raw, renamed, 1e-9) == [
-        "$.cameras[3].name: 'house.003' != 'house.103'"]
+        "$.images[3].name: 'house.003' != 'house.103'"]
 
     info = next(g for g in regenerate.GOLDENS if g.name == "info_vgg-house.json")
     assert info.exact

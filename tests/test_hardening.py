@@ -53,7 +53,7 @@ def test_camera_edges_are_warned():
     assert list(fact.kind) == ["pinhole", "pinhole", "general", "pinhole"]
     doc = factors_document(Scene(cameras=cams, names=("a", "b", "c", "d"), format="camlist",
                                  path="x"), fact)
-    w = [c["warnings"] for c in doc["cameras"]]
+    w = [c["warnings"] for c in doc["images"]]
     assert w[0] == []
     assert w[1] == ["nearly affine: sigma3/sigma1 of M ~ 7.07e-11 (the centre is far and "
                     "ill-determined)"]
@@ -61,7 +61,7 @@ def test_camera_edges_are_warned():
     assert len(w[3]) == 1 and w[3][0].startswith("nearly rank-deficient: sigma3/sigma1 of P")
     assert doc["summary"]["warnings"] == 3
     assert np.nanmax(fact.residual) <= 1e-12
-    assert all(set(c["conditioning"]) == {"p", "m", "m3"} for c in doc["cameras"])
+    assert all(set(c["conditioning"]) == {"p", "m", "m3"} for c in doc["images"])
 
 
 def test_rank_deficient_camera_listed_with_reason():
@@ -91,10 +91,10 @@ def test_track_problems_have_exact_reasons():
     report = build_report(s, fact, tri)
     assert report.counts.status == StatusCounts(ok=1, too_few_views=1, degenerate=2,
                                                 behind_camera=1)
-    problems = {p.track: p for p in report.problems}
+    problems = {p.point: p for p in report.problems}
     assert set(problems) == {0, 1, 3, 4}
     assert problems[0].reason == "1 projection line(s); 2 are needed"
-    assert problems[1].reason == "zero baseline: every view of the track has the same centre"
+    assert problems[1].reason == "zero baseline: every image of the track has the same centre"
     assert problems[3].reason == "at or behind camera(s) c3"
     assert problems[4].reason.startswith("projection lines nearly parallel: condition "
                                          "number ")
@@ -111,8 +111,8 @@ def test_zero_baseline_with_noise_is_degenerate():
     tri = triangulate(s, fact)
     assert tri.status[0] == "degenerate" and np.isnan(tri.xyz[0]).all()
     assert build_report(s, fact, tri).problems == (
-        Problem(track=0, status="degenerate", views=2,
-                reason="zero baseline: every view of the track has the same centre"),)
+        Problem(point=0, status="degenerate", lines=2,
+                reason="zero baseline: every image of the track has the same centre"),)
 
 
 # ------------------------------------------------------------------------------ outputs

@@ -125,7 +125,7 @@ def test_vgg_errors(tmp_path):
     text = nv.read_text().splitlines()
     nv.write_text("\n".join(text[:2] + [text[2] + " 5"] + text[3:]) + "\n")
     with pytest.raises(InputError, match=r"house.nview-corners:3: expected 10 entries \(one "
-                                         r"per view\), found 11"):
+                                         r"per image with a .P file\), found 11"):
         read_scene(str(tmp_path / "h"))
     nv.write_text("\n".join(text[:1] + ["9999" + text[1][2:]] + text[2:]) + "\n")
     with pytest.raises(InputError, match=r"house.nview-corners:2: corner index 9999 is beyond "
@@ -245,10 +245,10 @@ def test_colmap_text_equals_binary():
 
 def test_colmap_incomplete_folder(tmp_path):
     shutil.copy(BARTOSZEK / "cameras.bin", tmp_path)
-    shutil.copy(BARTOSZEK / "images.bin", tmp_path)
+    shutil.copy(BARTOSZEK / "points3D.bin", tmp_path)  # without images.bin (points3D is optional)
     with pytest.raises(InputError, match=r"incomplete COLMAP model: found cameras.bin, "
-                                         r"images.bin; a model needs cameras, images and "
-                                         r"points3D, all .bin or all .txt"):
+                                         r"points3D.bin; a model needs cameras and images \(and "
+                                         r"points3D, if it has points\), all .bin or all .txt"):
         read_scene(str(tmp_path))
 
 
@@ -277,7 +277,7 @@ def test_factors_json_round_trip(rng, house, tmp_path):
 @pytest.mark.parametrize("text,message", [
     ("{", r"f.json:1: invalid JSON: Expecting property name enclosed in double quotes"),
     ('{"schema": "other"}', r"f.json: expected a JSON document with schema "
-                            r"'lcfact.factors/1', found \"other\""),
+                            r"'lcfact.factors/2' \(or 'lcfact.factors/1'\), found \"other\""),
     ('{"schema": "lcfact.factors/1", "cameras": [{"type": "pinhole", "params": {"f": 1}}]}',
      r"f.json: camera 0: params of a pinhole camera: missing sigma"),
     ('{"schema": "lcfact.factors/1", "cameras": [{"type": "lens"}]}',

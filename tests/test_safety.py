@@ -68,7 +68,7 @@ def test_gates_with_nothing_triangulated(one_view_house, tmp_path):
               "2", "--fail-if-worse", "0.1", "--report", str(report))
     assert res.exit_code == 1
     assert "Traceback" not in res.output
-    nothing = ("no triangulated observations (0 of 672 tracks triangulated; status "
+    nothing = ("no triangulated observations (0 of 672 points triangulated; status "
                "too_few_views 672)")
     lines = res.stderr.splitlines()
     assert lines[0] == f"Gate failed: --max-mean-error 1: {nothing}"
@@ -272,8 +272,8 @@ def test_info_lists_every_model(two_models, monkeypatch):
     for m in models:  # each entry is that model's own info
         alone = json.loads(run("info", m["input"]["path"], "--json").stdout)
         assert m == alone
-    assert [m["tracks"] for m in models] == [1443, 214]
-    table = run("info", "proj").stdout
+    assert [m["points"] for m in models] == [1443, 214]
+    table = run("info", "proj", "--table").stdout
     assert "2 COLMAP models" in table and "proj/sparse/1" in table
 
 
@@ -387,7 +387,7 @@ def test_file_output_through_a_symlink_writes_its_target(work):
     (work / "jlink.json").symlink_to("real.json")
     assert run("factorize", "cams.P", "-o", "jlink.json").exit_code == 0
     assert (work / "jlink.json").is_symlink()
-    assert json.loads((work / "real.json").read_text())["schema"] == "lcfact.factors/1"
+    assert json.loads((work / "real.json").read_text())["schema"] == "lcfact.factors/2"
 
 
 def test_special_files_are_written_in_place(work):
@@ -403,7 +403,7 @@ def test_special_files_are_written_in_place(work):
     reader.join(timeout=30)
     assert res.exit_code == 0
     assert fifo.is_fifo()
-    assert json.loads(got[0])["schema"] == "lcfact.factors/1"
+    assert json.loads(got[0])["schema"] == "lcfact.factors/2"
 
 
 @pytest.mark.parametrize("kind", ["loop", "long"])
@@ -455,21 +455,22 @@ def test_warning_on_unfactored_cameras_survives_a_failed_gate(tmp_path):
     assert res.exit_code == 1
     lines = res.stderr.splitlines()
     assert lines[0].startswith("Gate failed: ")
-    assert lines[-1] == ("Warning: 1 cameras have no LC factors; their observations were not "
+    assert lines[-1] == ("Warning: 1 images have no LC factors; their observations were not "
                          "used")
 
 
 def test_an_incomplete_sibling_model_is_named(two_models, monkeypatch):
     monkeypatch.chdir(two_models.parent)
-    (two_models / "sparse" / "1" / "points3D.bin").unlink()
+    (two_models / "sparse" / "1" / "images.bin").unlink()  # without points3D: poses only
     res = run("triangulate", "proj")
     assert res.exit_code == 2
     assert res.stderr.startswith("Error: proj/sparse: 2 COLMAP models here (proj/sparse/0, "
                                  "proj/sparse/1)")
     doc = json.loads(run("info", "proj", "--json").stdout)
-    assert doc["models"][0]["tracks"] == 1443
+    assert doc["models"][0]["points"] == 1443
     assert doc["models"][1] == {
         "input": {"path": "proj/sparse/1", "format": "colmap"},
-        "error": "proj/sparse/1: incomplete COLMAP model: found cameras.bin, images.bin; a "
-                 "model needs cameras, images and points3D, all .bin or all .txt"}
-    assert "unreadable" in run("info", "proj").stdout
+        "error": "proj/sparse/1: incomplete COLMAP model: found cameras.bin, points3D.bin; a "
+                 "model needs cameras and images (and points3D, if it has points), all .bin or "
+                 "all .txt"}
+    assert "unreadable" in run("info", "proj", "--table").stdout

@@ -230,7 +230,7 @@ def test_cli_json_report_keys(tmp_path):
     assert res.exit_code == 0, res.output
     doc = json.loads(res.output)
     assert doc == json.loads((tmp_path / "r.json").read_text())
-    assert doc["schema"] == "lcfact.triangulation/1"
+    assert doc["schema"] == "lcfact.triangulation/2"
     assert set(doc) >= {"schema", "lcfact_version", "input", "counts", "reprojection",
                         "displacement", "per_image", "worst", "refinement"}
     for k in ("original", "symmedian", "refined"):
@@ -315,7 +315,7 @@ def test_cli_outputs(tmp_path):
 def test_cli_cameras_only_input(tmp_path):
     res = run("triangulate", str(HOUSE / "3D" / "house.000.P"))
     assert res.exit_code == 2
-    assert "no observations to triangulate" in res.output
+    assert "no points to triangulate" in res.output
 
 
 def test_fused_kernel_equals_rays_then_symmedian(rng, monkeypatch):

@@ -78,16 +78,16 @@ def test_info_golden(case, monkeypatch):
 
 def test_info_counts():
     doc = json.loads(run("info", str(HOUSE), "--json").output)
-    assert doc["cameras"]["pinhole"] == 10 and doc["tracks"] == 672
+    assert doc["classes"]["pinhole"] == 10 and doc["points"] == 672
     assert doc["observations"] == 2846
-    assert sum(e["tracks"] for e in doc["track_lengths"]) == 672
-    assert sum(e["views"] * e["tracks"] for e in doc["track_lengths"]) == 2846
+    assert sum(e["points"] for e in doc["track_lengths"]) == 672
+    assert sum(e["length"] * e["points"] for e in doc["track_lengths"]) == 2846
     doc = json.loads(run("info", str(DINO), "--json").output)
-    assert doc["cameras"]["affine"] == 36 and doc["observations"] == 2651
-    assert {e["views"]: e["tracks"] for e in doc["track_lengths"]} == {
+    assert doc["classes"]["affine"] == 36 and doc["observations"] == 2651
+    assert {e["length"]: e["points"] for e in doc["track_lengths"]} == {
         7: 135, 8: 84, 9: 40, 10: 24, 11: 15, 12: 14, 13: 4, 14: 2, 21: 1}
     doc = json.loads(run("info", str(FIXTURES / "colmap-bartoszek"), "--json").output)
-    assert doc["observations"] == 5931 and doc["tracks"] == 1443
+    assert doc["observations"] == 5931 and doc["points"] == 1443
     assert len(doc["camera_models"]) == 23
     assert {m["model"] for m in doc["camera_models"]} == {"SIMPLE_RADIAL"}
     assert run("info", str(HOUSE)).exit_code == 0

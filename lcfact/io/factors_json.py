@@ -1,4 +1,5 @@
-"""lcfact's own ``lcfact.factors/1`` JSON, read back into cameras rebuilt from the factors."""
+"""lcfact's own factors JSON (``lcfact.factors/2``, and ``/1`` as earlier versions wrote it),
+read back into the images' projections rebuilt from their factors."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from lcfact.conventions import FACTORS_SCHEMA, Mirror
+from lcfact.conventions import FACTORS_SCHEMA, FACTORS_SCHEMAS, Mirror
 from lcfact.errors import InputError
 from lcfact.geometry.factorize import KINDS, PARAM_NAMES, rebuild
 from lcfact.scene import Scene
@@ -34,45 +35,48 @@ def _matrix(path: str | Path, where: str, value: Any) -> list[list[float]]:
 
 
 def parse(path: str | Path, text: str) -> Scene:
-    """Parse a factors document; cameras with factors are rebuilt from their parameters.
+    """Parse a factors document; projections with factors are rebuilt from their parameters.
 
-    Cameras without factors (status ``invalid`` or ``refused``) keep their stored ``P``.
+    Projections without factors (status ``invalid`` or ``refused``) keep their stored ``P``.
 
     Raises
     ------
     InputError
-        JSON syntax errors with their line; schema errors with the camera's position.
+        JSON syntax errors with their line; schema errors with the image's position.
     """
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(path, f"invalid JSON: {exc.msg} (column {exc.colno})",
                          line=exc.lineno) from None
-    if not isinstance(doc, dict) or doc.get("schema") != FACTORS_SCHEMA:
+    if not isinstance(doc, dict) or doc.get("schema") not in FACTORS_SCHEMAS:
         found = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
-        raise InputError(path, f"expected a JSON document with schema {FACTORS_SCHEMA!r}, found "
-                         f"{json.dumps(found)}")
+        raise InputError(path, f"expected a JSON document with schema {FACTORS_SCHEMA!r} (or "
+                         f"{FACTORS_SCHEMAS[0]!r}), found {json.dumps(found)}")
+    version_1 = doc["schema"] == FACTORS_SCHEMAS[0]
+    key, class_key, entry = ("cameras", "type", "camera") if version_1 else (
+        "images", "class", "image")
     conv = doc.get("conventions") or {}
     try:
         mirror = Mirror(conv.get("mirror", "plus"))
     except ValueError:
         raise InputError(path, f"conventions.mirror: expected 'plus' or 'minus', found "
                          f"{json.dumps(conv.get('mirror'))}") from None
-    cams = doc.get("cameras")
+    cams = doc.get(key)
     if not isinstance(cams, list):
-        raise InputError(path, "expected a list under 'cameras'")
+        raise InputError(path, f"expected a list under {key!r}")
     n = len(cams)
     out = np.zeros((n, 3, 4))
     names: list[str] = []
     groups: dict[str, list[tuple[int, dict[str, float], float, int]]] = {}
     for i, cam in enumerate(cams):
-        where = f"camera {i}"
+        where = f"{entry} {i}"
         if not isinstance(cam, dict):
             raise InputError(path, "expected an object", record=where)
         names.append(str(cam.get("name", i)))
-        kind = cam.get("type")
+        kind = cam.get(class_key)
         if kind not in KINDS:
-            raise InputError(path, f"type: expected one of {', '.join(KINDS)}, found "
+            raise InputError(path, f"{class_key}: expected one of {', '.join(KINDS)}, found "
                              f"{json.dumps(kind)}", record=where)
         if cam.get("status", "ok") != "ok" or kind == "invalid":
             out[i] = _matrix(path, where, cam.get("P"))
@@ -85,7 +89,7 @@ def parse(path: str | Path, text: str) -> Scene:
         extra = [k for k in params if k not in expected]
         if missing or extra:
             what = f"missing {', '.join(missing)}" if missing else f"unknown {', '.join(extra)}"
-            raise InputError(path, f"params of a {kind} camera: {what}", record=where)
+            raise InputError(path, f"params of a {kind} {entry}: {what}", record=where)
         vals = {k: _num(path, where, params[k], f"params.{k}") for k in expected}
         derived = cam.get("derived") or {}
         vals["c"] = _num(path, where, derived.get("c"), "derived.c")

@@ -124,17 +124,35 @@ def locate(path: str | Path) -> VggFiles | None:
     )
 
 
-def _parse_nview(path: Path, text: str, nviews: int) -> list[tuple[int, list[int]]]:
-    """(line, entries) per row; -1 marks a missing entry (``*`` or ``-1``)."""
+def _missing_p_files(files: VggFiles) -> list[str]:
+    """The ``.P`` files a data set lacks: view numbers between its first and last camera,
+    or with a ``.corners`` file, that have no ``.P`` file (named as the others are)."""
+    numbers = set(files.p_files) | set(files.corners)
+    if not files.p_files:
+        return []
+    sample = next(iter(files.p_files.values())).name  # e.g. house.000.P: the number's width
+    width = len(sample.split(".")[-2])
+    prefix = f"{files.stem}." if files.stem else ""
+    return [f"{prefix}{n:0{width}d}.P" for n in range(min(numbers), max(numbers) + 1)
+            if n not in files.p_files]
+
+
+def _parse_nview(path: Path, text: str, nviews: int,
+                 missing: list[str]) -> list[tuple[int, list[int]]]:
+    """(line, entries) per row; -1 marks a missing entry (``*`` or ``-1``). ``missing``: the
+    ``.P`` files the data set lacks, named when a row has more entries than images."""
     rows = []
     for lineno, line in lines(text):
         if not line or line.startswith("#"):
             continue
         tokens = line.split()
         if len(tokens) != nviews:
+            lacking = (f": no camera file {', '.join(missing)}" if missing
+                       and len(tokens) > nviews else "")
             raise InputError(
                 path,
-                f"expected {nviews} entries (one per view), found {len(tokens)}",
+                f"expected {nviews} entries (one per image with a .P file), found "
+                f"{len(tokens)}{lacking}",
                 line=lineno,
             )
         entries = []
@@ -155,6 +173,16 @@ def _parse_nview(path: Path, text: str, nviews: int) -> list[tuple[int, list[int
             entries.append(k)
         rows.append((lineno, entries))
     return rows
+
+
+def without_tracks(path: str | Path) -> str | None:
+    """Why a VGG data set has no points although it has ``.corners`` files (no
+    ``nview-corners`` file, which holds the tracks); None otherwise."""
+    files = locate(path)
+    if files is None or files.nview is not None or not files.corners:
+        return None
+    return (f"{len(files.corners)} .corners files are there, but no nview-corners file (the "
+            "tracks that link the corners into points)")
 
 
 def read(path: str | Path) -> Scene:
@@ -183,7 +211,8 @@ def read(path: str | Path) -> Scene:
     xy = np.zeros((0, 2))
     num_tracks = 0 if points is None else len(points)
     if files.nview is not None:
-        rows = _parse_nview(files.nview, read_text(files.nview), len(views))
+        rows = _parse_nview(files.nview, read_text(files.nview), len(views),
+                            _missing_p_files(files))
         entries = np.array([e for _, e in rows], dtype=np.int64).reshape(-1, len(views))
         line_of = np.array([ln for ln, _ in rows], dtype=np.int64)
         track, view = np.nonzero(entries >= 0)  # row-major: grouped by track
@@ -195,7 +224,7 @@ def read(path: str | Path) -> Scene:
             if cf is None:
                 raise InputError(
                     files.nview,
-                    f"view {views[k]} ({names[k]}) has corners here but no .corners file "
+                    f"image {views[k]} ({names[k]}) has corners here but no .corners file "
                     "was found",
                     line=int(line_of[track[sel][0]]),
                 )
@@ -212,7 +241,8 @@ def read(path: str | Path) -> Scene:
         if points is not None and len(points) != len(rows):
             raise InputError(
                 files.p3d or path,
-                f"{len(points)} points, but {files.nview.name} has {len(rows)} tracks",
+                f"{len(points)} points, but {files.nview.name} has {len(rows)} tracks (one "
+                "per point)",
             )
         num_tracks = len(rows)
     return Scene(

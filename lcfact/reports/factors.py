@@ -1,4 +1,5 @@
-"""The ``lcfact.factors/1`` JSON document of a factorization."""
+"""The ``lcfact.factors/2`` JSON document of a factorization: one entry per image (its 3x4
+projection), by LC class."""
 
 from __future__ import annotations
 
@@ -101,7 +102,7 @@ def factors_document(
         entry: dict[str, Any] = {
             "index": i,
             "name": scene.names[i],
-            "type": kind,
+            "class": kind,
             "status": status,
             "P": scene.cameras[i],
             "params": None,
@@ -142,10 +143,10 @@ def factors_document(
         "input": {"path": scene.path, "format": scene.format},
         "conventions": conventions_of(factors, scene),
         "summary": {
-            "cameras": len(factors),
-            "types": counts,
+            "images": len(factors),
+            "classes": counts,
             "warnings": sum(1 for w in warnings if w),
             "max_residual": float(np.max(factors.residual[ok])) if ok.any() else None,
         },
-        "cameras": cameras,
+        "images": cameras,
     }

@@ -1,8 +1,13 @@
 """``lcfact info``: what an input holds, without factorizing or triangulating it.
 
-:func:`build_info` gives an :class:`Info`, :func:`models_info` the :class:`ModelsInfo` of a
-folder holding several COLMAP models; both are frozen, with a ``to_json()`` giving the
-``lcfact.info/1`` document. Rendering for people lives in :mod:`lcfact.reports.render`.
+What ``colmap model_analyzer`` prints (cameras, rigs, frames, registered frames, images,
+registered images, points, observations, mean track length, mean observations per image,
+mean reprojection error), and more: the cameras with and without images, the LC classes of
+the images' projections, the track-length and observations-per-image histograms, and whether
+the stored per-point errors are current. :func:`build_info` gives an :class:`Info`,
+:func:`models_info` the :class:`ModelsInfo` of a folder holding several COLMAP models; both are
+frozen, with a ``to_json()`` giving the ``lcfact.info/2`` document. Rendering for people lives
+in :mod:`lcfact.reports.render`.
 """
 
 from __future__ import annotations
@@ -16,46 +21,66 @@ import numpy as np
 from lcfact.conventions import INFO_SCHEMA, VERSION
 from lcfact.geometry.factorize import class_counts, classify
 from lcfact.reports.conversion import Conversion
-from lcfact.scene import CameraModel, Scene
+from lcfact.reports.triangulation import StoredErrorCurrency, stored_error_currency
+from lcfact.scene import Scene
 
 SCHEMA = INFO_SCHEMA
 
 JSON = dict[str, Any]
 
+OBSERVATION_BINS = (0, 1, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10000, 20000, 50000)
+"""Lower edges of the observations-per-image histogram's bins (the last is open)."""
+
 
 @dataclass(frozen=True)
-class CameraClasses:
-    """Cameras in total and by class."""
+class ClassCounts:
+    """Images by the LC class of their 3x4 projection."""
 
-    total: int
     pinhole: int
     affine: int
     general: int
     invalid: int
 
     def items(self) -> tuple[tuple[str, int], ...]:
-        """(class, count) by class, without the total."""
+        """(class, count) by class."""
         return (("pinhole", self.pinhole), ("affine", self.affine), ("general", self.general),
                 ("invalid", self.invalid))
 
     def to_json(self) -> JSON:
-        return {"total": self.total, **dict(self.items())}
+        return dict(self.items())
 
 
 @dataclass(frozen=True)
 class TrackLength:
-    """How many tracks have ``views`` views."""
+    """How many points have a track of ``length`` observations."""
 
-    views: int
-    tracks: int
+    length: int
+    points: int
 
     def to_json(self) -> JSON:
-        return {"views": self.views, "tracks": self.tracks}
+        return {"length": self.length, "points": self.points}
 
 
 @dataclass(frozen=True)
-class CameraModelUse:
-    """A COLMAP camera and how many images use it."""
+class ObservationBin:
+    """How many images have from ``low`` to ``high`` observations (``high`` None: open)."""
+
+    low: int
+    high: int | None
+    images: int
+
+    def label(self) -> str:
+        if self.high == self.low:
+            return str(self.low)
+        return f"{self.low}+" if self.high is None else f"{self.low}-{self.high}"
+
+    def to_json(self) -> JSON:
+        return {"min": self.low, "max": self.high, "images": self.images}
+
+
+@dataclass(frozen=True)
+class CameraUse:
+    """A COLMAP camera (intrinsics) and how many images use it."""
 
     camera_id: int
     model: str
@@ -70,6 +95,16 @@ class CameraModelUse:
 
 
 @dataclass(frozen=True)
+class RigsFrames:
+    """COLMAP's rigs and frames: from the ``rigs``/``frames`` files, or COLMAP's default
+    without them (one rig per camera, one frame per image)."""
+
+    rigs: int
+    frames: int
+    registered_frames: int
+
+
+@dataclass(frozen=True)
 class Info:
     """What one input holds.
 
@@ -77,16 +112,32 @@ class Info:
     ----------
     path, format : str
         The input.
-    cameras : CameraClasses
-    images, tracks, observations : int
-    points : bool
-        Whether the input has 3D points of its own.
+    cameras : int
+        COLMAP cameras (intrinsics), used by an image or not; for the formats without
+        intrinsics (VGG, camera lists, factors), one per image.
+    cameras_with_images : int
+    rigs_frames : RigsFrames or None
+        COLMAP and converted inputs.
+    images, registered_images : int
+        Every image the input names, and those with a camera and pose.
+    classes : ClassCounts
+        The registered images by the LC class of their 3x4 projection.
+    points, observations : int
+        3D points (each with its track) and their observations.
+    point_coordinates : bool
+        Whether the input stores its points' coordinates (a VGG set may have tracks only).
     track_lengths : tuple of TrackLength
-        Only the lengths some track has, shortest first.
-    mean_track_length : float or None
-        None without tracks.
-    camera_models : tuple of CameraModelUse
-        COLMAP inputs only, by camera id.
+        Only the lengths some point's track has, shortest first.
+    observations_per_image : tuple of ObservationBin
+        The registered images by their observations, in the bins of
+        :data:`OBSERVATION_BINS` that hold some image.
+    mean_track_length, mean_observations_per_image : float or None
+        Observations per point, and per registered image (None without any).
+    stored_error : StoredErrorCurrency or None
+        COLMAP's stored per-point errors (``ERROR``), their mean (COLMAP's mean
+        reprojection error) and whether they are current.
+    camera_uses : tuple of CameraUse
+        COLMAP and converted inputs: every camera, by id.
     rig_frame_files : tuple of str
         The COLMAP rig and frame files kept as they are.
     conversion : Conversion or None
@@ -95,34 +146,58 @@ class Info:
 
     path: str
     format: str
-    cameras: CameraClasses
+    cameras: int
+    cameras_with_images: int
+    rigs_frames: RigsFrames | None
     images: int
-    tracks: int
+    registered_images: int
+    classes: ClassCounts
+    points: int
     observations: int
-    points: bool
+    point_coordinates: bool
     track_lengths: tuple[TrackLength, ...]
+    observations_per_image: tuple[ObservationBin, ...]
     mean_track_length: float | None
-    camera_models: tuple[CameraModelUse, ...]
+    mean_observations_per_image: float | None
+    stored_error: StoredErrorCurrency | None
+    camera_uses: tuple[CameraUse, ...]
     rig_frame_files: tuple[str, ...]
     conversion: Conversion | None = None
 
     SCHEMA: ClassVar[str] = SCHEMA
 
+    @property
+    def mean_reprojection_error(self) -> float | None:
+        """COLMAP's: the mean of the stored per-point errors (None without them)."""
+        return None if self.stored_error is None else self.stored_error.mean
+
     def to_json(self) -> JSON:
-        """The ``lcfact.info/1`` document."""
+        """The ``lcfact.info/2`` document."""
         conversion = {} if self.conversion is None else self.conversion.input_json()
+        rf = self.rigs_frames
         return {
             "schema": self.SCHEMA,
             "lcfact_version": VERSION,
             "input": {"path": self.path, "format": self.format, **conversion},
-            "cameras": self.cameras.to_json(),
+            "cameras": self.cameras,
+            "cameras_with_images": self.cameras_with_images,
+            "cameras_without_images": self.cameras - self.cameras_with_images,
+            "rigs": None if rf is None else rf.rigs,
+            "frames": None if rf is None else rf.frames,
+            "registered_frames": None if rf is None else rf.registered_frames,
             "images": self.images,
-            "tracks": self.tracks,
-            "observations": self.observations,
+            "registered_images": self.registered_images,
+            "classes": self.classes.to_json(),
             "points": self.points,
-            "track_lengths": [e.to_json() for e in self.track_lengths],
+            "point_coordinates": self.point_coordinates,
+            "observations": self.observations,
             "mean_track_length": self.mean_track_length,
-            "camera_models": [m.to_json() for m in self.camera_models],
+            "mean_observations_per_image": self.mean_observations_per_image,
+            "mean_reprojection_error": self.mean_reprojection_error,
+            "stored_error": None if self.stored_error is None else self.stored_error.to_json(),
+            "track_lengths": [e.to_json() for e in self.track_lengths],
+            "observations_per_image": [b.to_json() for b in self.observations_per_image],
+            "camera_models": [m.to_json() for m in self.camera_uses],
             "rig_frame_files": list(self.rig_frame_files),
         }
 
@@ -154,36 +229,104 @@ class ModelsInfo:
                 "models": [m.to_json() for m in self.models]}
 
 
+def _record_count(name: str, data: bytes) -> int:
+    """Records in a rigs/frames file: the binary header's count, or the text data lines."""
+    if name.endswith(".bin"):
+        return int.from_bytes(data[:8], "little") if len(data) >= 8 else 0
+    return sum(1 for line in data.decode("utf-8", "replace").splitlines()
+               if line.strip() and not line.lstrip().startswith("#"))
+
+
+def _cameras(scene: Scene) -> list[tuple[int, str, int, int, tuple[float, ...]]]:
+    """Every camera of the input (id, model, width, height, params), by id: a COLMAP
+    model's cameras file lists cameras no image uses, too."""
+    from lcfact.geometry import camera_models
+    from lcfact.io.colmap.parse import ColmapSource, _read_cameras_bin
+
+    source = scene.source
+    if isinstance(source, ColmapSource):
+        if source.parsed is not None:
+            m = source.parsed
+            rows = [(int(m.camera_id[i]), int(m.camera_model[i]), int(m.camera_width[i]),
+                     int(m.camera_height[i]), m.camera_params[i]) for i in range(len(m.camera_id))]
+        else:  # a streamed binary model: its cameras file alone
+            rows = [c[:5] for c in _read_cameras_bin(source.path / "cameras.bin")]
+        out = []
+        for cid, model_id, width, height, params in rows:
+            info = camera_models.model_by_id(model_id)
+            assert info is not None  # checked when reading
+            out.append((cid, info.name, width, height, tuple(float(p) for p in params)))
+        return sorted(out)
+    first = {c.camera_id: c for c in reversed(scene.camera_models or ())}
+    return [(k, first[k].model, first[k].width, first[k].height, tuple(first[k].params))
+            for k in sorted(first)]
+
+
+def _observation_bins(per_image: np.ndarray) -> tuple[ObservationBin, ...]:
+    edges = np.asarray(OBSERVATION_BINS)
+    counts = np.bincount(np.searchsorted(edges, per_image, side="right") - 1,
+                         minlength=len(edges))
+    out = []
+    for k, n in enumerate(counts):
+        if n:
+            high = int(edges[k + 1]) - 1 if k + 1 < len(edges) else None
+            out.append(ObservationBin(int(edges[k]), high, int(n)))
+    return tuple(out)
+
+
 def build_info(scene: Scene) -> Info:
-    """Format, camera classes, images, tracks, observations, track lengths, camera models."""
+    """Everything :class:`Info` holds, from a scene as its reader gave it.
+
+    The stored errors' currency reprojects the input's own points through the full camera
+    model (one pass over the observations, as ``triangulate`` does for its ``original``).
+    """
     kind, _ = classify(scene.cameras)
     lengths = scene.by_track.sizes
     histogram = np.bincount(lengths) if len(lengths) else np.zeros(0, dtype=np.int64)
-    models: tuple[CameraModelUse, ...] = ()
+    registered = len(scene.cameras)
+    per_image = np.bincount(scene.obs_view, minlength=registered)
+    conversion = Conversion.of(scene.source)
+    cameras: tuple[CameraUse, ...] = ()
+    rigs_frames = None
     if scene.camera_models is not None:
-        images: dict[int, int] = {}
-        first: dict[int, CameraModel] = {}
-        for camera in scene.camera_models:
-            first.setdefault(camera.camera_id, camera)
-            images[camera.camera_id] = images.get(camera.camera_id, 0) + 1
-        models = tuple(CameraModelUse(k, first[k].model, first[k].width, first[k].height,
-                                      tuple(first[k].params), images[k])
-                       for k in sorted(first))
-    extra = getattr(scene.source, "passthrough", None)
+        used = np.unique([c.camera_id for c in scene.camera_models], return_counts=True)
+        images_of = dict(zip(used[0].tolist(), used[1].tolist(), strict=True))
+        cameras = tuple(CameraUse(cid, model, w, h, params, images_of.get(cid, 0))
+                        for cid, model, w, h, params in _cameras(scene))
+    extra: dict[str, bytes] = getattr(scene.source, "passthrough", None) or {}
+    if scene.camera_models is not None:
+        counts = {name.split(".")[0]: _record_count(name, data) for name, data in extra.items()}
+        frames = counts.get("frames", registered)
+        rigs_frames = RigsFrames(counts.get("rigs", len(cameras)), frames, frames)
+    stored = None
+    if scene.point_errors is not None and scene.points is not None:
+        from lcfact.kernels.observations import reprojection_errors
 
+        original = reprojection_errors(scene, scene.points, scene.obs_xy)[0]
+        stored = stored_error_currency(scene, original)
+    unreconstructed = 0 if conversion is None else len(conversion.unreconstructed)
     return Info(
         path=scene.path,
         format=scene.format,
-        cameras=CameraClasses(total=len(scene.cameras), **class_counts(kind)),
-        images=len(scene.cameras),
-        tracks=scene.num_tracks,
+        cameras=len(cameras) if scene.camera_models is not None else registered,
+        cameras_with_images=(sum(1 for c in cameras if c.images)
+                             if scene.camera_models is not None else registered),
+        rigs_frames=rigs_frames,
+        images=registered + unreconstructed,
+        registered_images=registered,
+        classes=ClassCounts(**class_counts(kind)),
+        points=scene.num_tracks,
         observations=scene.num_observations,
-        points=scene.points is not None,
+        point_coordinates=scene.points is not None,
         track_lengths=tuple(TrackLength(n, int(c)) for n, c in enumerate(histogram) if c),
+        observations_per_image=_observation_bins(per_image) if registered else (),
         mean_track_length=float(lengths.mean()) if len(lengths) else None,
-        camera_models=models,
-        rig_frame_files=tuple(sorted(extra)) if extra else (),
-        conversion=Conversion.of(scene.source),
+        mean_observations_per_image=(scene.num_observations / registered if registered
+                                     else None),
+        stored_error=stored,
+        camera_uses=cameras,
+        rig_frame_files=tuple(sorted(extra)),
+        conversion=conversion,
     )
 
 

@@ -8,6 +8,7 @@ only when stderr is a terminal.
 
 from __future__ import annotations
 
+import os
 import sys
 from typing import TYPE_CHECKING, Any
 
@@ -27,8 +28,9 @@ if TYPE_CHECKING:
 
 
 def console() -> Console:
-    """stdout console: the terminal's width, or 160 columns when piped (plain text)."""
-    return Console(width=None if sys.stdout.isatty() else 160)
+    """stdout console: the terminal's width (or ``COLUMNS``), else 160 columns when piped
+    (plain text)."""
+    return Console(width=None if sys.stdout.isatty() or os.environ.get("COLUMNS") else 160)
 
 
 class Steps:
@@ -65,6 +67,12 @@ class Steps:
         self.task = self.progress.add_task(name, total=None)
 
 
+def _table(title: str, **options: Any) -> Table:
+    """A table at least as wide as its title, so that a title naming a path is never
+    wrapped inside the path (only a terminal narrower than the title folds it)."""
+    return Table(title=title, min_width=len(title), **options)
+
+
 def _number(x: float | None, spec: str = ".4g") -> str:
     """``x`` formatted, or nothing for None."""
     return "" if x is None else format(x, spec)
@@ -79,12 +87,11 @@ def _finite(x: float, digits: int = 6) -> str:
 
 
 def factors_table(scene: Scene, factorization: Factorization) -> Table:
-    """One row per camera: class, main parameters, residual, status."""
-    t = Table(title=f"LC factors of {scene.path} ({scene.format}, {len(factorization)} "
-                    "cameras)")
-    for column in ("name", "type", "f|rho", "sigma", "tau", "u, v", "alpha", "centre|dir",
+    """One row per image: LC class, main parameters, residual, status."""
+    t = _table(f"LC factors of {scene.path} ({scene.format}, {len(factorization)} images)")
+    for column in ("image", "class", "f|rho", "sigma", "tau", "u, v", "alpha", "centre|dir",
                    "resid."):
-        t.add_column(column, justify="left" if column in ("name", "type") else "right")
+        t.add_column(column, justify="left" if column in ("image", "class") else "right")
     values = factorization.values
     for i in range(len(factorization)):
         kind = str(factorization.kind[i])
@@ -114,10 +121,11 @@ def report_tables(report: Report) -> Group:
     """Rich tables of a report: counts, reprojection, displacement, per image, worst."""
     counts = report.counts
     parts: list[RenderableType] = []
-    summary = Table(title=f"lcfact triangulate {report.path} ({report.format})",
-                    show_header=False)
-    summary.add_row("cameras", ", ".join(f"{n} {k}" for k, n in counts.cameras.items() if n))
-    summary.add_row("tracks / observations", f"{counts.tracks} / {counts.observations}")
+    summary = _table(f"lcfact triangulate {report.path} ({report.format})", show_header=False)
+    summary.add_row("cameras / images", f"{counts.cameras} / {counts.images}")
+    summary.add_row("LC classes of the images",
+                    ", ".join(f"{n} {k}" for k, n in counts.classes.items() if n))
+    summary.add_row("points / observations", f"{counts.points} / {counts.observations}")
     summary.add_row("triangulated", f"{counts.triangulated} ({counts.skipped} skipped)")
     summary.add_row("status", ", ".join(f"{k} {n}" for k, n in counts.status.items()))
     if counts.observations_without_ray:
@@ -126,7 +134,7 @@ def report_tables(report: Report) -> Group:
     if report.conversion is not None:
         parts.extend(report.conversion.lines())
     reprojection = report.reprojection
-    t = Table(title="reprojection error (px), observations of triangulated tracks")
+    t = Table(title="reprojection error (px), observations of triangulated points")
     for column in ("points", "mean", "rms", "median", "p90", "p99", "max", "n", "COLMAP mean"):
         t.add_column(column, justify="left" if column == "points" else "right")
     for name, errors in reprojection.sets.items():
@@ -136,9 +144,7 @@ def report_tables(report: Report) -> Group:
     parts.append(t)
     stored = reprojection.stored_error
     if stored is not None:
-        parts.append(f"COLMAP's stored per-point errors: {stored.current} of {stored.points} "
-                     f"current (within {stored.tolerance_px:g} px; max difference "
-                     f"{_number(stored.max_abs_diff, '.3g')} px)")
+        parts.append(f"COLMAP's stored per-point errors: {stored.sentence()}")
     if report.displacement is not None:
         for name, d in report.displacement.items():
             if d.points and d.relative is not None:
@@ -150,7 +156,7 @@ def report_tables(report: Report) -> Group:
         r = report.robust
         parts.append(f"robust (--max-reproj-error {r.threshold:g} px): {r.outliers} of "
                      f"{r.observations} observations are outliers, left out; "
-                     f"{r.no_consensus} tracks without consensus")
+                     f"{r.no_consensus} points without consensus")
     if report.filter is not None:
         parts.append(filter_table(report.filter, "point filter (what --output writes)"))
     angles = report.angles
@@ -187,15 +193,15 @@ def report_tables(report: Report) -> Group:
                            *([str(outliers[row.index])] if outliers is not None else []))
         parts.append(images)
     if report.worst is not None:
-        worst = Table(title="worst tracks (RMS px)" if report.worst_by == "error"
-                      else "tracks with the smallest triangulation angle")
-        # the columns of the sets measured (none when no track is listed)
+        worst = Table(title="worst points (RMS px)" if report.worst_by == "error"
+                      else "points with the smallest triangulation angle")
+        # the columns of the sets measured (none when no point is listed)
         sets = [k for k, _ in report.worst[0].rms.items()] if report.worst else []
-        for column in ("track", "views", "status", *[f"{k}_rms" for k in sets], "angle"):
+        for column in ("point", "lines", "status", *[f"{k}_rms" for k in sets], "angle"):
             worst.add_column(column, justify="right")
-        for track in report.worst:
-            worst.add_row(str(track.track), str(track.views), track.status,
-                          *[_number(v) for _, v in track.rms.items()], _number(track.angle))
+        for point in report.worst:
+            worst.add_row(str(point.point), str(point.lines), point.status,
+                          *[_number(v) for _, v in point.rms.items()], _number(point.angle))
         parts.append(worst)
     return Group(*parts)
 
@@ -204,8 +210,8 @@ def report_tables(report: Report) -> Group:
 
 
 def _models_table(info: ModelsInfo) -> Table:
-    t = Table(title=f"lcfact info {info.path}: {len(info.models)} COLMAP models")
-    for column in ("model", "cameras", "images", "tracks", "observations",
+    t = _table(f"lcfact info {info.path}: {len(info.models)} COLMAP models")
+    for column in ("model", "cameras", "images", "points", "observations",
                    "mean track length"):
         t.add_column(column, justify="left" if column == "model" else "right")
     for m in info.models:
@@ -213,41 +219,60 @@ def _models_table(info: ModelsInfo) -> Table:
             t.add_row(m.path, f"unreadable: {m.error}", "", "", "", "")
             continue
         mean = m.mean_track_length
-        t.add_row(m.path, str(len(m.camera_models)), str(m.images), str(m.tracks),
+        t.add_row(m.path, str(m.cameras), str(m.images), str(m.points),
                   str(m.observations), "" if mean is None else f"{mean:.3f}")
     return t
 
 
 def info_tables(info: Info | ModelsInfo) -> Group:
-    """Rich tables of an :class:`Info` (or, one row per model, of a :class:`ModelsInfo`)."""
+    """Rich tables of an :class:`Info` (or, one row per model, of a :class:`ModelsInfo`):
+    ``colmap model_analyzer``'s lines first, then lcfact's."""
     if isinstance(info, ModelsInfo):
         return Group(_models_table(info))
-    t = Table(title=f"lcfact info {info.path}", show_header=False)
+    t = _table(f"lcfact info {info.path}", show_header=False)
     t.add_row("format", info.format if info.conversion is None
               else f"{info.format} ({info.conversion.variant}), converted to COLMAP's conventions")
-    cameras = info.cameras
-    t.add_row("cameras", f"{cameras.total} ("
-              + ", ".join(f"{n} {k}" for k, n in cameras.items() if n) + ")")
-    t.add_row("tracks / observations", f"{info.tracks} / {info.observations}")
-    if info.mean_track_length is not None:
-        t.add_row("mean track length", f"{info.mean_track_length:.3f}")
-    t.add_row("3D points in the input", "yes" if info.points else "no")
+    unused = info.cameras - info.cameras_with_images
+    t.add_row("cameras", f"{info.cameras}" + (f" ({unused} without images)" if unused else ""))
+    if info.rigs_frames is not None:
+        rf = info.rigs_frames
+        t.add_row("rigs", str(rf.rigs))
+        t.add_row("frames", f"{rf.frames} ({rf.registered_frames} registered)")
+    t.add_row("images", f"{info.images} ({info.registered_images} registered)")
+    t.add_row("LC classes of the images", ", ".join(
+        f"{n} {k}" for k, n in info.classes.items() if n) or "-")
+    t.add_row("points", str(info.points) + ("" if info.point_coordinates
+                                           else " (tracks only, no coordinates)"))
+    t.add_row("observations", str(info.observations))
+    t.add_row("mean track length", _number(info.mean_track_length))
+    t.add_row("mean observations per image", _number(info.mean_observations_per_image))
+    stored = info.stored_error
+    if stored is not None:
+        t.add_row("mean reprojection error", f"{_number(stored.mean)} px (stored)")
+        t.add_row("stored errors", stored.sentence())
     if info.rig_frame_files:
-        t.add_row("rigs / frames", ", ".join(info.rig_frame_files))
+        t.add_row("rig and frame files", ", ".join(info.rig_frame_files))
     parts: list[Any] = [t, *([] if info.conversion is None else info.conversion.lines())]
     if info.track_lengths:
-        lengths = Table(title="track lengths (views per track)")
-        lengths.add_column("views", justify="right")
-        lengths.add_column("tracks", justify="right")
+        lengths = Table(title="track lengths")
+        lengths.add_column("observations", justify="right")
+        lengths.add_column("points", justify="right")
         for e in info.track_lengths:
-            lengths.add_row(str(e.views), str(e.tracks))
+            lengths.add_row(str(e.length), str(e.points))
         parts.append(lengths)
-    if info.camera_models:
-        models = Table(title="camera models")
+    if info.observations_per_image:
+        per_image = Table(title="observations per image")
+        per_image.add_column("observations", justify="right")
+        per_image.add_column("images", justify="right")
+        for b in info.observations_per_image:
+            per_image.add_row(b.label(), str(b.images))
+        parts.append(per_image)
+    if info.camera_uses:
+        models = Table(title="cameras")
         for column in ("id", "model", "size", "images", "params"):
             models.add_column(column, justify="left" if column in ("model", "params")
                               else "right")
-        for m in info.camera_models:
+        for m in info.camera_uses:
             models.add_row(str(m.camera_id), m.model, f"{m.width} x {m.height}",
                            str(m.images), " ".join(f"{p:.6g}" for p in m.params))
         parts.append(models)
@@ -256,7 +281,7 @@ def info_tables(info: Info | ModelsInfo) -> Group:
 
 def filter_table(summary: FilterSummary, title: str) -> Table:
     """What the point filter removed, rule by rule."""
-    t = Table(title=title, show_header=False)
+    t = _table(title, show_header=False)
     for what, count in summary.rows():
         t.add_row(what, count)
     return t

@@ -1,4 +1,4 @@
-"""``--tracks FILE``: one row per track, as JSON lines or CSV."""
+"""``--points FILE``: one row per point (and its track), as JSON lines or CSV."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from lcfact.kernels.robust import Consensus
 from lcfact.kernels.triangulate import Triangulation, track_mean
 from lcfact.scene import Scene
 
-COLUMNS = ("track", "status", "views", "observations", "error_px", "angle_deg", "outliers",
+COLUMNS = ("point", "status", "lines", "observations", "error_px", "angle_deg", "outliers",
            "outlier_elements", "written")
 """The columns, in order: the input's point id, the status, the projection lines used, the
 observations triangulated (inliers with ``--robust``), the final point's mean reprojection
@@ -22,13 +22,13 @@ error over them (COLMAP's ERROR; empty/null without a point), its largest triang
 angle, the number of outliers ``--robust`` removed (0 without it) and which they are: their
 0-based positions in the track as the input lists it (a COLMAP point's TRACK[] element
 index; in CSV separated by ``;``), and whether ``--output`` writes the point (false for the
-tracks without consensus and the points the filter options delete; with the filter options,
+points without consensus and those the filter options delete; with the filter options,
 ``error_px`` and ``observations`` are those of what is written)."""
 
 
 def write_tracks(path: str | Path, scene: Scene, triangulation: Triangulation, whole: Scene,
                  consensus: Consensus | None, filtered: Filtered | None = None) -> None:
-    """Write the per-track rows of a triangulation to ``path`` (atomically).
+    """Write the per-point rows of a triangulation to ``path`` (atomically).
 
     Parameters
     ----------
@@ -39,7 +39,7 @@ def write_tracks(path: str | Path, scene: Scene, triangulation: Triangulation, w
     consensus : Consensus, optional
         ``--robust``'s inliers.
     filtered : Filtered, optional
-        What the filter options keep of ``scene``'s tracks.
+        What the filter options keep of ``scene``'s points.
     """
     t = scene.num_tracks
     error = track_mean(scene.obs_track, triangulation.final_error, t)

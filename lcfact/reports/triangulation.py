@@ -1,4 +1,4 @@
-"""The ``lcfact.triangulation/1`` report: counts, reprojection statistics, displacement, gates.
+"""The ``lcfact.triangulation/2`` report: counts, reprojection statistics, displacement, gates.
 
 :func:`build_report` measures a triangulation and returns a :class:`Report`, a tree
 of frozen dataclasses; :func:`evaluate_gates` checks the CI gates on it. Every part has a
@@ -29,7 +29,12 @@ from lcfact.types import F64
 
 SCHEMA = TRIANGULATION_SCHEMA
 STORED_ERROR_TOL = 1e-6
-"""COLMAP's stored per-point ERROR counts as current where it matches lcfact's to this (px)."""
+"""COLMAP's stored per-point ERROR counts as current where it matches lcfact's to this (px),
+or to the rounding of the file's numbers where they are written with fewer digits
+(:func:`stored_error_tolerance`)."""
+MAX_SHORT_DIGITS = 10
+"""Numbers rounded to at most this many significant digits count as written short; beyond
+it a double's own rounding hides the written precision, which counts as full."""
 
 JSON = dict[str, Any]
 """A JSON object as :func:`lcfact.io.jsonio.dumps` writes it."""
@@ -165,8 +170,8 @@ class TriangulationConventions:
 
 
 @dataclass(frozen=True)
-class CameraCounts:
-    """Cameras by class, and those of a class that were refused their factors."""
+class ClassCounts:
+    """Images by the LC class of their projection, and those refused their factors."""
 
     pinhole: int
     affine: int
@@ -185,7 +190,7 @@ class CameraCounts:
 
 @dataclass(frozen=True)
 class StatusCounts:
-    """Tracks by status (:data:`lcfact.geometry.symmedian.STATUSES`)."""
+    """Points by status (:data:`lcfact.geometry.symmedian.STATUSES`)."""
 
     ok: int
     too_few_views: int
@@ -210,12 +215,12 @@ ANGLE_LIMITS_DEG = (1.5, 5.0)
 
 @dataclass(frozen=True)
 class AngleSummary:
-    """Largest triangulation angles of the triangulated tracks' final points (degrees).
+    """Largest triangulation angles of the triangulated points (degrees).
 
     Attributes
     ----------
     points : int
-        Triangulated tracks with an angle.
+        Triangulated points with an angle.
     median, p10 : float or None
     below : tuple of (float, float)
         (limit in degrees, share of the points below it) for :data:`ANGLE_LIMITS_DEG`.
@@ -251,7 +256,7 @@ class RobustSummary:
     threshold : float
         Pixels.
     observations, outliers, no_consensus : int
-        Observations in, outliers removed, tracks without consensus.
+        Observations in, outliers removed, points without consensus.
     per_image : tuple of (int, str, int, int)
         (index, name, observations, outliers) of every image.
     """
@@ -275,7 +280,7 @@ class RobustSummary:
     def to_json(self) -> JSON:
         return {"max_reproj_error_px": self.threshold, "observations": self.observations,
                 "outliers": self.outliers, "inliers": self.observations - self.outliers,
-                "no_consensus_tracks": self.no_consensus,
+                "no_consensus_points": self.no_consensus,
                 "per_image": [{"index": i, "name": name, "observations": o, "outliers": k}
                               for i, name, o, k in self.per_image]}
 
@@ -286,18 +291,22 @@ class Counts:
 
     Attributes
     ----------
-    cameras : CameraCounts
-    images, tracks, observations : int
+    classes : ClassCounts
+    cameras : int
+        The COLMAP cameras (intrinsics) the images use; one per image for the formats
+        without intrinsics.
+    images, points, observations : int
     observations_without_ray : int
-        Observations in views without factors, or whose undistortion failed.
+        Observations in images without factors, or whose undistortion failed.
     triangulated, skipped : int
-        Tracks with a point (``ok``, ``behind_camera``) and without.
+        Points re-triangulated (``ok``, ``behind_camera``) and not.
     status : StatusCounts
     """
 
-    cameras: CameraCounts
+    classes: ClassCounts
+    cameras: int
     images: int
-    tracks: int
+    points: int
     observations: int
     observations_without_ray: int
     triangulated: int
@@ -305,7 +314,8 @@ class Counts:
     status: StatusCounts
 
     def to_json(self) -> JSON:
-        return {"cameras": self.cameras.to_json(), "images": self.images, "tracks": self.tracks,
+        return {"cameras": self.cameras, "classes": self.classes.to_json(),
+                "images": self.images, "points": self.points,
                 "observations": self.observations,
                 "observations_without_ray": self.observations_without_ray,
                 "triangulated": self.triangulated, "skipped": self.skipped,
@@ -319,7 +329,7 @@ class SetReprojection:
     Attributes
     ----------
     statistics : ErrorStatistics
-        Over the observations of triangulated tracks.
+        Over the observations of triangulated points.
     colmap_mean : float or None
         COLMAP's convention: the mean over points of each point's mean track error.
     """
@@ -346,10 +356,75 @@ class StoredErrorCurrency:
     current: int
     tolerance_px: float
     max_abs_diff: float | None
+    digits: int | None = None
+    mean: float | None = None
 
     def to_json(self) -> JSON:
         return {"points": self.points, "current": self.current,
-                "tolerance_px": self.tolerance_px, "max_abs_diff": self.max_abs_diff}
+                "tolerance_px": self.tolerance_px, "digits": self.digits,
+                "max_abs_diff": self.max_abs_diff, "mean": self.mean}
+
+    def sentence(self) -> str:
+        """The currency in words, for the human tables."""
+        digits = ("" if self.digits is None
+                  else f", as the file's {self.digits} significant digits allow")
+        return (f"{self.current} of {self.points} current (within {self.tolerance_px:.3g} px"
+                f"{digits}; max difference {_format(self.max_abs_diff, '.3g')} px)")
+
+
+def _format(x: float | None, spec: str) -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def significant_digits(x: F64) -> int | None:
+    """The fewest significant digits (at most :data:`MAX_SHORT_DIGITS`) to which every
+    finite non-zero entry of ``x`` is a rounded decimal, or None (full precision).
+
+    A text model written with ``%.6g`` gives 6; a binary model, or one written with 17
+    digits, gives None.
+    """
+    a = np.abs(x[np.isfinite(x) & (x != 0)])
+    if not len(a):
+        return None
+    exponent = np.floor(np.log10(a))
+    for digits in range(1, MAX_SHORT_DIGITS + 1):
+        scaled = a * 10.0 ** (digits - 1 - exponent)
+        if (np.abs(scaled - np.rint(scaled)) <= 1e-13 * 10.0 ** digits).all():
+            return digits
+    return None
+
+
+def stored_error_tolerance(scene: Scene) -> tuple[float, int | None]:
+    """How far a current stored ``ERROR`` may be from lcfact's recomputation (px), and the
+    significant digits of the stored errors (None: full precision).
+
+    A text model whose numbers are rounded to k significant digits moves every keypoint,
+    point and pose at the k-th digit, so a point's error by up to about 10^(1-k) times the
+    image size: that, or :data:`STORED_ERROR_TOL` if larger, is the tolerance.
+    """
+    digits = (significant_digits(scene.point_errors) if scene.point_errors is not None
+              else None)
+    if digits is None:
+        return STORED_ERROR_TOL, None
+    size = max((max(c.width, c.height) for c in scene.camera_models or ()), default=0)
+    return max(STORED_ERROR_TOL, 10.0 ** (1 - digits) * size), digits
+
+
+def stored_error_currency(scene: Scene, original_error: F64 | None
+                          ) -> StoredErrorCurrency | None:
+    """Whether the stored per-point errors are those lcfact measures for the input's own
+    points (``original_error``: their error per observation); None without stored errors."""
+    if scene.point_errors is None or original_error is None or not scene.num_tracks:
+        return None
+    mine = track_mean(scene.obs_track, original_error, scene.num_tracks,
+                      scene.by_track.sizes)
+    diff = np.abs(mine - scene.point_errors)
+    tolerance, digits = stored_error_tolerance(scene)
+    stored = scene.point_errors[scene.point_errors != -1]  # COLMAP's "no error"
+    return StoredErrorCurrency(
+        points=int(np.isfinite(diff).sum()), current=int((diff <= tolerance).sum()),
+        tolerance_px=tolerance, max_abs_diff=_nanmax(diff), digits=digits,
+        mean=float(stored.mean()) if len(stored) else None)
 
 
 @dataclass(frozen=True)
@@ -366,7 +441,7 @@ class Reprojection:
     sets: PointSets[SetReprojection]
     stored_error: StoredErrorCurrency | None = None
 
-    OBSERVATIONS: ClassVar[str] = "observations of triangulated tracks (ok, behind_camera)"
+    OBSERVATIONS: ClassVar[str] = "observations of triangulated points (ok, behind_camera)"
     COLMAP_DEFINITION: ClassVar[str] = ("mean over points of each point's mean track error "
                                         "(COLMAP's mean_reprojection_error)")
 
@@ -399,7 +474,7 @@ class PointDisplacement:
     Attributes
     ----------
     points : int
-        Tracks compared: triangulated, with a finite input point. With none, every other
+        Points compared: triangulated, with finite input coordinates. With none, every other
         attribute is None (and the JSON says null).
     median, p90, max : float or None
     relative : RelativeDisplacement or None
@@ -505,26 +580,26 @@ class RefinementSummary:
 
 @dataclass(frozen=True)
 class Problem:
-    """A track whose status is not ``ok``, and why.
+    """A point whose status is not ``ok``, and why.
 
     Attributes
     ----------
-    track : int
-        The track's point id in the input.
+    point : int
+        The point's id in the input.
     status : str
         One of :data:`lcfact.geometry.symmedian.STATUSES` other than ``ok``.
-    views : int
-        Its projection lines.
+    lines : int
+        The projection lines of its track.
     reason : str
     """
 
-    track: int
+    point: int
     status: str
-    views: int
+    lines: int
     reason: str
 
     def to_json(self) -> JSON:
-        return {"track": self.track, "status": self.status, "views": self.views,
+        return {"point": self.point, "status": self.status, "lines": self.lines,
                 "reason": self.reason}
 
 
@@ -539,9 +614,9 @@ class ImageRow:
     observations : int
         All of the image's observations.
     errors : PointSets of ErrorStatistics
-        Over those of triangulated tracks.
+        Over those of triangulated points.
     median_angle : float or None
-        Median over the image's triangulated tracks of their largest triangulation angle
+        Median over the image's triangulated points of their largest triangulation angle
         (degrees).
     """
 
@@ -558,29 +633,30 @@ class ImageRow:
 
 
 @dataclass(frozen=True)
-class WorstTrack:
-    """A track among those with the largest final RMS error (or the smallest angle).
+class WorstPoint:
+    """A point among those with the largest final RMS error (or the smallest angle).
 
     Attributes
     ----------
-    track : int
-        The track's point id in the input.
-    views : int
+    point : int
+        The point's id in the input.
+    lines : int
+        The projection lines of its track.
     status : str
     rms : PointSets of float
-        The track's RMS error (px) for each set of points; NaN where it has no point.
+        The RMS error (px) over its track for each set of points; NaN where there is none.
     angle : float
         Largest triangulation angle of its final point (degrees; NaN without one).
     """
 
-    track: int
-    views: int
+    point: int
+    lines: int
     status: str
     rms: PointSets[float]
     angle: float
 
     def to_json(self) -> JSON:
-        return {"track": self.track, "views": self.views, "status": self.status,
+        return {"point": self.point, "lines": self.lines, "status": self.status,
                 **{f"{k}_rms": v for k, v in self.rms.items()}, "angle_deg": self.angle}
 
 
@@ -645,7 +721,7 @@ class GateResult:
 
 @dataclass(frozen=True)
 class Report:
-    """The ``lcfact.triangulation/1`` report of a triangulation.
+    """The ``lcfact.triangulation/2`` report of a triangulation.
 
     Attributes
     ----------
@@ -661,7 +737,7 @@ class Report:
         With ``--refine`` only.
     per_image : tuple of ImageRow or None
         With ``--per-image`` only.
-    worst : tuple of WorstTrack or None
+    worst : tuple of WorstPoint or None
         With ``--worst N`` only.
     gates : tuple of GateResult
         The gates that were set, once evaluated (:func:`evaluate_gates`,
@@ -687,7 +763,7 @@ class Report:
     problems: tuple[Problem, ...]
     refinement: RefinementSummary | None = None
     per_image: tuple[ImageRow, ...] | None = None
-    worst: tuple[WorstTrack, ...] | None = None
+    worst: tuple[WorstPoint, ...] | None = None
     gates: tuple[GateResult, ...] = ()
     conversion: Conversion | None = None
     angles: AngleSummary | None = None
@@ -747,7 +823,7 @@ def evaluate_gates(report: Report, gates: Gates,
     final = sets.final.statistics
     counts = report.counts
     nothing = (f"no triangulated observations ({counts.triangulated} of "
-               f"{counts.tracks} tracks triangulated; status "
+               f"{counts.points} points triangulated; status "
                + ", ".join(f"{k} {v}" for k, v in counts.status.items() if v) + ")")
     out = []
     measures: tuple[tuple[GateName, float | None, float | None, str], ...] = (
@@ -810,7 +886,7 @@ def build_report(
     per_image : bool
         Add a row per image.
     worst : int
-        Add the ``worst`` tracks: with the largest final RMS error, or (``worst_by="angle"``)
+        Add the ``worst`` points: with the largest final RMS error, or (``worst_by="angle"``)
         with the smallest triangulation angle.
     worst_by : {"error", "angle"}
     robust : RobustSummary, optional
@@ -832,13 +908,7 @@ def build_report(
         colmap = _nanmean(track_mean(track, e, scene.num_tracks, per_track)[triangulated])
         return SetReprojection(error_statistics(e, observed), colmap)
 
-    stored_error = None
-    if scene.point_errors is not None and triangulation.original_error is not None:
-        mine = track_mean(track, triangulation.original_error, scene.num_tracks, per_track)
-        diff = np.abs(mine - scene.point_errors)
-        stored_error = StoredErrorCurrency(
-            points=int(np.isfinite(diff).sum()), current=int((diff <= STORED_ERROR_TOL).sum()),
-            tolerance_px=STORED_ERROR_TOL, max_abs_diff=_nanmax(diff))
+    stored_error = stored_error_currency(scene, triangulation.original_error)
     return Report(
         path=scene.path,
         format=scene.format,
@@ -865,10 +935,13 @@ def _counts(scene: Scene, factors: Factorization, triangulation: Triangulation,
     def of_status(s: str) -> int:
         return int(per_status[STATUSES.index(s)])
 
+    cameras = (len({c.camera_id for c in scene.camera_models})
+               if scene.camera_models is not None else len(scene.cameras))
     return Counts(
-        cameras=CameraCounts(**class_counts(factors.kind, factors.ok)),
+        classes=ClassCounts(**class_counts(factors.kind, factors.ok)),
+        cameras=cameras,
         images=len(scene.cameras),
-        tracks=scene.num_tracks,
+        points=scene.num_tracks,
         observations=scene.num_observations,
         observations_without_ray=triangulation.rayless,
         triangulated=int(triangulated.sum()),
@@ -881,7 +954,7 @@ def _counts(scene: Scene, factors: Factorization, triangulation: Triangulation,
 
 
 def _problems(scene: Scene, triangulation: Triangulation) -> tuple[Problem, ...]:
-    """Every track whose status is not ``ok``, with the reason."""
+    """Every point whose status is not ``ok``, with the reason."""
     bad = np.flatnonzero(triangulation.code != STATUSES.index("ok"))
     behind_views: dict[int, list[str]] = {}
     for o in np.flatnonzero(triangulation.behind):
@@ -896,7 +969,7 @@ def _problems(scene: Scene, triangulation: Triangulation) -> tuple[Problem, ...]
         elif status == "too_few_views":
             reason = f"{views} projection line(s); 2 are needed"
         elif status == "degenerate" and triangulation.zero_baseline[t]:
-            reason = "zero baseline: every view of the track has the same centre"
+            reason = "zero baseline: every image of the track has the same centre"
         elif status == "degenerate":
             reason = ("projection lines nearly parallel: condition number "
                       f"{triangulation.cond[t]:.3g} > {DEGENERATE_COND:g}")
@@ -999,19 +1072,19 @@ def _per_image(scene: Scene, sets: PointSets[F64], observed: NDArray[np.bool_],
 
 
 def _worst(scene: Scene, triangulation: Triangulation, sets: PointSets[F64], n: int,
-           by: str) -> tuple[WorstTrack, ...]:
+           by: str) -> tuple[WorstPoint, ...]:
     t = scene.num_tracks
     rms = sets.map(lambda e: track_rms(scene.obs_track, e, t))
     angle = np.degrees(triangulation.angle)
-    if by == "angle":  # smallest first; tracks without an angle last
+    if by == "angle":  # smallest first; points without an angle last
         key = np.where(np.isfinite(angle), angle, np.inf)
     else:
         final = rms.final
         key = -np.where(np.isfinite(final), final, -np.inf)
     idx = np.argsort(key, kind="stable")[:n]
 
-    def row(i: int) -> WorstTrack:
-        return WorstTrack(int(scene.point_ids[i]), int(triangulation.views[i]),
+    def row(i: int) -> WorstPoint:
+        return WorstPoint(int(scene.point_ids[i]), int(triangulation.views[i]),
                           STATUSES[triangulation.code[i]], rms.map(lambda v: float(v[i])),
                           float(angle[i]))
 

@@ -9,9 +9,11 @@ compares byte for byte. The factorization golden holds floating-point results wh
 digits depend on the CPU (numpy picks SIMD kernels at run time) and on numba; on another
 machine compare it with ``--check --rtol 1e-9``: its numbers then agree to that relative
 tolerance, and its round-off measures (``residual``, ``max_residual``, ``rq_difference``)
-only need to stay below :data:`ROUND_OFF_BOUND`. The ``info`` goldens hold counts and values
-copied from the input files, which are the same on every machine: they are always compared
-byte for byte. ``tests/test_golden.py`` runs the check, and checks each golden independently.
+only need to stay below :data:`ROUND_OFF_BOUND`. The ``info`` goldens of the VGG fixtures hold
+counts and values copied from the input files, which are the same on every machine: they are
+always compared byte for byte; those of the COLMAP fixtures also hold the stored errors'
+currency, measured by reprojecting the points, and compare like the factorization's.
+``tests/test_golden.py`` runs the check, and checks each golden independently.
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ class Golden:
 GOLDENS: tuple[Golden, ...] = (
     Golden("house_factors.json", ("factorize", "fixtures/vgg-house", "--krt"), exact=False),
     *(Golden(f"info_{case.replace('/', '_')}.json", ("info", f"fixtures/{case}", "--json"),
-             exact=True) for case in INFO_CASES),
+             exact=case.startswith("vgg")) for case in INFO_CASES),
 )
 
 

@@ -112,10 +112,18 @@ class ColmapModel:
 
 
 def _model_files(d: Path) -> tuple[dict[str, Path], bool] | None:
-    """The three model files in ``d`` (all .bin or all .txt, .bin preferred), or None."""
+    """The model files in ``d`` (all .bin or all .txt, .bin preferred), or None.
+
+    ``points3D`` is left out of a poses-only model (cameras and images, no points3D file in
+    either encoding)."""
     for ext, binary in ((".bin", True), (".txt", False)):
         files = {p: d / f"{p}{ext}" for p in PARTS}
         if all(f.is_file() for f in files.values()):
+            return files, binary
+    for ext, binary in ((".bin", True), (".txt", False)):
+        files = {p: d / f"{p}{ext}" for p in PARTS[:2]}
+        if all(f.is_file() for f in files.values()) and not any(
+                (d / f"points3D{e}").exists() for e in (".bin", ".txt")):
             return files, binary
     return None
 
@@ -143,8 +151,8 @@ def locate(path: str | Path) -> Path | None:
     if present:
         raise InputError(
             p,
-            f"incomplete COLMAP model: found {', '.join(present)}; a model needs cameras, "
-            "images and points3D, all .bin or all .txt",
+            f"incomplete COLMAP model: found {', '.join(present)}; a model needs cameras "
+            "and images (and points3D, if it has points), all .bin or all .txt",
         )
     if (p / "sparse").is_dir():
         return locate(p / "sparse")
@@ -196,10 +204,19 @@ class _Bin:
         self.path, self.data, self.pos = path, data, 0
 
     def need(self, n: int, what: str) -> None:
-        if self.pos + n > len(self.data):
+        end = len(self.data)
+        if self.pos > end:  # a record before ran past the end, by its own count
             raise InputError(
                 self.path,
-                f"truncated file: {what} needs {n} bytes, {len(self.data) - self.pos} left",
+                f"truncated file: expected {what} ({n} bytes) here, but the file ends at "
+                f"byte {end}: the record before it runs {self.pos - end} bytes past the end",
+                record=f"byte {self.pos}",
+            )
+        if self.pos + n > end:
+            raise InputError(
+                self.path,
+                f"truncated file: expected {what} of {n} bytes, found {end - self.pos} "
+                f"before the end of the file at byte {end}",
                 record=f"byte {self.pos}",
             )
 
@@ -627,15 +644,23 @@ def read_model(path: str | Path) -> ColmapModel:
     found = _model_files(d)
     assert found is not None
     files, binary = found
+    ext = ".bin" if binary else ".txt"
+    # poses only: no points3D file, or an empty one
+    has_points = "points3D" in files and files["points3D"].stat().st_size > 0
+    files = {"points3D": d / f"points3D{ext}", **files}
     if binary:
         cams = _read_cameras_bin(files["cameras"])
         imgs, blocks = _read_images_bin(files["images"])
-        pts, tracks, where = _read_points_bin(files["points3D"], _track_lengths(blocks))
+        if has_points:
+            pts, tracks, where = _read_points_bin(files["points3D"], _track_lengths(blocks))
     else:
         cams = _read_cameras_txt(files["cameras"])
         imgs, blocks = _read_images_txt(files["images"])
-        pts, tracks, where = _read_points_txt(files["points3D"])
-    ext = ".bin" if binary else ".txt"
+        if has_points:
+            pts, tracks, where = _read_points_txt(files["points3D"])
+    if not has_points:
+        pts, tracks = np.zeros(0, POINT_RECORD), np.zeros(0, TRACK_ELEMENT)
+        where = np.zeros(0, dtype=np.int64)
     passthrough = {
         f"{part}{ext}": read_bytes(d / f"{part}{ext}")
         for part in EXTRA_PARTS
@@ -667,6 +692,8 @@ def read_model(path: str | Path) -> ColmapModel:
     offsets = np.concatenate([[0], np.cumsum(counts)])
     raw_pid = p2d["id"]
     p2d_pid = np.where(raw_pid == INVALID_ID_U64, -1, raw_pid.astype(np.int64))
+    if not len(pts):  # a model without points: its keypoints observe none
+        p2d_pid[:] = -1
     length = pts["length"].astype(np.int64)
     if (np.diff(pt_ids) > 0).all():  # COLMAP writes points sorted by id
         tlen, tr = length, tracks
@@ -868,7 +895,8 @@ def read(path: str | Path) -> Scene:
     """
     d = locate(path)
     found = _model_files(d) if d is not None else None
-    if d is not None and found is not None and found[1]:
+    if d is not None and found is not None and found[1] and "points3D" in found[0] and \
+            found[0]["points3D"].stat().st_size > 0:
         try:
             return _read_streaming(d, found[0], path)
         except Fallback:
