@@ -143,3 +143,37 @@ def test_refined_points_equal_the_numeric_path(model):
     np.testing.assert_allclose(a.cost, b.cost, rtol=1e-7, atol=1e-12)
     np.testing.assert_allclose(a.xyz, b.xyz, rtol=1e-6, atol=1e-8)
     assert (a.cost <= a.cost_start).all() and a.converged.all()
+
+
+@pytest.mark.parametrize("model", [m for m in MODELS if m not in
+                                   ("FOV", "SIMPLE_DIVISION", "DIVISION", "EUCM")])
+def test_numpy_undistortion_equals_pycolmap(model):
+    """The numpy Newton inversion (the compiled kernel's, vectorized) against pycolmap's
+    cam_from_img, which stops at a step of 1e-5 (lcfact runs to roundoff)."""
+    from lcfact.geometry.refine import undistort_packed
+    from lcfact.kernels import pycolmap as pc
+
+    scene = synthetic(model, 4000)
+    packed = pack(scene)
+    assert packed is not None
+    got = undistort_packed(packed, scene.obs_view, scene.obs_xy)
+    for v in range(len(scene.cameras)):
+        at = scene.obs_view == v
+        ref = pc.undistort(scene.camera_models[v], scene.obs_xy[at])
+        np.testing.assert_allclose(got[at], ref, atol=5e-8, rtol=0)
+
+
+def test_a_run_without_numba_imports_no_pycolmap():
+    """The numpy path projects and undistorts the written-out models itself."""
+    import subprocess
+
+    code = ("import sys; from lcfact.cli import main; "
+            "sys.argv = ['lcfact', 'triangulate', sys.argv[1], '--refine', '--json']; "
+            "import contextlib, io\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    try:\n        main()\n    except SystemExit:\n        pass\n"
+            "print('pycolmap' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code, str(ROOT / "fixtures" / "colmap-bartoszek")],
+                         capture_output=True, text=True, check=True,
+                         env={**__import__("os").environ, "LCFACT_NO_JIT": "1"})
+    assert out.stdout.strip().splitlines()[-1] == "False"

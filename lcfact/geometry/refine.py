@@ -412,6 +412,66 @@ FAMILIES: dict[int, Family] = {
 """The distortion function of each code but LINEAR."""
 
 
+CLOSED_FORM = (FOV, DIVISION, EUCM)
+"""Codes whose undistortion COLMAP writes in closed form (``CamFromImg``); the others are
+inverted by Newton's method (:func:`undistort_packed`)."""
+
+
+def undistort_packed(models: Packed, view: NDArray[np.int64], xy: F64) -> F64:
+    """Observed pixels -> pixels of each view's K alone, inverting the distortion as COLMAP
+    does (Newton with the exact Jacobian and a trust region ``max(0.1 |x|, 0.1)``), to
+    roundoff (``|step|^2 < 1e-20``, at most 100 steps): the compiled kernel's undistortion,
+    vectorized over the observations not yet converged.
+
+    Parameters
+    ----------
+    models : Packed
+        Without :data:`CLOSED_FORM` codes (those go through pycolmap).
+    view : ndarray of int, shape (M,)
+    xy : ndarray, shape (M, 2)
+
+    Returns
+    -------
+    ndarray, shape (M, 2)
+        NaN rows where the Jacobian is singular or not finite.
+    """
+    q = models.intrinsics
+    fx, fy, cx, cy = (q[:, i][view] for i in range(4))
+    u0 = (xy[:, 0] - cx) / fx
+    v0 = (xy[:, 1] - cy) / fy
+    u, w = u0.copy(), v0.copy()
+    code = models.code[view]
+    for kind in np.unique(models.code):
+        if kind in (LINEAR, PINHOLE):
+            continue
+        if kind in CLOSED_FORM:
+            raise ValueError("closed-form camera models are undistorted through pycolmap")
+        coeff = q[:, 4:][models.code == kind]
+        used = np.flatnonzero((coeff != 0).any(axis=0)) + 4
+        live = np.flatnonzero(code == kind)
+        for _ in range(100):
+            if not len(live):
+                break
+            k = {int(i): q[:, i][view[live]] for i in used}
+            ul, wl = u[live], w[live]
+            ud, vd, j00, j01, j10, j11 = FAMILIES[int(kind)](k, ul, wl, np.ones_like(ul))
+            f0, f1 = ud - u0[live], vd - v0[live]
+            det = j00 * j11 - j01 * j10
+            bad = (det == 0) | ~np.isfinite(det)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s0 = (j11 * f0 - j01 * f1) / det
+                s1 = (j00 * f1 - j10 * f0) / det
+            norm = np.sqrt(s0 * s0 + s1 * s1)
+            radius = np.maximum(0.1 * np.sqrt(ul * ul + wl * wl), 0.1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                scale = np.where(norm > radius, radius / norm, 1.0)
+            s0, s1 = s0 * scale, s1 * scale
+            u[live], w[live] = ul - s0, wl - s1
+            u[live[bad]] = w[live[bad]] = np.nan
+            live = live[~bad & ~(s0 * s0 + s1 * s1 < 1e-20)]
+    return np.stack([fx * u + cx, fy * w + cy], axis=1)
+
+
 def refine_packed(models: Packed, offsets: NDArray[np.int64], view: NDArray[np.int64],
                   observed: F64, start: F64, *, max_iterations: int = 50,
                   rtol: float = 1e-12) -> Refinement:

@@ -2,12 +2,16 @@
 
 Views with a COLMAP camera model are handled through that model: compiled
 (:mod:`lcfact.kernels.numba_camera_models`) where :mod:`lcfact.kernels.dispatch` says it
-pays and the models are among those it writes out, else through pycolmap
-(:mod:`lcfact.kernels.pycolmap`, vectorized per camera); other views are linear:
+pays, else in numpy (:func:`lcfact.geometry.refine.project_packed`,
+:func:`~lcfact.geometry.refine.undistort_packed`: the same formulas, so a run imports no
+pycolmap), and through pycolmap (:mod:`lcfact.kernels.pycolmap`, vectorized per camera) only
+for the models whose undistortion COLMAP writes in closed form; other views are linear:
 ``x ~ P X``. Coordinates are never shifted: every pixel is in its input's own frame.
 """
 
 from __future__ import annotations
+
+import weakref
 
 import numpy as np
 from numpy.typing import NDArray
@@ -15,6 +19,7 @@ from numpy.typing import NDArray
 from lcfact.geometry import camera_models
 from lcfact.geometry.cheirality import Cheirality
 from lcfact.geometry.projection import affine_apply, errors, project_linear
+from lcfact.geometry.refine import CLOSED_FORM, project_packed, undistort_packed
 from lcfact.kernels import dispatch
 from lcfact.scene import Scene
 from lcfact.types import F64
@@ -49,6 +54,31 @@ def has_distortion(scene: Scene) -> bool:
     return False
 
 
+_last: tuple[weakref.ref[Scene], camera_models.Packed | None] | None = None
+
+
+def packed_models(scene: Scene) -> camera_models.Packed | None:
+    """``camera_models.pack(scene)``, packed once per scene (the last scene's is kept, by a
+    weak reference: the chunked passes ask for it many times)."""
+    global _last
+    if _last is not None and _last[0]() is scene:
+        return _last[1]
+    packed = camera_models.pack(scene)
+    _last = (weakref.ref(scene), packed)
+    return packed
+
+
+def _numpy_models(scene: Scene) -> camera_models.Packed | None:
+    """The packed models where numpy projects and undistorts them (every view's model
+    written out, none of the closed-form inverses); None: pycolmap does."""
+    if scene.camera_models is None or scene.cam_from_world is None:
+        return None
+    packed = packed_models(scene)
+    if packed is None or np.isin(packed.code, CLOSED_FORM).any():
+        return None
+    return packed
+
+
 def undistorted(scene: Scene, view: NDArray[np.int64], xy: F64, *, jit: bool | None = None,
                 ) -> F64:
     """Observed pixels -> pixels of each view's linear camera (``scene.cameras``).
@@ -71,6 +101,9 @@ def undistorted(scene: Scene, view: NDArray[np.int64], xy: F64, *, jit: bool | N
         from lcfact.kernels import numba_camera_models
 
         return numba_camera_models.undistort_observations(view, xy, packed)
+    numpy_models = _numpy_models(scene)
+    if numpy_models is not None:
+        return undistort_packed(numpy_models, view, xy)
     from lcfact.kernels import pycolmap
 
     assert scene.camera_models is not None
@@ -178,13 +211,21 @@ def _compiled_models(scene: Scene, m: int, jit: bool | None = None,
     work pays and every view's model is written out there."""
     if not dispatch.use_compiled("camera_models", m, jit):
         return None
-    return camera_models.pack(scene)
+    return packed_models(scene)
 
 
 def _reproject_block(
     scene: Scene, xyz: F64, track: NDArray[np.int64], view: NDArray[np.int64]
 ) -> tuple[F64, F64]:
     x = xyz[track]
+    numpy_models = _numpy_models(scene)
+    if numpy_models is not None:
+        assert scene.cam_from_world is not None
+        pred, _ = project_packed(numpy_models, view, x, jacobian=False)
+        row = scene.cam_from_world[:, 2]
+        z: F64 = (row[:, 0][view] * x[:, 0] + row[:, 1][view] * x[:, 1]
+                  + row[:, 2][view] * x[:, 2] + row[:, 3][view])
+        return pred, z
     if scene.cam_from_world is not None and scene.camera_models is not None:
         from lcfact.kernels import pycolmap
 

@@ -10,7 +10,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact.geometry import camera_models
 from lcfact.geometry.angles import triangulation_angles, view_rays
 from lcfact.geometry.cheirality import Cheirality
 from lcfact.geometry.factorize import Factorization
@@ -18,7 +17,13 @@ from lcfact.geometry.rays import view_geometry
 from lcfact.geometry.refine import Refinement, refine_packed, refine_points
 from lcfact.geometry.symmedian import STATUSES, track_chunks
 from lcfact.kernels import dispatch
-from lcfact.kernels.observations import BLOCK, reproject, reprojection_errors, undistorted
+from lcfact.kernels.observations import (
+    BLOCK,
+    packed_models,
+    reproject,
+    reprojection_errors,
+    undistorted,
+)
 from lcfact.kernels.symmedian import triangulate_observations
 from lcfact.scene import Groups, Scene
 from lcfact.types import F64
@@ -110,7 +115,7 @@ def triangulate(
     """
     say = step or (lambda _name: None)
     track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
-    if refine and jit is None and camera_models.pack(scene) is not None and \
+    if refine and jit is None and packed_models(scene) is not None and \
             dispatch.use_compiled("refine", len(track)):
         # the refinement will load numba: loaded now, every earlier step's kernel pays too
         from lcfact.kernels import numba_loader  # noqa: F401
@@ -203,7 +208,7 @@ def refine_scene(scene: Scene, start: F64, *, max_iterations: int = REFINE_ITERA
     use the same per-point step control.
     """
     track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
-    packed = camera_models.pack(scene)
+    packed = packed_models(scene)
     if packed is None:
         return refine_points(lambda x: reproject(scene, x, track, view)[0], observed, track,
                              start, max_iterations=max_iterations, rtol=rtol)
