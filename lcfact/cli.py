@@ -1,7 +1,8 @@
 """The ``lcfact`` command line: wires readers, factorization, triangulation and reports.
 
-Exit status: 0 success; 1 some cameras/tracks invalid or a CI gate failed; 2 unusable input or
-usage error (then nothing is written). Errors are one ``Error: ...`` line on stderr.
+Exit status: 0 success; 1 some images' projections invalid or a CI gate failed; 2 unusable
+input or usage error (then nothing is written). Errors are one ``Error: ...`` line on stderr.
+stdout gets the tables on a terminal and the JSON elsewhere (``--json``, ``--table`` choose).
 """
 
 from __future__ import annotations
@@ -175,14 +176,15 @@ def _emit(text: str, output: str | None) -> None:
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, "--version", prog_name="lcfact")
 def cli() -> None:
-    """LC factorization of linear cameras and symmedian-point triangulation.
+    """LC factorization of images' 3x4 projections and symmedian-point triangulation.
 
     Reads COLMAP sparse models (binary or text), Oxford VGG multi-view files, Bundler
     bundle.out, VisualSfM NVM, OpenMVG sfm_data.json, instant-ngp / nerfstudio
     transforms.json, camera lists (3x4 matrices) and lcfact's own factors JSON.
 
     \b
-    Exit status: 0 ok, 1 some cameras/tracks invalid or a gate failed, 2 bad input or usage.
+    Exit status: 0 ok, 1 some images' projections invalid or a gate failed, 2 bad input or
+    usage. Every command prints tables on a terminal and JSON elsewhere (--json, --table).
     """
 
 
@@ -393,7 +395,9 @@ def triangulate(
         model = (model_of(scene) if output_dir is not None and (
             isinstance(source, ConvertedSource) or robust or filtering) else None)
         scene = replace(scene, source=None)
-        whole = scene
+        # the scene before --robust keeps its inliers, where an edited model or the outliers
+        # need it (else not kept: its observed pixels are freed once every error is known)
+        whole = scene if robust or model is not None else None
         step("factorizing")
         factorization = lc_factorize(scene.cameras)
         consensus = None
@@ -414,7 +418,8 @@ def triangulate(
         report = build_report(scene, factorization, triangulation, per_image=per_image,
                               worst=worst, worst_by=worst_by, conversion=conversion,
                               robust=None if consensus is None
-                              else RobustSummary.of(whole, consensus))
+                              else RobustSummary.of(scene if whole is None else whole,
+                                                    consensus))
         if filtered is not None:
             report = replace(report, filter=FilterSummary.of(filtered, thresholds))
         gates = evaluate_gates(report, Gates(max_mean_error, max_rms_error, fail_if_worse),
@@ -426,7 +431,8 @@ def triangulate(
         if points_file is not None:
             from lcfact.reports.tracks import write_tracks
 
-            write_tracks(points_file, scene, triangulation, whole, consensus, filtered)
+            write_tracks(points_file, scene, triangulation, scene if whole is None else whole,
+                         consensus, filtered)
         if plot is not None:
             from lcfact.reports import plots
 
@@ -457,7 +463,7 @@ class _Edits:
     the inliers found, and what the point filter kept."""
 
     model: ColmapModel | None
-    whole: Scene
+    whole: Scene | None
     consensus: Consensus | None
     filtered: Filtered | None
 
@@ -487,6 +493,7 @@ def _write_points(scene: Scene, triangulation: Triangulation, source: Source | N
             write.write_points(source, scene.point_ids, xyz, errors, output_dir, binary=binary)
         else:
             whole = edits.whole
+            assert whole is not None  # kept with the model
             keep_obs = np.ones(whole.num_observations, dtype=bool)
             keep_point = np.ones(whole.num_tracks, dtype=bool)
             if edits.consensus is not None:
@@ -579,6 +586,72 @@ def filter_model(input: str, fmt: str | None, output_dir: str, max_reproj_error:
         _print_tables(filter_table(report.summary, f"lcfact filter {input} -> {output_dir}"))
     else:
         click.echo(dumps(report.to_json()), nl=False)
+
+
+@cli.command()
+@_input_options
+@click.option("-o", "--output", "output_dir", type=click.Path(), required=True,
+              help="Write the COLMAP model to DIR (new, empty, or lcfact's own).")
+@click.option("--overwrite", is_flag=True, help="Let --output replace a non-empty folder "
+              "that lcfact did not write (it is replaced whole).")
+@click.option("--output-type", type=click.Choice(["bin", "txt"], case_sensitive=False),
+              default=None,
+              help="Encoding of --output (default: the input's; bin for converted inputs).")
+@_output_options()
+def convert(input: str, fmt: str | None, output_dir: str, overwrite: bool,
+            output_type: str | None, as_json: bool, table: bool,
+            report_file: str | None) -> None:
+    """Write INPUT as a COLMAP model with its own points (nothing re-triangulated).
+
+    Bundler, NVM and OpenMVG inputs become the COLMAP model that is exact for them; a
+    transforms.json becomes cameras and images (no points); a COLMAP model is rewritten
+    (e.g. in the other encoding). Each point's ERROR is its mean reprojection error through
+    the camera model, as COLMAP computes it. What was written is printed as lcfact info
+    prints it.
+
+    \b
+    Examples:
+      lcfact convert bundle/bundle.out -o sparse/0
+      lcfact convert transforms.json -o sparse/0
+      lcfact convert model/ -o model_txt/ --output-type txt
+    """
+    import numpy as np
+
+    from lcfact.io import read_scene
+    from lcfact.io.colmap.convert import model_of
+    from lcfact.io.colmap.parse import ColmapSource, to_scene
+    from lcfact.io.colmap.write import write_colmap
+    from lcfact.io.jsonio import dumps, write_text_atomic
+    from lcfact.kernels.observations import reprojection_errors
+    from lcfact.kernels.triangulate import track_mean
+    from lcfact.reports.info import build_info
+
+    tables = _tables(as_json, table)
+    _guard(input, fmt, {"--report": report_file}, output_dir, overwrite)
+    with _steps() as step:
+        step("reading")
+        scene = read_scene(input, fmt)
+        step("writing")
+        model = model_of(scene)
+        # the errors of the model as written: its rotations are unit quaternions (a file's
+        # rotation written to 11 digits is one only to roundoff)
+        written = to_scene(model, output_dir)
+        errors = np.zeros(written.num_tracks)
+        if written.num_observations:
+            errors = track_mean(written.obs_track, reprojection_errors(
+                written, written.points, written.obs_xy)[0], written.num_tracks)
+        binary = (output_type.lower() == "bin" if output_type is not None
+                  else not isinstance(scene.source, ColmapSource) or scene.source.binary)
+        write_colmap(model, model.point_xyz, errors, output_dir, binary=binary)
+    found = build_info(read_scene(output_dir, "colmap"))
+    if report_file is not None:
+        write_text_atomic(report_file, dumps(found.to_json()))
+    if tables:
+        from lcfact.reports.render import info_tables
+
+        _print_tables(info_tables(found))
+    else:
+        click.echo(dumps(found.to_json()), nl=False)
 
 
 @cli.command()

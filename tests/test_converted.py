@@ -118,3 +118,33 @@ def test_converted_inputs_write_the_colmap_model_pycolmap_measures(path, tmp_pat
     assert out.compute_mean_reprojection_error() == pytest.approx(
         rep["colmap_convention"]["refined"], rel=1e-6)
     assert report["input"]["variant"]
+
+
+@pytest.mark.parametrize("path", [*CONVERTED, FIXTURES / "transforms-fox", COLMAP_MODELS[2]],
+                         ids=lambda p: p.parts[-2 if p.suffix else -1])
+def test_convert_writes_the_inputs_own_model(path, tmp_path):
+    """``lcfact convert``: the input's own points (not re-triangulated), each with its
+    ERROR as pycolmap recomputes it; cameras-only inputs give cameras and images; every
+    image's projection is the scene's camera."""
+    out = tmp_path / "m"
+    res = CliRunner().invoke(cli, ["convert", str(path), "-o", str(out), "--json"])
+    assert res.exit_code == 0, res.output
+    scene = read_scene(path)
+    rec = pycolmap.Reconstruction(str(out))
+    assert rec.num_reg_images() == len(scene.cameras)
+    assert rec.num_points3D() == scene.num_tracks
+    assert rec.compute_num_observations() == scene.num_observations
+    stored = {pid: p.error for pid, p in rec.points3D.items()}
+    rec.update_point_3d_errors()
+    for pid, p in rec.points3D.items():
+        assert p.error == pytest.approx(stored[pid], rel=1e-9, abs=1e-12)
+    if scene.points is not None:
+        xyz = {int(i): x for i, x in zip(scene.point_ids, scene.points, strict=True)}
+        assert all(np.array_equal(p.xyz, xyz[pid]) for pid, p in rec.points3D.items())
+    by_name = {im.name: im for im in rec.images.values()}
+    for name, cm, rt in zip(scene.names, scene.camera_models, scene.cam_from_world,
+                            strict=True):
+        im = by_name[name]
+        assert list(rec.cameras[im.camera_id].params) == list(cm.params)
+        # the pose as a unit quaternion: the file's rotation to its roundoff
+        assert np.allclose(im.cam_from_world().matrix(), rt, atol=1e-9)
