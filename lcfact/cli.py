@@ -637,7 +637,7 @@ def convert(input: str, fmt: str | None, output_dir: str, overwrite: bool,
         # rotation written to 11 digits is one only to roundoff)
         written = to_scene(model, output_dir)
         errors = np.zeros(written.num_tracks)
-        if written.num_observations:
+        if written.points is not None and written.num_observations:
             errors = track_mean(written.obs_track, reprojection_errors(
                 written, written.points, written.obs_xy)[0], written.num_tracks)
         binary = (output_type.lower() == "bin" if output_type is not None
