@@ -408,7 +408,8 @@ class Factors:
         matrices: bool = False,
         krt: bool = False,
     ) -> str:
-        """The ``lcfact.factors/1`` JSON document, as ``lcfact factorize`` writes it.
+        """The ``lcfact.factors/2`` JSON document, as ``lcfact factorize`` writes it: one entry
+        per image (``images[]``, each with its LC ``class``).
 
         Parameters
         ----------
@@ -692,19 +693,21 @@ def triangulate(
     refine: bool = False,
     jit: bool | None = None,
 ) -> Triangulation:
-    """Re-triangulate every track of ``scene`` from the LC factors of its cameras.
+    """Re-triangulate every point of ``scene`` from its track and the LC factors of its
+    images' projections.
 
-    Each observation's projection line comes from its camera's factors (through the centre
-    for pinhole cameras, along the projection direction for parallel ones); every track's
-    lines meet in their symmedian point (the least-squares point), optionally refined.
+    Each observation's projection line comes from its image's factors (through the centre
+    for pinhole projections, along the projection direction for parallel ones); the lines of
+    a point's track meet in their symmedian point (the least-squares point), optionally
+    refined.
 
     Parameters
     ----------
     scene : Scene
         From :func:`read`.
     factors : Factors or Factorization
-        ``factorize(scene.cameras)``, one camera per view; views without factors give no
-        lines.
+        ``factorize(scene.cameras)``, one projection per image; images without factors give
+        no lines.
     refine : bool
         Also refine each point (Levenberg-Marquardt, cameras fixed, through the full camera
         model, distortion included); a step is kept only if it lowers the point's error.
@@ -721,7 +724,7 @@ def triangulate(
     Raises
     ------
     ValueError
-        If ``factors`` does not hold one camera per view of ``scene``.
+        If ``factors`` does not hold one projection per image of ``scene``.
 
     References
     ----------
@@ -744,18 +747,18 @@ def report(
     ----------
     scene : Scene
     factors : Factors or Factorization
-        One camera per view of ``scene``.
+        One projection per image of ``scene``.
     triangulation : Triangulation
         ``triangulate(scene, factors, ...)``.
     per_image : bool
         Add the statistics of each image.
     worst : int
-        List the ``worst`` tracks with the largest RMS error.
+        List the ``worst`` points with the largest RMS error over their tracks.
 
     Returns
     -------
     Report
-        What ``lcfact triangulate --json`` writes (schema ``lcfact.triangulation/1``).
+        What ``lcfact triangulate --json`` writes (schema ``lcfact.triangulation/2``).
     """
     return build_report(scene, _factorization_of(scene, factors), triangulation,
                         per_image=per_image, worst=worst)

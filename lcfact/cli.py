@@ -26,6 +26,7 @@ if TYPE_CHECKING:
     from lcfact.kernels.filtering import Filtered
     from lcfact.kernels.robust import Consensus
     from lcfact.kernels.triangulate import Triangulation
+    from lcfact.reports.render import Steps
     from lcfact.scene import Scene, Source
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -149,15 +150,22 @@ def _guard(input: str, fmt: str | None, files: dict[str, str | None],
     check_outputs(*input_paths(input, fmt), files, ("--output", folder), overwrite=overwrite)
 
 
-def _silent(name: str, total: int | None = None) -> None:
-    """No progress (stderr is not a terminal)."""
+class _Silent:
+    """No progress (stderr is not a terminal): the interface of
+    :class:`~lcfact.reports.render.Steps`, doing nothing."""
+
+    def __call__(self, name: str, total: int | None = None) -> None:
+        """Start a step (nothing shown)."""
+
+    def advance(self, n: int = 1) -> None:
+        """Count a step's items (nothing shown)."""
 
 
-def _steps() -> AbstractContextManager[Callable[..., None]]:
+def _steps() -> AbstractContextManager[_Silent | Steps]:
     """Progress on stderr where it is a terminal (rich's :class:`~lcfact.reports.render.Steps`);
     elsewhere nothing, without loading rich."""
     if not sys.stderr.isatty() and not os.environ.get("FORCE_COLOR"):
-        return nullcontext(_silent)
+        return nullcontext(_Silent())
     from lcfact.reports.render import Steps
 
     return Steps()
@@ -702,7 +710,12 @@ def info(input: str, fmt: str | None, as_json: bool, table: bool,
             step("measuring the stored errors")
             found = build_info(scene)
         except SeveralModels as several:  # a parent of models: list each with its counts
-            found = models_info(input, [model(str(d)) for d in several.models])
+            step("reading the models", len(several.models))
+            models = []
+            for d in several.models:
+                models.append(model(str(d)))
+                step.advance()
+            found = models_info(input, models)
     if report_file is not None:
         from lcfact.io.jsonio import write_text_atomic
 

@@ -210,8 +210,13 @@ def test_progress_on_a_terminal_only(monkeypatch):
     with render.Steps() as step:
         step("reading")
         step("factorizing")
+        step("reading the models", 4)  # a step of known size: its count, bar and time left
+        step.advance(3)
+        assert step.progress is not None
+        step.progress.refresh()
     out = buf.getvalue()
     assert "lcfact: reading" in out and "lcfact: factorizing" in out and "0:00:00" in out
+    assert "3/4" in out and "-:--:--" in out  # the count; the time left (pulsing: unknown)
     monkeypatch.setattr(render, "Console", lambda **k: real(file=io.StringIO()))
     with render.Steps() as step:
         step("reading")

@@ -73,7 +73,13 @@ def test_info_golden(case, monkeypatch):
     golden = json.loads((GOLDEN / f"info_{case.replace('/', '_')}.json").read_text())
     doc = json.loads(res.output)
     doc["lcfact_version"] = golden["lcfact_version"]
-    assert doc == golden
+    if case.startswith("vgg"):  # counts and values copied from the files: exact
+        assert doc == golden
+    else:  # the COLMAP ones also measure the stored errors' currency: floats to 1e-9
+        sys.path.insert(0, str(GOLDEN))
+        from regenerate import json_differences
+
+        assert json_differences(golden, doc, 1e-9) == []
 
 
 def test_info_counts():

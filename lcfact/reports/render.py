@@ -28,26 +28,38 @@ if TYPE_CHECKING:
 
 
 def console() -> Console:
-    """stdout console: the terminal's width (or ``COLUMNS``), else 160 columns when piped
-    (plain text)."""
-    return Console(width=None if sys.stdout.isatty() or os.environ.get("COLUMNS") else 160)
+    """stdout console: the terminal's width (or ``COLUMNS``), else 160 columns when piped;
+    plain text (no escape sequence at all) when piped or ``NO_COLOR`` is set."""
+    return Console(width=None if sys.stdout.isatty() or os.environ.get("COLUMNS") else 160,
+                   color_system=None if os.environ.get("NO_COLOR") else "auto")
 
 
 class Steps:
-    """Progress on stderr, only when stderr is a terminal: one line per step with a pulsing
-    bar and its elapsed time, cleared when the command ends.
+    """Progress on stderr, only when stderr is a terminal: one line per step with its elapsed
+    time, cleared when the command ends. A step whose size is known (``total``: images,
+    models, points, ...) shows its count, a bar and the time left as it advances; the others
+    a pulsing bar.
 
-    Use as a context manager; calling it with a step's name starts that step (and ends the
-    one before).
+    Use as a context manager; calling it with a step's name (and its ``total``, if known)
+    starts that step and ends the one before; :meth:`advance` counts the step's items done.
     """
 
     def __init__(self) -> None:
-        from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            SpinnerColumn,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
 
         stderr = Console(stderr=True)
         self.progress: Progress | None = Progress(
             SpinnerColumn(), TextColumn("lcfact: {task.description}"), BarColumn(),
-            TimeElapsedColumn(), console=stderr, transient=True) if stderr.is_terminal else None
+            MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(),
+            console=stderr, transient=True) if stderr.is_terminal else None
         self.task: TaskID | None = None
 
     def __enter__(self) -> Steps:
@@ -59,12 +71,18 @@ class Steps:
         if self.progress is not None:
             self.progress.__exit__(None, None, None)
 
-    def __call__(self, name: str) -> None:
+    def __call__(self, name: str, total: int | None = None) -> None:
         if self.progress is None:
             return
         if self.task is not None:  # the previous step is done: its bar fills, time stops
-            self.progress.update(self.task, total=1, completed=1)
-        self.task = self.progress.add_task(name, total=None)
+            done = self.progress.tasks[-1].total or 1
+            self.progress.update(self.task, total=done, completed=done)
+        self.task = self.progress.add_task(name, total=total)
+
+    def advance(self, n: int = 1) -> None:
+        """``n`` more items of the current step are done."""
+        if self.progress is not None and self.task is not None:
+            self.progress.advance(self.task, n)
 
 
 def _table(title: str, **options: Any) -> Table:
