@@ -288,7 +288,8 @@ def factorize(
               help="Write one row per point (id, status, lines, observations, error, angle, "
               "outliers) to FILE: CSV if it ends in .csv, else JSON lines.")
 @click.option("--tracks", "tracks_file", type=click.Path(), default=None, hidden=True,
-              help="The former name of --points.")
+              help="The former name of --points (its rows keep the former column names "
+              "track and views).")
 @click.option("--max-mean-error", type=float, default=None, callback=_threshold,
               metavar="PX",
               help="Exit 1 if the mean reprojection error exceeds PX.")
@@ -440,7 +441,7 @@ def triangulate(
             from lcfact.reports.tracks import write_tracks
 
             write_tracks(points_file, scene, triangulation, scene if whole is None else whole,
-                         consensus, filtered)
+                         consensus, filtered, former=tracks_file is not None)
         if plot is not None:
             from lcfact.reports import plots
 

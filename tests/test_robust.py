@@ -24,7 +24,7 @@ def run(*args: str) -> dict:
 
 
 def found_outliers(tracks_file) -> set[tuple[int, int]]:
-    return {(row["point"], k) for row in map(json.loads, tracks_file.read_text().splitlines())
+    return {(row["track"], k) for row in map(json.loads, tracks_file.read_text().splitlines())
             for k in row["outlier_elements"]}
 
 
@@ -63,7 +63,7 @@ def test_robust_output_leaves_outliers_and_no_consensus_out(tmp_path):
     assert report["robust"]["no_consensus_points"] == 1
     problem = next(p for p in report["problems"] if p["status"] == "no_consensus")
     assert problem["point"] == pid
-    rows = {int(r["point"]): r for r in csv.DictReader((tmp_path / "t.csv").open())}
+    rows = {int(r["track"]): r for r in csv.DictReader((tmp_path / "t.csv").open())}
     assert rows[pid]["status"] == "no_consensus" and rows[pid]["outliers"] == "3"
     out = pycolmap.Reconstruction(str(tmp_path / "out"))
     assert pid not in out.points3D
@@ -127,7 +127,7 @@ def test_tracks_say_what_output_writes_and_filter_skips_emptied_tracks(tmp_path)
                  "20", "--output", str(tmp_path / "out"), "--tracks", str(tmp_path / "t.jsonl"),
                  "--max-reproj-error", "8")
     assert report["robust"]["no_consensus_points"] == 1
-    rows = {r["point"]: r for r in map(json.loads,
+    rows = {r["track"]: r for r in map(json.loads,
                                         (tmp_path / "t.jsonl").read_text().splitlines())}
     written = {p for p, r in rows.items() if r["written"]}
     assert written == set(pycolmap.Reconstruction(str(tmp_path / "out")).points3D)

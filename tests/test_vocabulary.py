@@ -234,10 +234,13 @@ def test_choices_are_case_insensitive(tmp_path):
 
 
 def test_tracks_is_the_former_points(tmp_path):
+    """--tracks, the former name of --points, still works and keeps its former columns."""
     run("triangulate", str(HOUSE), "--points", str(tmp_path / "p.csv"))
     run("triangulate", str(HOUSE), "--tracks", str(tmp_path / "t.csv"))
-    assert (tmp_path / "p.csv").read_text() == (tmp_path / "t.csv").read_text()
-    assert (tmp_path / "p.csv").read_text().startswith("point,status,lines,observations,")
+    new, old = ((tmp_path / n).read_text().split("\n", 1) for n in ("p.csv", "t.csv"))
+    assert new[1] == old[1]
+    assert new[0].startswith("point,status,lines,observations,")
+    assert old[0].startswith("track,status,views,observations,")
     res = run("triangulate", str(HOUSE), "--points", str(tmp_path / "a"), "--tracks",
               str(tmp_path / "b"))
     assert res.exit_code == 2

@@ -24,10 +24,14 @@ angle, the number of outliers ``--robust`` removed (0 without it) and which they
 index; in CSV separated by ``;``), and whether ``--output`` writes the point (false for the
 points without consensus and those the filter options delete; with the filter options,
 ``error_px`` and ``observations`` are those of what is written)."""
+FORMER_COLUMNS = ("track", "status", "views", *COLUMNS[3:])
+"""The columns as ``--tracks FILE``, the former name of ``--points FILE``, wrote them (and
+still writes them, for the scripts that read them)."""
 
 
 def write_tracks(path: str | Path, scene: Scene, triangulation: Triangulation, whole: Scene,
-                 consensus: Consensus | None, filtered: Filtered | None = None) -> None:
+                 consensus: Consensus | None, filtered: Filtered | None = None,
+                 former: bool = False) -> None:
     """Write the per-point rows of a triangulation to ``path`` (atomically).
 
     Parameters
@@ -40,6 +44,8 @@ def write_tracks(path: str | Path, scene: Scene, triangulation: Triangulation, w
         ``--robust``'s inliers.
     filtered : Filtered, optional
         What the filter options keep of ``scene``'s points.
+    former : bool
+        Name the columns as ``--tracks`` did (:data:`FORMER_COLUMNS`).
     """
     t = scene.num_tracks
     error = track_mean(scene.obs_track, triangulation.final_error, t)
@@ -71,11 +77,12 @@ def write_tracks(path: str | Path, scene: Scene, triangulation: Triangulation, w
                obs.tolist(), _floats(error), _floats(angle), outliers.tolist(), elements,
                written.tolist()]
     rows = zip(*columns, strict=True)
+    names = FORMER_COLUMNS if former else COLUMNS
     if str(path).endswith(".csv"):
-        text = ",".join(COLUMNS) + "\n" + "".join(
+        text = ",".join(names) + "\n" + "".join(
             ",".join(_cell(v) for v in row) + "\n" for row in rows)
     else:
-        text = "".join(json.dumps(dict(zip(COLUMNS, row, strict=True))) + "\n" for row in rows)
+        text = "".join(json.dumps(dict(zip(names, row, strict=True))) + "\n" for row in rows)
     write_text_atomic(path, text)
 
 
