@@ -262,8 +262,8 @@ def info_tables(info: Info | ModelsInfo) -> Group:
     t.add_row("points", str(info.points) + ("" if info.point_coordinates
                                            else " (tracks only, no coordinates)"))
     t.add_row("observations", str(info.observations))
-    t.add_row("mean track length", _number(info.mean_track_length))
-    t.add_row("mean observations per image", _number(info.mean_observations_per_image))
+    t.add_row("mean track length", _number(info.mean_track_length) or "-")
+    t.add_row("mean observations per image", _number(info.mean_observations_per_image) or "-")
     stored = info.stored_error
     if stored is not None:
         t.add_row("mean reprojection error", f"{_number(stored.mean)} px (stored)")
