@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -76,10 +77,13 @@ def test_info_golden(case, monkeypatch):
     if case.startswith("vgg"):  # counts and values copied from the files: exact
         assert doc == golden
     else:  # the COLMAP ones also measure the stored errors' currency: floats to 1e-9
-        sys.path.insert(0, str(GOLDEN))
-        from regenerate import json_differences
-
-        assert json_differences(golden, doc, 1e-9) == []
+        spec = importlib.util.spec_from_file_location("golden_regenerate",
+                                                      GOLDEN / "regenerate.py")
+        assert spec is not None and spec.loader is not None
+        regenerate = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = regenerate  # dataclasses look their module up
+        spec.loader.exec_module(regenerate)
+        assert regenerate.json_differences(golden, doc, 1e-9) == []
 
 
 def test_info_counts():

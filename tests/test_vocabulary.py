@@ -7,10 +7,10 @@ the output mode (tables on a terminal, JSON elsewhere); the README's transcripts
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import re
 import shutil
-import sys
 from pathlib import Path
 
 import click
@@ -23,8 +23,11 @@ from conftest import BARTOSZEK, COLMAP_MODELS, DINO, FIXTURES, HEXGP_BIN, HEXGP_
 from lcfact.cli import cli
 
 README = (ROOT / "README.md").read_text()
-sys.path.insert(0, str(ROOT / "tests" / "readme"))
-import regenerate as readme  # noqa: E402
+_spec = importlib.util.spec_from_file_location("readme_regenerate",
+                                               ROOT / "tests" / "readme" / "regenerate.py")
+assert _spec is not None and _spec.loader is not None
+readme = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(readme)
 
 
 def run(*args: str, env: dict[str, str] | None = None):
