@@ -347,7 +347,7 @@ def test_every_command_and_flag_is_in_the_readme_table():
     commands, table = flag_table()
     assert sorted(commands) == sorted(cli.commands)
     for name, command in cli.commands.items():
-        ctx = click.Context(command)
+        ctx = click.Context(command, info_name=name, help_option_names=["-h", "--help"])
         for param in command.get_params(ctx):
             if not isinstance(param, click.Option) or param.hidden:
                 continue
