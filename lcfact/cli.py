@@ -171,16 +171,6 @@ def _steps() -> AbstractContextManager[_Silent | Steps]:
     return Steps()
 
 
-def _emit(text: str, output: str | None) -> None:
-    """Write ``text`` to ``output`` atomically, or to stdout."""
-    if output is None or output == "-":
-        click.echo(text, nl=False)
-    else:
-        from lcfact.io.jsonio import write_text_atomic
-
-        write_text_atomic(output, text)
-
-
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, "--version", prog_name="lcfact")
 def cli() -> None:
@@ -257,7 +247,9 @@ def factorize(
             step("writing")
             text = dumps(factors_document(scene, factorization, matrices=matrices, krt=krt))
             if output is not None and output != "-":
-                _emit(text, output)
+                from lcfact.io.jsonio import write_text_atomic
+
+                write_text_atomic(output, text)
     if tables:
         from lcfact.reports.render import factors_table
 
