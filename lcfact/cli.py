@@ -426,14 +426,16 @@ def triangulate(
         gates = evaluate_gates(report, Gates(max_mean_error, max_rms_error, fail_if_worse),
                                triangulation.original_error)
         report = report.with_gates(gates)
-        step("writing")
+        outputs = [f for f in (output_dir, ply, p3d, points_file) if f is not None]
+        step("writing", len(outputs) or None)  # the output files, counted as written
         _write_points(scene, triangulation, source, output_dir, output_type, ply, p3d,
-                      _Edits(model, whole, consensus, filtered))
+                      _Edits(model, whole, consensus, filtered), step.advance)
         if points_file is not None:
             from lcfact.reports.tracks import write_tracks
 
             write_tracks(points_file, scene, triangulation, scene if whole is None else whole,
                          consensus, filtered, former=tracks_file is not None)
+            step.advance()
         if plot is not None:
             from lcfact.reports import plots
 
@@ -471,8 +473,9 @@ class _Edits:
 
 def _write_points(scene: Scene, triangulation: Triangulation, source: Source | None,
                   output_dir: str | None, output_type: str | None, ply: str | None,
-                  p3d: str | None, edits: _Edits) -> None:
-    """The requested point outputs; untriangulated tracks keep the input's own point.
+                  p3d: str | None, edits: _Edits, written: Callable[[], None]) -> None:
+    """The requested point outputs; untriangulated tracks keep the input's own point;
+    ``written`` is called as each is written (progress).
 
     A COLMAP input is written back from its ``source`` with new points; a converted,
     robust or filtered one as ``edits.model`` with its outliers, the points without
@@ -508,11 +511,14 @@ def _write_points(scene: Scene, triangulation: Triangulation, source: Source | N
             if binary is None:
                 binary = not isinstance(source, ColmapSource) or source.binary
             write.write_colmap(model, xyz[track], errors[track], output_dir, binary=binary)
+        written()
     if ply is not None:
         rgb = (source.point_rgb if isinstance(source, ColmapSource | ConvertedSource) else None)
         points.write_ply(ply, xyz, rgb)
+        written()
     if p3d is not None:
         points.write_p3d(p3d, xyz)
+        written()
 
 
 @cli.command("filter")
