@@ -370,7 +370,40 @@ def test_readme_transcripts_are_the_real_output():
     """Every command of the README's console blocks runs and prints its transcript exactly
     (regenerate with tests/readme/regenerate.py)."""
     assert len(readme.commands(README)) >= 12
-    assert readme.regenerate(README) == README
+    same_but_roundoff(readme.regenerate(README), README)
+
+
+_RULE = re.compile(r"[ ─━]+")
+_NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
+
+
+def same_but_roundoff(got: str, expected: str, rtol: float = 1e-9, floor: float = 1e-9,
+                      ) -> None:
+    """``got`` equals ``expected`` except in the last digits of its numbers: every other
+    character is the same, and numbers agree to ``rtol`` or are both below ``floor`` in size
+    (roundoff-sized quantities, e.g. a rebuild residual of 1e-16, move whole across CPUs and
+    numpy's SIMD kernels: CI runs the suite on another instruction set)."""
+    g_lines, e_lines = got.splitlines(), expected.splitlines()
+    assert len(g_lines) == len(e_lines), "the transcripts have other lines"
+    for g, e in zip(g_lines, e_lines, strict=True):
+        if g == e:
+            continue
+        # a number of another width widens its table column: spacing and rules may move
+        assert _RULE.sub(" ", _NUMBER.sub("#", g)) == _RULE.sub(" ", _NUMBER.sub("#", e)), \
+            f"{g!r} != {e!r}"
+        for a, b in zip(_NUMBER.findall(g), _NUMBER.findall(e), strict=True):
+            x, y = float(a), float(b)
+            assert (abs(x) < floor and abs(y) < floor) or abs(x - y) <= rtol * max(
+                abs(x), abs(y)), f"{a} != {b} in {e!r}"
+
+
+def test_roundoff_comparison_is_sharp():
+    same_but_roundoff("mean 0.3721 residual 1e-16\n", "mean 0.3721 residual 2.2e-16\n")
+    same_but_roundoff("│ 1e-16   │\n└─────────┘\n", "│ 2.2e-16 │\n└───────────┘\n")
+    for bad in ("mean 0.3722 residual 1e-16\n", "mode 0.3721 residual 1e-16\n",
+                "mean 0.3721 residual 1e-16 extra\n"):
+        with pytest.raises(AssertionError):
+            same_but_roundoff(bad, "mean 0.3721 residual 1e-16\n")
 
 
 def test_titles_do_not_break_paths(tmp_path):
