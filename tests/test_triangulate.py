@@ -334,3 +334,30 @@ def test_fused_kernel_equals_rays_then_symmedian(rng, monkeypatch):
     # sums in another order: the same points to roundoff (see conftest.symmedian_tolerance)
     tol = symmedian_tolerance(geom, scene.obs_track, scene.obs_view, scene.obs_xy, ref)
     assert_symmedians_close(got, ref, tol)
+
+
+@pytest.mark.parametrize("jit", [False, True])
+def test_progress_counts_observations_and_points(jit):
+    """The triangulation tells its steps with their sizes and counts every item done: the
+    observations triangulated, the points refined (numpy and compiled)."""
+    from lcfact.kernels.factorize import factorize
+    from lcfact.kernels.triangulate import triangulate
+
+    class Recorder:
+        def __init__(self) -> None:
+            self.steps: list[list] = []
+
+        def __call__(self, name: str, total: int | None = None) -> None:
+            self.steps.append([name, total, 0])
+
+        def advance(self, n: int = 1) -> None:
+            self.steps[-1][2] += n
+
+    scene = read_scene(str(BARTOSZEK))
+    rec = Recorder()
+    triangulate(scene, factorize(scene.cameras), refine=True, step=rec, jit=jit)
+    counted = {name: (total, done) for name, total, done in rec.steps if total is not None}
+    assert counted == {
+        "undistorting and triangulating symmedian points (observations)":
+            (scene.num_observations, scene.num_observations),
+        "refining (L2, points)": (scene.num_tracks, scene.num_tracks)}

@@ -474,7 +474,8 @@ def undistort_packed(models: Packed, view: NDArray[np.int64], xy: F64) -> F64:
 
 def refine_packed(models: Packed, offsets: NDArray[np.int64], view: NDArray[np.int64],
                   observed: F64, start: F64, *, max_iterations: int = 50,
-                  rtol: float = 1e-12) -> Refinement:
+                  rtol: float = 1e-12, done: Callable[[int], None] | None = None,
+                  ) -> Refinement:
     """Levenberg-Marquardt on every point at once with analytic Jacobians
     (:func:`project_packed`): the compiled kernel's algorithm and step control, vectorized
     over the observations of the points still moving.
@@ -490,6 +491,8 @@ def refine_packed(models: Packed, offsets: NDArray[np.int64], view: NDArray[np.i
         NaN rows are left alone.
     max_iterations, rtol
         As :func:`refine_points`.
+    done : callable, optional
+        Called with the number of points that stop moving, as they do (progress).
     """
     t_count = len(start)
     sizes = np.diff(offsets)
@@ -498,6 +501,8 @@ def refine_packed(models: Packed, offsets: NDArray[np.int64], view: NDArray[np.i
     # the moving points (act), their observations (obs) and each one's point (tr, 0..n-1);
     # residuals and Jacobians at the current points, kept from the step that made them
     act = np.flatnonzero(live)
+    if done is not None:
+        done(t_count - len(act))  # the points that never move (no start)
     obs = np.arange(int(sizes[act].sum())) + np.repeat(
         offsets[act] - (np.cumsum(sizes[act]) - sizes[act]), sizes[act])
     tr = np.repeat(np.arange(len(act)), sizes[act])
@@ -559,8 +564,12 @@ def refine_packed(models: Packed, offsets: NDArray[np.int64], view: NDArray[np.i
         moved = better[tr]
         r[moved], jac[moved] = r_new[moved], jac_new[moved]
         keep = ~(stop | ~solvable)
+        if done is not None:
+            done(int((~keep).sum()))
         if not keep.all():  # compact to the points still moving
             kept_obs = keep[tr]
             act, obs, r, jac = act[keep], obs[kept_obs], r[kept_obs], jac[kept_obs]
             tr = (np.cumsum(keep) - 1)[tr[kept_obs]]
+    if done is not None and len(act):
+        done(len(act))  # the iterations ran out
     return Refinement(x, cost_start, c, np.asarray(converged & live), iterations)

@@ -4,8 +4,8 @@ optionally an L2 refinement; reprojection errors through the full camera model.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,7 +28,28 @@ from lcfact.kernels.symmedian import triangulate_observations
 from lcfact.scene import Groups, Scene
 from lcfact.types import F64
 
-Step = Callable[[str], None]
+
+class Step(Protocol):
+    """Progress: ``step(name, total)`` starts a step (of ``total`` items where known),
+    ``step.advance(n)`` counts ``n`` more of them done (``reports.render.Steps`` draws it)."""
+
+    def __call__(self, name: str, total: int | None = None) -> None: ...
+
+    def advance(self, n: int = 1) -> None: ...
+
+
+class _Quiet:
+    """No progress."""
+
+    def __call__(self, name: str, total: int | None = None) -> None:
+        """Start a step (nothing shown)."""
+
+    def advance(self, n: int = 1) -> None:
+        """Count items (nothing shown)."""
+
+
+REFINE_CHUNK = 1 << 16
+"""Points per call of the compiled refinement (each call's points counted as done)."""
 
 
 @dataclass(frozen=True)
@@ -108,21 +129,28 @@ def triangulate(
         ``factorize(scene.cameras)``.
     refine : bool
         Also run the L2 refinement (:func:`lcfact.geometry.refine.refine_points`).
-    step : callable, optional
-        Called with the name of each step as it starts (for progress display).
+    step : Step, optional
+        Told each step as it starts, with the number of its items (observations to
+        triangulate, points to refine), and each item done.
     jit : bool, optional
         Use the compiled kernels (numba) where they apply; default: where they pay.
     """
-    say = step or (lambda _name: None)
+    say: Step = step or _Quiet()
     track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
     if refine and jit is None and packed_models(scene) is not None and \
             dispatch.use_compiled("refine", len(track)):
         # the refinement will load numba: loaded now, every earlier step's kernel pays too
         from lcfact.kernels import numba_loader  # noqa: F401
-    say("undistorting and triangulating symmedian points")
+    say("undistorting and triangulating symmedian points (observations)", len(track))
     geometry = view_geometry(factors)
+
+    def pixels(a: int, b: int) -> F64:  # asked chunk by chunk: the observations done
+        out = undistorted(scene, view[a:b], observed[a:b], jit=jit)
+        say.advance(b - a)
+        return out
+
     points = triangulate_observations(
-        geometry, track, view, lambda a, b: undistorted(scene, view[a:b], observed[a:b], jit=jit),
+        geometry, track, view, pixels,
         scene.num_tracks, by_track=scene.by_track, jit=jit)  # undistorted pixels: a chunk at a time
     rayless = int(scene.num_observations - points.views.sum())
     say("reprojecting")
@@ -147,8 +175,8 @@ def triangulate(
         original_error = reprojection_errors(scene, scene.points, observed, jit=jit)[0]
     refined = refined_error = None
     if refine:
-        say("refining (L2)")
-        refined = refine_scene(scene, points.xyz, jit=jit)
+        say("refining (L2, points)", scene.num_tracks)
+        refined = refine_scene(scene, points.xyz, jit=jit, step=say)
         refined_error = reprojection_errors(scene, refined.xyz, observed, jit=jit)[0]
     say("measuring triangulation angles")
     centre, direction = view_rays(scene.cam_from_world, geometry)
@@ -198,15 +226,17 @@ REFINE_RTOL = 1e-12
 
 
 def refine_scene(scene: Scene, start: F64, *, max_iterations: int = REFINE_ITERATIONS,
-                 rtol: float = REFINE_RTOL, jit: bool | None = None) -> Refinement:
+                 rtol: float = REFINE_RTOL, jit: bool | None = None,
+                 step: Step | None = None) -> Refinement:
     """L2 refinement of every track's point (T, 3), cameras fixed.
 
     For the camera models written out (``camera_models.PACKED``), analytic Jacobians: the
     compiled kernel (:mod:`lcfact.kernels.numba_camera_models`) where it pays, else
     :func:`lcfact.geometry.refine.refine_packed` (numpy); for the others
     :func:`lcfact.geometry.refine.refine_points` (numeric Jacobians through pycolmap). All
-    use the same per-point step control.
+    use the same per-point step control. ``step.advance`` counts the points done.
     """
+    say: Step = step or _Quiet()
     track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
     packed = packed_models(scene)
     if packed is None:
@@ -215,12 +245,23 @@ def refine_scene(scene: Scene, start: F64, *, max_iterations: int = REFINE_ITERA
     groups = scene.by_track
     if not dispatch.use_compiled("refine", len(track), jit):
         return refine_packed(packed, groups.offsets, groups.sort(view), groups.sort(observed),
-                             start, max_iterations=max_iterations, rtol=rtol)
+                             start, max_iterations=max_iterations, rtol=rtol,
+                             done=say.advance)
     from lcfact.kernels import numba_camera_models
 
-    xyz, c0, c1, conv, its = numba_camera_models.refine_tracks(
-        groups.offsets, groups.sort(view), groups.sort(observed), start, packed,
-        max_iterations, rtol)
+    t = scene.num_tracks
+    xyz, c0, c1 = np.empty((t, 3)), np.empty(t), np.empty(t)
+    conv = np.empty(t, dtype=bool)
+    its = 0
+    sorted_view, sorted_xy = groups.sort(view), groups.sort(observed)
+    for a in range(0, t, REFINE_CHUNK):  # chunks of points, each counted when done
+        b = min(a + REFINE_CHUNK, t)
+        o0, o1 = int(groups.offsets[a]), int(groups.offsets[b])
+        xyz[a:b], c0[a:b], c1[a:b], conv[a:b], used = numba_camera_models.refine_tracks(
+            groups.offsets[a:b + 1] - o0, sorted_view[o0:o1], sorted_xy[o0:o1], start[a:b],
+            packed, max_iterations, rtol)
+        its = max(its, used)
+        say.advance(b - a)
     return Refinement(xyz, c0, c1, np.asarray(conv & np.isfinite(start).all(axis=1)), its)
 
 
