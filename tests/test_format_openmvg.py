@@ -402,3 +402,57 @@ def test_other_layouts_go_the_general_way(edit, tmp_path, monkeypatch):
             read_scene(path)
     else:
         scenes_equal(read_scene(path), general_only(monkeypatch, path))
+
+
+def _spellings(rng):
+    """JSON numbers as writers spell them, and 16 to 19 digits next to the midpoint between
+    two doubles (where a double rounding goes wrong)."""
+    from decimal import Decimal, getcontext
+    getcontext().prec = 60
+    out = ["-0", "-0.0", "0e0", "1E+2", "-2.5e+17", "1e-300", "4.9e-324", "9007199254740993",
+           "123456789012345678901", "0.30000000000000004", "1.00000000000000011102230246251565"
+           "404236316680908203125", "0.0012345678901234567", "5e-27", "5e27"]
+    for _ in range(400):
+        d = float(rng.uniform(-1, 1) * 10.0 ** rng.integers(-8, 12))
+        mid = (Decimal(d) + Decimal(np.nextafter(d, np.inf))) / 2
+        p = int(rng.integers(16, 20))
+        e, f = int(rng.integers(0, 18)), int(rng.integers(0, 20))
+        out += [repr(d), f"{d:.17g}", f"{d:.{e}e}", f"{d:.{e}E}", f"{d:.{f}f}", str(int(d)),
+                format(mid, f".{p - 1}e")]
+    return out + ["1"] * (-len(out) % 5)
+
+
+@pytest.mark.parametrize(("extended", "chunk"), [(True, 1 << 20), (True, 300), (False, 300)])
+def test_fast_numbers_are_jsons_to_the_bit(extended, chunk, tmp_path, monkeypatch):
+    doc, *_ = synthetic(["pinhole"], np.random.default_rng(14), extra_views=False)
+    numbers = _spellings(np.random.default_rng(15))
+    views = [v["key"] for v in doc["views"]][:2]
+    landmarks = []
+    for t in range(0, len(numbers), 5):
+        x, xy = ",".join(numbers[t:t + 3]), ",".join(numbers[t + 3:t + 5])
+        obs = "" if t % 3 == 0 else f'{{"key":{views[0]},"value":{{"id_feat":{t},"x":[{xy}]}}}}'
+        landmarks.append(f'{{"key":{t},"value":{{"X":[{x}],"observations":[{obs}]}}}}')
+    doc["structure"] = "@"
+    path = tmp_path / "sfm_data.json"
+    path.write_text(json.dumps(doc, indent=2).replace('"@"', "[" + ",\n".join(landmarks) + "]"))
+    monkeypatch.setattr(openmvg, "_EXTENDED", extended)
+    monkeypatch.setattr(openmvg, "_CHUNK", chunk)
+    _, fast = openmvg._fast_parse(path, path.read_bytes())
+    assert fast is not None
+    general = openmvg._parsed_landmarks(openmvg._Reader(path), json.loads(path.read_text())
+                                        ["structure"])
+    for f, g in zip(fast, general, strict=True):
+        assert f.dtype == g.dtype and f.shape == g.shape
+        assert (f.view(np.uint8) == g.view(np.uint8)).all()
+
+
+@pytest.mark.parametrize("number", ["01", "1.", ".5", "-", "1e", "1e+", "1.2.3", "1e5.3", "1-2",
+                                    "--1", "-.5", "00.5", "1e5e3", "1E--2", "+1"])
+def test_numbers_json_refuses_go_the_general_way(number, tmp_path):
+    doc, *_ = synthetic(["pinhole_radial_k1"], np.random.default_rng(16), extra_views=False)
+    doc["structure"][2]["value"]["X"][1] = "@"
+    path = tmp_path / "sfm_data.json"
+    path.write_text(json.dumps(doc, indent=1).replace('"@"', number))
+    assert openmvg._fast_parse(path, path.read_bytes()) == (None, None)
+    with pytest.raises(InputError, match="invalid JSON"):
+        read_scene(path)

@@ -269,23 +269,57 @@ def _plain_numbers(value: Any) -> bool:
 _NUMBER = (int, float)
 _SENTINEL = "lcfact: structure parsed apart"
 _WHITE = b" \t\r\n"
-_OBS = b'{"key":#,"value":{"id_feat":#,"x":[#,#]}}'
-_LANDMARK_HEAD = b'{"key":#,"value":{"X":[#,#,#],"observations":['
-"""An observation and a landmark's head with their numbers as ``#``, white space removed (an
-``e`` after a non-digit is a key's letter, never an exponent)."""
-_MAX_DIGITS = 18
-_REDUCED = re.compile(rb"\[(?:L(?:@(?:,@)*)?;(?:,L(?:@(?:,@)*)?;)*)?\]")
+_GAPS = (b',"value":{"X":[', b",", b'],"observations":[{"key":', b',"value":{"id_feat":',
+         b',"x":[', b']}},{"key":', b']}}]}},{"key":', b'],"observations":[]}},{"key":')
+_GAP_KINDS = b"VcFIxOKk"
+"""The text between two numbers of cereal's landmarks (white space removed), each of its own
+length: after a landmark's key, between coordinates, before the first observation, before
+``id_feat``, before ``x``, before a later observation, before the next landmark's key (after
+one with observations, or one without)."""
+_LANDMARKS = re.compile(rb"(?:Vcc(?:FIxc(?:OIxc)*K|k))*Vcc(?:FIxc(?:OIxc)*)?")
+"""The sequence of :data:`_GAP_KINDS` of whole landmarks."""
+
+
+def _gap_tables() -> tuple[NDArray[np.uint8], NDArray[np.uint64], NDArray[np.uint64]]:
+    """Per text length: its kind (0 for none), and its four 8-byte words with their masks."""
+    kind = np.zeros(32, np.uint8)
+    words = np.zeros((4, 32), np.uint64)
+    masks = np.zeros((4, 32), np.uint64)
+    for gap, k in zip(_GAPS, _GAP_KINDS, strict=True):
+        kind[len(gap)] = k
+        for j in range(4):
+            piece = gap[8 * j:8 * j + 8]
+            words[j, len(gap)] = int.from_bytes(piece, "little")
+            masks[j, len(gap)] = (1 << (8 * len(piece))) - 1
+    return kind, words, masks
+
+
+_GAP_TYPE, _GAP_WORDS, _GAP_MASKS = _gap_tables()
+_BOUNDARY = b"]}}]}},{"
+"""Between two landmarks: an observation's end, the landmark's end, a comma."""
+_CHUNK = 1 << 20
+"""Bytes of the structure array (white space removed) read at a time, cut between
+landmarks: a chunk's byte masks stay in cache."""
+_EXTENDED = np.finfo(np.longdouble).nmant >= 63
+"""Whether ``long double`` holds every integer below 2^64 and 10^0..10^27 exactly (x86's
+80-bit format, or quad precision); elsewhere every float is parsed by Python."""
+_POW10 = np.cumprod(np.full(28, 10, np.longdouble)) / 10
+"""10^0..10^27, exact when :data:`_EXTENDED` (5^27 < 2^64)."""
+_POW10_INT = 10 ** np.arange(20, dtype=np.uint64)
+_TOP_BYTES = np.array([0] + [(2**64 - 1) >> (8 * (8 - v)) << (8 * (8 - v)) for v in range(1, 9)],
+                      np.uint64)
+"""A little-endian word's last v bytes kept, v = 0..8."""
 
 
 def _fast_parse(found: Path, data: bytes) -> tuple[Any, Landmarks | None]:
     """The document parsed with ``structure`` read apart, straight from the bytes into arrays,
     when it is laid out as cereal writes it (any white space, cereal's keys in cereal's
-    order, nothing but numbers in them); (None, None) otherwise: then the general path parses
-    the whole file (and reports what is wrong, with its position).
+    order, nothing but JSON numbers in them); (None, None) otherwise: then the general path
+    parses the whole file (and reports what is wrong, with its position).
 
-    No Python object is made per observation: at 10^6 observations (a 416 MB file) this takes
-    about half the general path's time. It accepts a few number spellings JSON does not (a
-    leading zero); everything else not JSON goes the general path."""
+    No Python object is made per observation, and floats are converted by
+    :func:`_floats`, not by a string parser: at 10^6 observations (a 416 MB file) this takes
+    about a fifth of the general path's time."""
     split = _split_structure(data)
     if split is None:
         return None, None
@@ -303,137 +337,224 @@ def _fast_parse(found: Path, data: bytes) -> tuple[Any, Landmarks | None]:
     return doc, landmarks
 
 
-def _split_structure(data: bytes) -> tuple[bytes, NDArray[np.uint8]] | None:
+def _split_structure(data: bytes) -> tuple[bytes, bytes] | None:
     """(the file with its ``structure`` array replaced by a sentinel string, that array's
     bytes without white space), the array taken to end at the ``]`` before
     ``"control_points"`` (cereal's next key) or before the document's closing brace;
     :func:`_span_landmarks` then checks that it is one whole array, so a wrong guess only
-    sends the file the general way. (Outside strings, which cannot hold an unescaped ``"``,
-    the first ``"structure"`` key is the same with and without white space.)"""
+    sends the file the general way (as does a ``"structure"`` found inside a string: the
+    sentinel is then not the document's ``structure``)."""
     match = re.search(rb'"structure"[ \t\r\n]*:[ \t\r\n]*\[', data)
     if match is None:
         return None
     begin = match.end() - 1
     end = _array_end(data, begin, _WHITE + b",")
-    squeezed = data.translate(None, _WHITE)  # one pass, no copy of the array's 400 MB
-    s_begin = squeezed.find(b'"structure":[') + len(b'"structure":')
-    s_end = _array_end(squeezed, s_begin, b",")
-    if end is None or s_end is None or s_begin < len(b'"structure":'):
+    if end is None:
         return None
-    span = np.frombuffer(squeezed, np.uint8, count=s_end + 1 - s_begin, offset=s_begin)
+    span = b"".join(data[i:min(i + _CHUNK, end + 1)].translate(None, _WHITE)
+                    for i in range(begin, end + 1, _CHUNK))
     return data[:begin] + json.dumps(_SENTINEL).encode() + data[end + 1:], span
 
 
 def _array_end(data: bytes, begin: int, between: bytes) -> int | None:
     """The ``]`` before ``"control_points"`` (or before the last ``}``), with only
     ``between`` bytes after it."""
-    after = data.find(b'"control_points"', begin)
+    after = data.rfind(b'"control_points"', begin)
     stop = after if after >= 0 else data.rfind(b"}")
     end = data.rfind(b"]", begin, stop)
     return end if end >= 0 and not data[end + 1:stop].strip(between) else None
 
 
-def _span_landmarks(arr: NDArray[np.uint8]) -> Landmarks | None:
-    """:data:`Landmarks` of a ``structure`` array's bytes (white space removed) laid out as
-    cereal writes it, or None if it is laid out otherwise (then the general path reads it)."""
-    num = _number_bytes(arr)
-    if num is None:
-        return None
-    start = num & ~_shift(num, False)
-    keep = ~num | start
-    skeleton = np.where(start[keep], np.uint8(ord("#")), arr[keep]).tobytes()
-    reduced = (skeleton.replace(_OBS, b"@").replace(_LANDMARK_HEAD, b"L")
-               .replace(b"]}}", b";"))
-    if _REDUCED.fullmatch(reduced) is None:
-        return None
-    r = np.frombuffer(reduced, np.uint8)
-    heads = np.flatnonzero(r == ord("L"))
-    obs = np.flatnonzero(r == ord("@"))
-    counts = np.diff(np.searchsorted(obs, np.append(heads, len(r)))).astype(np.int64)
-    t, m = len(heads), len(obs)
-    begin = np.flatnonzero(start)
-    if len(begin) != 4 * (t + m):
-        return None
-    end = np.flatnonzero(num & ~_shift(num, False, back=True)) + 1
-    # number runs in file order: per landmark its key and X (3), per observation its view,
-    # id_feat (not needed) and x (2)
-    before = np.cumsum(counts) - counts
-    head = 4 * (np.arange(t) + before)
-    pos = 4 * (np.repeat(np.arange(t), counts) + 1 + np.arange(m))
-    id_runs = np.concatenate([head, pos])
-    ids = _integers(arr, begin[id_runs], end[id_runs])
-    if ids is None or (ids > UNDEFINED).any():
-        return None
-    float_runs = np.sort(np.concatenate([head[:, None] + np.arange(1, 4),
-                                         pos[:, None] + np.arange(2, 4)], axis=None))
-    # the float runs alone, each followed by a space (the byte after a run is no number byte)
-    mark = np.zeros(len(arr) + 1, np.int8)
-    mark[begin[float_runs]] = 1
-    mark[end[float_runs]] = -1
-    inside = np.cumsum(mark[:-1], dtype=np.int8).view(bool)
-    text = arr.copy()
-    text[end[float_runs]] = ord(" ")
-    inside[end[float_runs]] = True
-    try:
-        values = np.fromstring(text[inside].tobytes(), dtype=np.float64, sep=" ")
-    except ValueError:
-        return None
-    if len(values) != 3 * t + 2 * m or not np.isfinite(values).all():
-        return None
-    xyz = values[np.searchsorted(float_runs, head + 1)[:, None] + np.arange(3)]
-    xy = values[np.searchsorted(float_runs, pos + 2)[:, None] + np.arange(2)]
-    return ids[:t], xyz, counts, ids[t:], xy
-
-
-def _shift(a: NDArray[Any], fill: Any, back: bool = False) -> NDArray[Any]:
-    """``a`` moved one place later (each entry sees its predecessor), or earlier."""
-    pad = np.array([fill], dtype=a.dtype)
-    return np.concatenate([a[1:], pad]) if back else np.concatenate([pad, a[:-1]])
-
-
-def _number_bytes(arr: NDArray[np.uint8]) -> NDArray[np.bool_] | None:
-    """Which bytes are in numbers (digits, ``.``, signs, an ``e``/``E`` after a digit; other
-    ``e`` are keys' letters), or None where the runs are not JSON numbers as far as
-    ``np.fromstring`` would take other spellings: a sign only first or after an exponent
-    (``+`` only there), ``.`` between digits, an exponent before a digit or sign. Anything else
-    ``np.fromstring`` rejects or splits into more numbers than the layout has."""
-    if not len(arr):
-        return np.zeros(0, bool)
-    digit = (arr >= ord("0")) & (arr <= ord("9"))
-    e = ((arr | 32) == ord("e")) & _shift(digit, False)
-    sign = (arr == ord("-")) | (arr == ord("+"))
-    dot = arr == ord(".")
-    num = digit | e | sign | dot
-    n = len(arr)
-
-    def at(mask: NDArray[np.bool_], idx: NDArray[np.intp]) -> NDArray[np.bool_]:
-        out: NDArray[np.bool_] = mask[np.clip(idx, 0, n - 1)] & (idx >= 0) & (idx < n)
-        return out
-
-    s_idx, d_idx, e_idx = np.flatnonzero(sign), np.flatnonzero(dot), np.flatnonzero(e)
-    first = ~at(num, s_idx - 1)
-    ok = (((first & (arr[s_idx] == ord("-"))) | at(e, s_idx - 1)).all()
-          and (at(digit, d_idx - 1) & at(digit, d_idx + 1)).all()
-          and (at(digit, e_idx + 1) | at(sign, e_idx + 1)).all())
-    return num if ok else None
-
-
-def _integers(arr: NDArray[np.uint8], begin: I64, end: I64) -> I64 | None:
-    """The non-negative integers written in the runs ``arr[begin:end]``, or None if some run
-    is not all digits (a float, a sign) or too long."""
-    length = end - begin
-    if not len(length):
-        return np.zeros(0, np.int64)
-    if length.max() > _MAX_DIGITS:
-        return None
-    value = np.zeros(len(begin), np.int64)
-    for k in range(int(length.max())):
-        live = length > k
-        d = arr[np.where(live, begin + k, 0)].astype(np.int64) - ord("0")
-        if ((d < 0) | (d > 9))[live].any():
+def _span_landmarks(span: bytes) -> Landmarks | None:
+    """:data:`Landmarks` of a ``structure`` array's bytes (``[`` to ``]``, white space
+    removed) laid out as cereal writes it, read in chunks of whole landmarks; None if it is
+    laid out otherwise (then the general path reads it)."""
+    parts = []
+    pos, stop = 1, len(span) - 1
+    words = np.ndarray((max(len(span) - 7, 0),), "<u8", buffer=span, strides=(1,))
+    while pos < stop:
+        cut = span.find(_BOUNDARY, pos + _CHUNK, stop)
+        end = stop if cut < 0 else cut + len(_BOUNDARY) - 2
+        part = _chunk_landmarks(span, words, pos, end)
+        if part is None:
             return None
-        value = np.where(live, value * 10 + d, value)
-    return value
+        parts.append(part)
+        pos = end + 1
+    if not parts:
+        return (np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, np.int64),
+                np.zeros(0, np.int64), np.zeros((0, 2)))
+    keys, xyz, counts, views, xy = zip(*parts, strict=True)
+    return (np.concatenate(keys), np.concatenate(xyz), np.concatenate(counts),
+            np.concatenate(views), np.concatenate(xy))
+
+
+def _chunk_landmarks(span: bytes, words: NDArray[np.uint64], begin: int,
+                     end: int) -> Landmarks | None:
+    """:data:`Landmarks` of ``span[begin:end]``, whole landmarks separated by commas, or
+    None if it is not that.
+
+    Numbers are runs of digits, ``.``, signs and ``e``/``E`` after a digit (other ``e`` are
+    keys' letters); the text between two runs must be one of cereal's :data:`_GAPS`, checked
+    eight bytes at a time, and their sequence that of whole landmarks."""
+    a = np.frombuffer(span, np.uint8, end - begin, begin)
+    if span[begin:begin + 7] != b'{"key":' or span[end - 1:end] != b"}":
+        return None
+    digit = (a - 48) < 10
+    exponent = (a | 32) == ord("e")
+    exponent[1:] &= digit[:-1]
+    num = digit | exponent | (a == ord(".")) | (a == ord("-")) | (a == ord("+"))
+    edges = np.flatnonzero(num[1:] != num[:-1]) + 1  # a brace at either end: no run there
+    starts, stops = edges[0::2], edges[1::2]
+    if not len(starts) or starts[0] != 7:
+        return None
+    tail = span[begin + int(stops[-1]):end]
+    gap_at = begin + stops[:-1]
+    length = np.minimum(starts[1:] - stops[:-1], len(_GAP_TYPE) - 1)
+    last = len(words) - 1
+    same = np.ones(len(length), bool)
+    for j in range(len(_GAP_WORDS)):
+        same &= ((words[np.minimum(gap_at + 8 * j, last)] & _GAP_MASKS[j][length])
+                 == _GAP_WORDS[j][length])
+    kinds = _GAP_TYPE[length]
+    sequence = kinds.tobytes()
+    if (not same.all() or _LANDMARKS.fullmatch(sequence) is None
+            or tail != (b"]}}]}}" if sequence.endswith(b"Ixc") else b'],"observations":[]}}')):
+        return None
+    # the runs in file order: per landmark its key and X (3), per observation its view,
+    # id_feat (not needed) and x (2)
+    head = np.concatenate([[0], np.flatnonzero((kinds == ord("K")) | (kinds == ord("k"))) + 1])
+    pos = np.flatnonzero((kinds == ord("F")) | (kinds == ord("O"))) + 1
+    counts = np.diff(np.searchsorted(pos, np.append(head, len(starts)))).astype(np.int64)
+    t, m = len(head), len(pos)
+    runs = _Runs(span, words, begin, a, num, digit, starts, stops)
+    if not runs.valid:
+        return None
+    ids = runs.integers(np.concatenate([head, pos]))
+    floats = runs.floats(np.concatenate([(head[:, None] + np.arange(1, 4)).ravel(),
+                                         (pos[:, None] + np.arange(2, 4)).ravel()]))
+    if ids is None or floats is None:
+        return None
+    return ids[:t], floats[:3 * t].reshape(t, 3), counts, ids[t:], floats[3 * t:].reshape(m, 2)
+
+
+class _Runs:
+    """The number runs ``a[starts[i]:stops[i]]`` of a chunk (``a`` is ``span[offset:]``,
+    ``words`` the 8-byte words at every byte of ``span``): whether each is a JSON number
+    (``valid``), and each one's sign, digits and exponent, read eight digits at a time."""
+
+    def __init__(self, span: bytes, words: NDArray[np.uint64], offset: int,
+                 a: NDArray[np.uint8], num: NDArray[np.bool_], digit: NDArray[np.bool_],
+                 starts: I64, stops: I64) -> None:
+        self.span, self.words, self.offset = span, words, offset
+        self.starts, self.stops = starts, stops
+        # the bytes that are not digits: a leading -, one . and one e (with an optional
+        # sign) between digits (the chunk begins and ends with a brace: at - 1, at + 1 are in)
+        at = np.flatnonzero(num & ~digit)
+        run = np.searchsorted(starts, at, side="right") - 1
+        kind = a[at]
+        digit_after, digit_before, inside = digit[at + 1], digit[at - 1], num[at - 1]
+        nxt = a[at + 1]
+        dot = kind == ord(".")
+        exp = (kind | 32) == ord("e")
+        ok = np.where(dot, digit_before & digit_after,
+                      np.where(exp, digit_after | (nxt == ord("+")) | (nxt == ord("-")),
+                               digit_after & np.where(inside, (a[at - 1] | 32) == ord("e"),
+                                                      kind == ord("-"))))
+        n = len(starts)
+        self.has_dot = np.zeros(n, bool)
+        self.has_dot[run[dot]] = True
+        self.has_exp = np.zeros(n, bool)
+        self.has_exp[run[exp]] = True
+        e_at = at[exp]
+        self.end = stops.copy()  # of the digits before the exponent
+        self.end[run[exp]] = e_at
+        int_end = self.end.copy()
+        int_end[run[dot]] = at[dot]
+        self.neg = a[starts] == ord("-")
+        first = starts + self.neg
+        self.int_digits = int_end - first
+        self.frac_digits = np.where(self.has_dot, self.end - int_end - 1, 0)
+        self.int_end = int_end
+        self.valid = bool(ok.all() and np.count_nonzero(self.has_dot) == np.count_nonzero(dot)
+                          and np.count_nonzero(self.has_exp) == len(e_at)
+                          and (self.frac_digits >= 0).all()
+                          and not ((self.int_digits > 1) & (a[first] == ord("0"))).any())
+        self.exponent = -self.frac_digits
+        self.long_exponent = np.zeros(n, bool)
+        e_runs = run[exp]
+        if self.valid and len(e_runs):
+            signed = (nxt[exp] == ord("+")) | (nxt[exp] == ord("-"))
+            count = stops[e_runs] - e_at - 1 - signed
+            value = _number(words, offset + stops[e_runs], count, 1).astype(np.int64)
+            self.exponent[e_runs] += np.where(nxt[exp] == ord("-"), -value, value)
+            self.long_exponent[e_runs] = count > 8
+
+    def integers(self, runs: I64) -> I64 | None:
+        """The runs as ids (integers 0..4294967295), or None if one is not."""
+        count = self.int_digits[runs]
+        if not (~self.neg[runs] & ~self.has_dot[runs] & ~self.has_exp[runs]
+                & (count <= 10)).all():
+            return None
+        value = _number(self.words, self.offset + self.int_end[runs], count,
+                        -(-int(count.max(initial=0)) // 8))
+        return value.astype(np.int64) if (value <= UNDEFINED).all() else None
+
+    def floats(self, runs: I64) -> F64 | None:
+        """The runs as floats, each rounded as Python's ``float`` does (correctly), or None if
+        one is not finite.
+
+        ``long double`` holds the digits (up to 19) and 10^|exponent| (up to 27) exactly, so
+        their product or quotient is rounded once there and once to a double; the two
+        roundings give the correctly rounded double unless the first lands on a midpoint
+        between two doubles (about 1 run in 2000): those runs, longer ones and larger
+        exponents are parsed by Python."""
+        n_int, n_frac = self.int_digits[runs], self.frac_digits[runs]
+        short = (n_int + n_frac <= 19) & ~self.long_exponent[runs]
+        w = (_number(self.words, self.offset + self.int_end[runs], n_int, _n_words(n_int, short))
+             * _POW10_INT[np.minimum(n_frac, 19)]
+             + _number(self.words, self.offset + self.end[runs], n_frac,
+                       _n_words(n_frac, short)))
+        q = self.exponent[runs]
+        wide = w.astype(np.longdouble)
+        near = wide / _POW10[np.clip(-q, 0, 27)]
+        up = np.flatnonzero(q > 0)
+        near[up] = wide[up] * _POW10[np.minimum(q[up], 27)]
+        value = near.astype(np.float64)
+        gap = np.abs(near - value).astype(np.float64)  # exact: a few bits
+        half = np.spacing(np.abs(value)) / 2
+        slow = ~(_EXTENDED & short & (np.abs(q) <= 27)) | (gap == half) | (gap == half / 2)
+        value = np.where(self.neg[runs], -value, value)
+        for i in np.flatnonzero(slow):
+            at = self.offset + int(self.starts[runs[i]])
+            value[i] = float(self.span[at:self.offset + int(self.stops[runs[i]])])
+        # JSON's -0 is an integer, 0 as a float
+        value[~self.has_dot[runs] & ~self.has_exp[runs] & (value == 0)] = 0.0
+        return value if np.isfinite(value).all() else None
+
+
+def _n_words(count: I64, short: NDArray[np.bool_]) -> int:
+    """How many 8-byte words hold the ``count`` digits of every ``short`` run."""
+    return -(-int(count.max(where=short, initial=0)) // 8)
+
+
+def _number(words: NDArray[np.uint64], end: I64, count: I64, n_words: int) -> NDArray[np.uint64]:
+    """The integers written by the ``count`` digits before each ``end`` of ``words``' bytes
+    (``count`` up to 8 ``n_words``)."""
+    out = np.zeros(len(end), np.uint64)
+    for j in range(n_words):
+        out += _digits(words[np.maximum(end - 8 * (j + 1), 0)],
+                       np.clip(count - 8 * j, 0, 8)) * np.uint64(10**(8 * j))
+    return out
+
+
+def _digits(words: NDArray[np.uint64], count: NDArray[np.int64]) -> NDArray[np.uint64]:
+    """The number the last ``count`` bytes (ASCII digits) of each little-endian word write:
+    pairs, then fours, then eights combined by multiplication (SWAR)."""
+    v: NDArray[np.uint64] = words & _TOP_BYTES[count] & np.uint64(0x0F0F0F0F0F0F0F0F)
+    v = (v * np.uint64(10) + (v >> np.uint64(8))) & np.uint64(0x00FF00FF00FF00FF)
+    v = (v * np.uint64(100) + (v >> np.uint64(16))) & np.uint64(0x0000FFFF0000FFFF)
+    v = (v * np.uint64(10000) + (v >> np.uint64(32))) & np.uint64(0xFFFFFFFF)
+    return v
 
 
 def _loads(text: str) -> Any:
