@@ -32,6 +32,7 @@ from __future__ import annotations
 import gc
 import json
 import math
+import mmap
 import re
 from pathlib import Path
 from typing import Any
@@ -311,15 +312,27 @@ _TOP_BYTES = np.array([0] + [(2**64 - 1) >> (8 * (8 - v)) << (8 * (8 - v)) for v
 """A little-endian word's last v bytes kept, v = 0..8."""
 
 
-def _fast_parse(found: Path, data: bytes) -> tuple[Any, Landmarks | None]:
+def _mapped(found: Path) -> mmap.mmap | None:
+    """The file mapped into memory (read from the page cache without a copy), or None (an
+    empty file, standard input, an error: :func:`read_bytes` then says what it is)."""
+    try:
+        with open(found, "rb") as f:
+            return mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+    except (OSError, ValueError):
+        return None
+
+
+def _fast_parse(found: Path, data: bytes | mmap.mmap) -> tuple[Any, Landmarks | None]:
     """The document parsed with ``structure`` read apart, straight from the bytes into arrays,
     when it is laid out as cereal writes it (any white space, cereal's keys in cereal's
     order, nothing but JSON numbers in them); (None, None) otherwise: then the general path
     parses the whole file (and reports what is wrong, with its position).
 
-    No Python object is made per observation, and floats are converted by
-    :func:`_floats`, not by a string parser: at 10^6 observations (a 416 MB file) this takes
-    about a fifth of the general path's time."""
+    No Python object is made per observation and floats are converted without a string
+    parser (:meth:`_Runs.floats`): at 10^6 observations (a 416 MB file) the whole read takes
+    about 3 s. Numbers must be JSON's (a leading zero, a ``+`` or a bare ``.`` goes the general
+    way), but white space is removed before the check, so a number or key that white space
+    splits (not JSON) is read joined."""
     split = _split_structure(data)
     if split is None:
         return None, None
@@ -337,7 +350,7 @@ def _fast_parse(found: Path, data: bytes) -> tuple[Any, Landmarks | None]:
     return doc, landmarks
 
 
-def _split_structure(data: bytes) -> tuple[bytes, bytes] | None:
+def _split_structure(data: bytes | mmap.mmap) -> tuple[bytes, bytes] | None:
     """(the file with its ``structure`` array replaced by a sentinel string, that array's
     bytes without white space), the array taken to end at the ``]`` before
     ``"control_points"`` (cereal's next key) or before the document's closing brace;
@@ -356,7 +369,7 @@ def _split_structure(data: bytes) -> tuple[bytes, bytes] | None:
     return data[:begin] + json.dumps(_SENTINEL).encode() + data[end + 1:], span
 
 
-def _array_end(data: bytes, begin: int, between: bytes) -> int | None:
+def _array_end(data: bytes | mmap.mmap, begin: int, between: bytes) -> int | None:
     """The ``]`` before ``"control_points"`` (or before the last ``}``), with only
     ``between`` bytes after it."""
     after = data.rfind(b'"control_points"', begin)
@@ -590,14 +603,14 @@ def read(path: str | Path) -> Scene:
     if found is None:
         raise InputError(path, "no OpenMVG sfm_data.json here (looked for "
                          f"{', '.join(n for n in USUAL_NAMES if n.endswith('.json'))})")
-    data = read_bytes(found)
+    data = _mapped(found) or read_bytes(found)
     if found.suffix == ".bin" and _is_binary(data[:64]):
         raise InputError(found, "OpenMVG's binary sfm_data is not read; convert it to JSON "
                          f"first: openMVG_main_ConvertSfM_DataFormat -i {found.name} -o "
                          f"{found.with_suffix('.json').name}")
     doc, landmarks = _fast_parse(found, data)
     if doc is None:  # the general path: every object parsed, every error with its position
-        text = decode(found, data)
+        text = decode(found, data[:])  # bytes (of a mapped file, a copy)
         del data
         try:
             doc = _loads(text)
