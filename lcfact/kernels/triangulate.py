@@ -49,7 +49,8 @@ class _Quiet:
 
 
 REFINE_CHUNK = 1 << 16
-"""Points per call of the compiled refinement (each call's points counted as done)."""
+"""Points refined at once (numpy or compiled): bounds the temporaries; each chunk's points
+are counted as done."""
 
 
 @dataclass(frozen=True)
@@ -243,25 +244,32 @@ def refine_scene(scene: Scene, start: F64, *, max_iterations: int = REFINE_ITERA
         return refine_points(lambda x: reproject(scene, x, track, view)[0], observed, track,
                              start, max_iterations=max_iterations, rtol=rtol)
     groups = scene.by_track
-    if not dispatch.use_compiled("refine", len(track), jit):
-        return refine_packed(packed, groups.offsets, groups.sort(view), groups.sort(observed),
-                             start, max_iterations=max_iterations, rtol=rtol,
-                             done=say.advance)
-    from lcfact.kernels import numba_camera_models
-
+    compiled = dispatch.use_compiled("refine", len(track), jit)
+    if compiled:
+        from lcfact.kernels import numba_camera_models
     t = scene.num_tracks
     xyz, c0, c1 = np.empty((t, 3)), np.empty(t), np.empty(t)
     conv = np.empty(t, dtype=bool)
     its = 0
     sorted_view, sorted_xy = groups.sort(view), groups.sort(observed)
-    for a in range(0, t, REFINE_CHUNK):  # chunks of points, each counted when done
+    # chunks of points: each point's problem is its own, so the temporaries stay bounded
+    # (and in cache on the numpy path), and each chunk is counted as it is done
+    for a in range(0, t, REFINE_CHUNK):
         b = min(a + REFINE_CHUNK, t)
         o0, o1 = int(groups.offsets[a]), int(groups.offsets[b])
-        xyz[a:b], c0[a:b], c1[a:b], conv[a:b], used = numba_camera_models.refine_tracks(
-            groups.offsets[a:b + 1] - o0, sorted_view[o0:o1], sorted_xy[o0:o1], start[a:b],
-            packed, max_iterations, rtol)
+        offsets = groups.offsets[a:b + 1] - o0
+        if compiled:
+            xyz[a:b], c0[a:b], c1[a:b], conv[a:b], used = numba_camera_models.refine_tracks(
+                offsets, sorted_view[o0:o1], sorted_xy[o0:o1], start[a:b], packed,
+                max_iterations, rtol)
+            say.advance(b - a)
+        else:
+            part = refine_packed(packed, offsets, sorted_view[o0:o1], sorted_xy[o0:o1],
+                                 start[a:b], max_iterations=max_iterations, rtol=rtol,
+                                 done=say.advance)
+            xyz[a:b], c0[a:b], c1[a:b] = part.xyz, part.cost_start, part.cost
+            conv[a:b], used = part.converged, part.iterations
         its = max(its, used)
-        say.advance(b - a)
     return Refinement(xyz, c0, c1, np.asarray(conv & np.isfinite(start).all(axis=1)), its)
 
 
