@@ -535,7 +535,8 @@ class _Runs:
         value = near.astype(np.float64)
         gap = np.abs(near - value).astype(np.float64)  # exact: a few bits
         half = np.spacing(np.abs(value)) / 2
-        slow = ~(_EXTENDED & short & (np.abs(q) <= 27)) | (gap == half) | (gap == half / 2)
+        midpoint = (gap != 0) & ((gap == half) | (gap == half / 2))  # below a power of 2: 1/4
+        slow = ~(_EXTENDED & short & (np.abs(q) <= 27)) | midpoint
         value = np.where(self.neg[runs], -value, value)
         for i in np.flatnonzero(slow):
             at = self.offset + int(self.starts[runs[i]])
