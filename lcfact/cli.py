@@ -8,7 +8,6 @@ stdout gets the tables on a terminal and the JSON elsewhere (``--json``, ``--tab
 from __future__ import annotations
 
 import math
-import os
 import sys
 from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager, nullcontext
@@ -164,7 +163,7 @@ class _Silent:
 def _steps() -> AbstractContextManager[_Silent | Steps]:
     """Progress on stderr where it is a terminal (rich's :class:`~lcfact.reports.render.Steps`);
     elsewhere nothing, without loading rich."""
-    if not sys.stderr.isatty() and not os.environ.get("FORCE_COLOR"):
+    if not sys.stderr.isatty():  # CI logs get no bars, whatever FORCE_COLOR says
         return nullcontext(_Silent())
     from lcfact.reports.render import Steps
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-from conftest import BARTOSZEK, HOUSE, ROOT
+from conftest import BARTOSZEK, FIXTURES, HOUSE, ROOT
 
 from lcfact.cli import cli
 from lcfact.io.outputs import MARKER
@@ -474,3 +474,16 @@ def test_an_incomplete_sibling_model_is_named(two_models, monkeypatch):
                  "model needs cameras and images (and points3D, if it has points), all .bin or "
                  "all .txt"}
     assert "unreadable" in run("info", "proj", "--table").stdout
+
+
+def test_model_output_creates_missing_parents(tmp_path):
+    """``-o sparse/0`` works as ``mkdir -p`` would; a parent that is a file is refused."""
+    out = tmp_path / "project" / "sparse" / "0"
+    res = CliRunner().invoke(cli, ["convert", str(FIXTURES / "bundler-kermit"), "-o", str(out),
+                                   "--json"])
+    assert res.exit_code == 0, res.output
+    assert (out / "points3D.bin").is_file()
+    (tmp_path / "f").write_text("x")
+    res = CliRunner().invoke(cli, ["convert", str(FIXTURES / "bundler-kermit"), "-o",
+                                   str(tmp_path / "f" / "m")])
+    assert res.exit_code == 2 and "is a file, not a folder" in res.stderr

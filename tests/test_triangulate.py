@@ -361,3 +361,25 @@ def test_progress_counts_observations_and_points(jit):
         "undistorting and triangulating symmedian points (observations)":
             (scene.num_observations, scene.num_observations),
         "refining (L2, points)": (scene.num_tracks, scene.num_tracks)}
+
+
+def test_stored_errors_of_minus_one_or_rounded_are_not_current(tmp_path):
+    """The currency tolerance follows the digits of the points, not of the errors: COLMAP's
+    -1 ("no error") and errors rounded in a binary file are stale, not current."""
+    import json
+
+    import pycolmap
+    from click.testing import CliRunner
+
+    from lcfact.cli import cli
+
+    for name, change in (("minus-one", lambda e: -1.0), ("rounded", lambda e: round(e, 1))):
+        rec = pycolmap.Reconstruction(str(BARTOSZEK))
+        for p in rec.points3D.values():
+            p.error = change(p.error)
+        (tmp_path / name).mkdir()
+        rec.write(str(tmp_path / name))
+        res = CliRunner().invoke(cli, ["triangulate", str(tmp_path / name), "--json"])
+        stored = json.loads(res.stdout)["reprojection"]["colmap_stored_error"]
+        assert stored["digits"] is None and stored["tolerance_px"] == 1e-6
+        assert stored["current"] < stored["points"] // 10

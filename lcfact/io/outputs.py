@@ -121,8 +121,10 @@ def check_outputs(
                          "another folder")
     if target.exists() and not target.is_dir():
         raise UsageError(f"{where}: exists and is not a folder")
-    if not target.parent.is_dir():
-        raise UsageError(f"{where}: the folder {Path(value).parent} does not exist")
+    # missing parents are created, as ``mkdir -p`` (``-o sparse/0``); one that is a file is not
+    above = next((a for a in target.parents if a.exists()), None)
+    if above is not None and not above.is_dir():
+        raise UsageError(f"{where}: {_shown(above)} is a file, not a folder")
     if target.is_dir() and not overwrite and not _own_output(target) \
             and any(os.scandir(target)):
         raise UsageError(f"{where}: the folder holds files that are not an lcfact model; "

@@ -376,6 +376,11 @@ def _format(x: float | None, spec: str) -> str:
     return "-" if x is None else format(x, spec)
 
 
+STORED_ERROR_CAP = 0.05
+"""The largest tolerance a file's short numbers earn (px): 6 significant digits of a 2000 px
+image give 0.02."""
+
+
 def significant_digits(x: F64) -> int | None:
     """The fewest significant digits (at most :data:`MAX_SHORT_DIGITS`) to which every
     finite non-zero entry of ``x`` is a rounded decimal, or None (full precision).
@@ -400,14 +405,19 @@ def stored_error_tolerance(scene: Scene) -> tuple[float, int | None]:
 
     A text model whose numbers are rounded to k significant digits moves every keypoint,
     point and pose at the k-th digit, so a point's error by up to about 10^(1-k) times the
-    image size: that, or :data:`STORED_ERROR_TOL` if larger, is the tolerance.
+    image size: that, or :data:`STORED_ERROR_TOL` if larger, is the tolerance (at most
+    :data:`STORED_ERROR_CAP`). The digits are those of the points' coordinates, never of the
+    errors themselves (COLMAP's -1 for "no error", or errors rounded in a binary file, would
+    make any error current).
     """
-    digits = (significant_digits(scene.point_errors) if scene.point_errors is not None
-              else None)
+    if scene.points is None:
+        return STORED_ERROR_TOL, None
+    xyz = scene.points[np.isfinite(scene.points).all(axis=1)].ravel()
+    digits = significant_digits(xyz) if len(xyz) else None
     if digits is None:
         return STORED_ERROR_TOL, None
     size = max((max(c.width, c.height) for c in scene.camera_models or ()), default=0)
-    return max(STORED_ERROR_TOL, 10.0 ** (1 - digits) * size), digits
+    return min(STORED_ERROR_CAP, max(STORED_ERROR_TOL, 10.0 ** (1 - digits) * size)), digits
 
 
 def stored_error_currency(scene: Scene, original_error: F64 | None

@@ -140,6 +140,10 @@ def locate(path: str | Path) -> Path | None:
     if p.is_file():
         stem = p.name.rsplit(".", 1)[0]
         if stem in PARTS + EXTRA_PARTS and p.suffix in (".bin", ".txt"):
+            # one of a model's files; alone in its folder it is no model (a camera list
+            # called cameras.txt, say): the other readers try it
+            if not _model_files(p.parent) and len(_model_parts(p.parent)) < 2:
+                return None
             p = p.parent
         else:
             return None

@@ -368,8 +368,11 @@ def _write_model_dir(target: Path, fill: Callable[[Path], None]) -> None:
     """
     target = target.resolve()  # through a symlink: the folder it names is replaced
     parent = target.parent
-    if not parent.is_dir():
-        raise LcfactError(f"{target}: the folder {parent} does not exist")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)  # as mkdir -p: ``-o sparse/0``
+    except OSError as exc:
+        raise LcfactError(f"{target}: cannot create the folder {parent}: "
+                          f"{exc.strerror or exc}") from None
     if target.exists() and not target.is_dir():
         raise LcfactError(f"{target}: exists and is not a folder")
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=parent))
