@@ -19,6 +19,7 @@ import click
 from lcfact import __version__
 from lcfact.conventions import INPUT_FORMATS
 from lcfact.errors import InputError, LcfactError, UsageError
+from lcfact.progress import Quiet
 
 if TYPE_CHECKING:
     from lcfact.io.colmap.parse import ColmapModel
@@ -149,22 +150,11 @@ def _guard(input: str, fmt: str | None, files: dict[str, str | None],
     check_outputs(*input_paths(input, fmt), files, ("--output", folder), overwrite=overwrite)
 
 
-class _Silent:
-    """No progress (stderr is not a terminal): the interface of
-    :class:`~lcfact.reports.render.Steps`, doing nothing."""
-
-    def __call__(self, name: str, total: int | None = None) -> None:
-        """Start a step (nothing shown)."""
-
-    def advance(self, n: int = 1) -> None:
-        """Count a step's items (nothing shown)."""
-
-
-def _steps() -> AbstractContextManager[_Silent | Steps]:
+def _steps() -> AbstractContextManager[Quiet | Steps]:
     """Progress on stderr where it is a terminal (rich's :class:`~lcfact.reports.render.Steps`);
     elsewhere nothing, without loading rich."""
     if not sys.stderr.isatty():  # CI logs get no bars, whatever FORCE_COLOR says
-        return nullcontext(_Silent())
+        return nullcontext(Quiet())
     from lcfact.reports.render import Steps
 
     return Steps()

@@ -23,7 +23,8 @@ from lcfact.geometry.rays import ViewGeometry, rays, view_geometry
 from lcfact.geometry.symmedian import STATUSES, symmedian_points
 from lcfact.kernels.filtering import MIN_DEPTH
 from lcfact.kernels.observations import reproject, undistorted
-from lcfact.kernels.triangulate import Step, Triangulation, triangulate
+from lcfact.kernels.triangulate import Triangulation, triangulate
+from lcfact.progress import Step
 from lcfact.scene import Scene
 from lcfact.types import F64, I64
 

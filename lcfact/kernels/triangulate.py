@@ -5,7 +5,6 @@ optionally an L2 refinement; reprojection errors through the full camera model.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,28 +24,9 @@ from lcfact.kernels.observations import (
     undistorted,
 )
 from lcfact.kernels.symmedian import triangulate_observations
+from lcfact.progress import Quiet, Step
 from lcfact.scene import Groups, Scene
 from lcfact.types import F64
-
-
-class Step(Protocol):
-    """Progress: ``step(name, total)`` starts a step (of ``total`` items where known),
-    ``step.advance(n)`` counts ``n`` more of them done (``reports.render.Steps`` draws it)."""
-
-    def __call__(self, name: str, total: int | None = None) -> None: ...
-
-    def advance(self, n: int = 1) -> None: ...
-
-
-class _Quiet:
-    """No progress."""
-
-    def __call__(self, name: str, total: int | None = None) -> None:
-        """Start a step (nothing shown)."""
-
-    def advance(self, n: int = 1) -> None:
-        """Count items (nothing shown)."""
-
 
 REFINE_CHUNK = 1 << 16
 """Points refined at once (numpy or compiled): bounds the temporaries; each chunk's points
@@ -136,7 +116,7 @@ def triangulate(
     jit : bool, optional
         Use the compiled kernels (numba) where they apply; default: where they pay.
     """
-    say: Step = step or _Quiet()
+    say: Step = step or Quiet()
     track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
     if refine and jit is None and packed_models(scene) is not None and \
             dispatch.use_compiled("refine", len(track)):
@@ -237,7 +217,7 @@ def refine_scene(scene: Scene, start: F64, *, max_iterations: int = REFINE_ITERA
     :func:`lcfact.geometry.refine.refine_points` (numeric Jacobians through pycolmap). All
     use the same per-point step control. ``step.advance`` counts the points done.
     """
-    say: Step = step or _Quiet()
+    say: Step = step or Quiet()
     track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
     packed = packed_models(scene)
     if packed is None:
