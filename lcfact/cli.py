@@ -266,8 +266,9 @@ def factorize(
               default="error", show_default=True,
               help="Rank --worst by largest RMS error or by smallest triangulation angle.")
 @click.option("--points", "points_file", type=click.Path(), default=None,
-              help="Write one row per point (id, status, lines, observations, error, angle, "
-              "outliers) to FILE: CSV if it ends in .csv, else JSON lines.")
+              help="Write one row per point (point, status, lines, observations, error_px, "
+              "angle_deg, outliers, outlier_elements, written) to FILE: CSV if it ends in "
+              ".csv, else JSON lines.")
 @click.option("--tracks", "tracks_file", type=click.Path(), default=None, hidden=True,
               help="The former name of --points (its rows keep the former column names "
               "track and views).")

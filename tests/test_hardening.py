@@ -95,7 +95,7 @@ def test_track_problems_have_exact_reasons():
     assert set(problems) == {0, 1, 3, 4}
     assert problems[0].reason == "1 projection line(s); 2 are needed"
     assert problems[1].reason == "zero baseline: every image of the track has the same centre"
-    assert problems[3].reason == "at or behind camera(s) c3"
+    assert problems[3].reason == "at or behind image(s) c3"
     assert problems[4].reason.startswith("projection lines nearly parallel: condition "
                                          "number ")
     assert problems[4].reason.endswith(" > 1e+10")

@@ -259,14 +259,15 @@ def info_tables(info: Info | ModelsInfo) -> Group:
     t.add_row("images", f"{info.images} ({info.registered_images} registered)")
     t.add_row("LC classes of the images", ", ".join(
         f"{n} {k}" for k, n in info.classes.items() if n) or "-")
-    t.add_row("points", str(info.points) + ("" if info.point_coordinates
-                                           else " (tracks only, no coordinates)"))
+    t.add_row("points", str(info.points) + ("" if info.point_coordinates or not info.points
+                                           else " (their tracks only, no coordinates)"))
     t.add_row("observations", str(info.observations))
     t.add_row("mean track length", _number(info.mean_track_length) or "-")
     t.add_row("mean observations per image", _number(info.mean_observations_per_image) or "-")
     stored = info.stored_error
     if stored is not None:
-        t.add_row("mean reprojection error", f"{_number(stored.mean)} px (stored)")
+        t.add_row("mean reprojection error", "-" if stored.mean is None
+                  else f"{_number(stored.mean)} px (stored)")
         t.add_row("stored errors", stored.sentence())
     if info.rig_frame_files:
         t.add_row("rig and frame files", ", ".join(info.rig_frame_files))

@@ -985,7 +985,7 @@ def _problems(scene: Scene, triangulation: Triangulation) -> tuple[Problem, ...]
                       f"{triangulation.cond[t]:.3g} > {DEGENERATE_COND:g}")
         else:
             names = behind_views.get(int(t), [])
-            reason = f"at or behind camera(s) {', '.join(names)}"
+            reason = f"at or behind image(s) {', '.join(names)}"
         out.append(Problem(int(scene.point_ids[t]), status, views, reason))
     return tuple(out)
 
