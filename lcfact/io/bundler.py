@@ -40,7 +40,7 @@ from lcfact.geometry.rotations import rotation_errors
 from lcfact.io.converted import ConvertedSource, Unreconstructed
 from lcfact.io.imagesize import derived_sizes, image_size
 from lcfact.io.text import decode, read_bytes
-from lcfact.io.tokens import Tokens, integral, measurement_label, measurements, point_block, sniff
+from lcfact.io.tokens import PointRecords, Tokens, point_block, sniff
 from lcfact.scene import CameraModel, Scene
 from lcfact.types import F64
 
@@ -154,15 +154,10 @@ def read(path: str | Path) -> Scene:
                          + ("the camera is" if ncam == 1 else f"all {ncam} cameras are")
                          + " all zeros"
                          if ncam else "no camera in the file (num_cameras is 0)", line=2)
-    track, base = measurements(values, starts, counts, 7)
-    where = measurement_label(track, starts, counts)
-    cam = integral(t, values[base], base + k, "a camera index", 0, ncam, where)
-    integral(t, values[base + 1], base + k + 1, "a keypoint index", 0, None, where)
-    at = (starts[:, None] + np.arange(3, 6)).ravel()
-    rgb_i = integral(t, values[at], at + k, "a colour", 0, 256,
-                     lambda i: f"point {i // 3}: ").reshape(-1, 3)
-    xyz = values[starts[:, None] + np.arange(3)]
-    x, y = values[base + 2], values[base + 3]
+    rec = PointRecords.of(t, values, starts, counts, k, ncam, "a camera index",
+                          "a keypoint index")
+    track, cam, xyz, rgb_i = rec.track, rec.view, rec.xyz, rec.rgb
+    x, y = rec.xy[:, 0], rec.xy[:, 1]
 
     keep = ~zero[cam]
     dropped = int((~keep).sum())

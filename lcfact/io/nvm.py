@@ -39,14 +39,7 @@ from lcfact.geometry.rotations import rotation_errors, rotation_from_quaternion
 from lcfact.io.converted import ConvertedSource, Unreconstructed
 from lcfact.io.imagesize import derived_sizes, image_size
 from lcfact.io.text import decode, read_bytes
-from lcfact.io.tokens import (
-    Tokens,
-    integral,
-    measurement_label,
-    measurements,
-    point_block,
-    sniff,
-)
+from lcfact.io.tokens import PointRecords, Tokens, point_block, sniff
 from lcfact.scene import CameraModel, Scene
 from lcfact.types import F64, I64
 
@@ -199,15 +192,9 @@ def _scene(path: str | Path, found: Path, t: Tokens, variant: str, fixed: F64 | 
            m: _Model, notes: list[str], unrec: list[Unreconstructed]) -> Scene:
     n = len(m.names)
     values, starts, counts, k = m.values, m.starts, m.counts, m.point_tok
-    track, base = measurements(values, starts, counts, 7)
-    where = measurement_label(track, starts, counts)
-    view = integral(t, values[base], base + k, "an image index", 0, n, where)
-    integral(t, values[base + 1], base + k + 1, "a feature index", 0, None, where)
-    at = (starts[:, None] + np.arange(3, 6)).ravel()
-    rgb = integral(t, values[at], at + k, "a colour", 0, 256,
-                   lambda i: f"point {i // 3}: ").reshape(-1, 3)
-    xyz = values[starts[:, None] + np.arange(3)]
-    meas = np.stack([values[base + 2], values[base + 3]], axis=1)
+    rec = PointRecords.of(t, values, starts, counts, k, n, "an image index",
+                          "a feature index")
+    track, view, xyz, rgb, meas = rec.track, rec.view, rec.xyz, rec.rgb, rec.xy
     if len(meas) >= 10 and (meas >= 0).all():
         notes.append("every measurement is >= 0: the file may hold absolute pixels (as "
                      "COLMAP's ExportNVM writes them) instead of offsets from the image "

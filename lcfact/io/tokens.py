@@ -236,3 +236,44 @@ def sniff(path: Path, magic: bytes) -> bool:
     except OSError:
         return False
     return head.removeprefix(b"\xef\xbb\xbf").lstrip().startswith(magic)
+
+
+@dataclass(frozen=True)
+class PointRecords:
+    """Point records of the layout Bundler and NVM share: ``x y z r g b n``, then per
+    measurement ``view key mx my``.
+
+    Attributes
+    ----------
+    track, view : ndarray of int, shape (M,)
+        Each measurement's point (0..T-1) and view index.
+    xyz : ndarray, shape (T, 3)
+    rgb : ndarray of int, shape (T, 3)
+    xy : ndarray, shape (M, 2)
+        The measurements as the file writes them.
+    """
+
+    track: I64
+    view: I64
+    xyz: F64
+    rgb: I64
+    xy: F64
+
+    @classmethod
+    def of(cls, tokens: Tokens, values: F64, starts: I64, counts: I64, at: int, views: int,
+           view_word: str, key_word: str) -> PointRecords:
+        """Decode the records of :func:`point_block`'s ``values``, ``starts`` and ``counts``
+        (its block starting at token ``at``); view indices in ``0..views-1``, colours in
+        0..255, keys >= 0, each checked with the token named (``view_word``: e.g. "a camera
+        index")."""
+        track, base = measurements(values, starts, counts, 7)
+        where = measurement_label(track, starts, counts)
+        view = integral(tokens, values[base], base + at, view_word, 0, views, where)
+        integral(tokens, values[base + 1], base + at + 1, key_word, 0, None, where)
+        col = (starts[:, None] + np.arange(3, 6)).ravel()
+        rgb = integral(tokens, values[col], col + at, "a colour", 0, 256,
+                       lambda i: f"point {i // 3}: ").reshape(-1, 3)
+        xyz = values[starts[:, None] + np.arange(3)]
+        return cls(track, view, xyz, rgb, np.stack([values[base + 2], values[base + 3]],
+                                                   axis=1))
+
