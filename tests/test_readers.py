@@ -471,3 +471,23 @@ def test_text_model_spacing_does_not_change_it(tmp_path):
             ln if ln.startswith("#") or not ln else ln.replace(" ", "\t  ", 3) + "  "
             for ln in lines) + "\n")
     same_scene(read_scene(out), read_scene(HEXGP_TXT))
+
+
+def test_rigs_and_frames_are_read_whole(tmp_path):
+    """A truncated or padded frames.bin, or a short frames.txt line, is an error naming the
+    file (it was counted from its header and copied to --output before)."""
+    for cut, message in ((10, "truncated file: the frames its header counts do not fit"),
+                         (None, "bytes after the last of the 13 frames")):
+        model = tmp_path / f"b{cut}"
+        shutil.copytree(HEXGP_BIN, model)
+        data = (model / "frames.bin").read_bytes()
+        (model / "frames.bin").write_bytes(data[:cut] if cut else data + b"\0\0\0")
+        with pytest.raises(InputError, match=message):
+            read_scene(model)
+    model = tmp_path / "t"
+    shutil.copytree(HEXGP_TXT, model)
+    text = (model / "frames.txt").read_text().splitlines()
+    (model / "frames.txt").write_text("\n".join(text + ["99 1 1 0 0 0 0 0 0 2 CAMERA 1"]) + "\n")
+    with pytest.raises(InputError, match=r"frames.txt:\d+: expected 16 tokens for this frame, "
+                                         r"found 12"):
+        read_scene(model)

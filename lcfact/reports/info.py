@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -230,11 +231,10 @@ class ModelsInfo:
 
 
 def _record_count(name: str, data: bytes) -> int:
-    """Records in a rigs/frames file: the binary header's count, or the text data lines."""
-    if name.endswith(".bin"):
-        return int.from_bytes(data[:8], "little") if len(data) >= 8 else 0
-    return sum(1 for line in data.decode("utf-8", "replace").splitlines()
-               if line.strip() and not line.lstrip().startswith("#"))
+    """Records in a rigs/frames file (checked whole when the model was read)."""
+    from lcfact.io.colmap.parse import rig_frame_rows
+
+    return len(rig_frame_rows(Path(name), data))
 
 
 def _cameras(scene: Scene) -> list[tuple[int, str, int, int, tuple[float, ...]]]:

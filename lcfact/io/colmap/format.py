@@ -50,3 +50,72 @@ POINT_XYZ, POINT_RGB, POINT_ERROR, POINT_LENGTH = (
     _offset(name) for name in ("xyz", "rgb", "error", "length"))
 """Byte offsets in a point3D record (its head is 51 bytes: xyz at 8, rgb 32, error 35,
 track length 43)."""
+
+SENSOR_NAMES = {-1: "INVALID", 0: "CAMERA", 1: "IMU"}
+"""Sensor types of rigs and frames, as the text files name them."""
+SENSOR_IDS = {v: k for k, v in SENSOR_NAMES.items()}
+
+
+def rig_frame_fields(part: str, tokens: list[str]) -> int | None:
+    """How many tokens a rigs.txt or frames.txt line with these leading tokens must have
+    (None where its leading counts are not integers)."""
+    try:
+        if part == "frames":
+            return 10 + 3 * int(tokens[9]) if len(tokens) >= 10 else 10
+        num = int(tokens[1]) if len(tokens) >= 2 else 0
+    except ValueError:
+        return None
+    if part != "rigs":
+        raise ValueError(part)
+    n, k = 2 + (2 if num > 0 else 0), 4
+    for _ in range(max(0, num - 1)):
+        if len(tokens) < k + 3:
+            return k + 3
+        n += 3 + (7 if tokens[k + 2] == "1" else 0)
+        k += 3 + (7 if tokens[k + 2] == "1" else 0)
+    return n
+
+
+def rigs_from_bin(data: bytes) -> tuple[list[list[str]], int]:
+    """rigs.bin -> rows of text tokens (COLMAP's rigs.txt layout), and the bytes read.
+
+    Raises ``struct.error`` where the file ends inside a record."""
+    pos, rows = 8, []
+    (n,) = struct.unpack_from("<Q", data, 0)
+    for _ in range(n):
+        rig_id, num = struct.unpack_from("<II", data, pos)
+        pos += 8
+        row = [str(rig_id), str(num)]
+        if num > 0:
+            t, sid = struct.unpack_from("<iI", data, pos)
+            pos += 8
+            row += [SENSOR_NAMES.get(t, str(t)), str(sid)]
+        for _ in range(max(0, num - 1)):
+            t, sid, has = struct.unpack_from("<iIB", data, pos)
+            pos += 9
+            row += [SENSOR_NAMES.get(t, str(t)), str(sid), str(has)]
+            if has:
+                row += [repr(float(v)) for v in struct.unpack_from("<7d", data, pos)]
+                pos += 56
+        rows.append(row)
+    return rows, pos
+
+
+def frames_from_bin(data: bytes) -> tuple[list[list[str]], int]:
+    """frames.bin -> rows of text tokens (COLMAP's frames.txt layout), and the bytes read.
+
+    Raises ``struct.error`` where the file ends inside a record."""
+    pos, rows = 8, []
+    (n,) = struct.unpack_from("<Q", data, 0)
+    for _ in range(n):
+        frame_id, rig_id = struct.unpack_from("<II", data, pos)
+        pose = struct.unpack_from("<7d", data, pos + 8)
+        (num,) = struct.unpack_from("<I", data, pos + 64)
+        pos += 68
+        row = [str(frame_id), str(rig_id), *(repr(float(v)) for v in pose), str(num)]
+        for _ in range(num):
+            t, sid, did = struct.unpack_from("<iIQ", data, pos)
+            pos += 16
+            row += [SENSOR_NAMES.get(t, str(t)), str(sid), str(did)]
+        rows.append(row)
+    return rows, pos

@@ -43,6 +43,9 @@ from lcfact.io.colmap.format import (
     POINT_LENGTH,
     POINT_RECORD,
     TRACK_ELEMENT,
+    frames_from_bin,
+    rig_frame_fields,
+    rigs_from_bin,
 )
 from lcfact.io.colmap.stream import Fallback, index_of, read_arrays, walk_records
 from lcfact.io.text import decode, lines, read_bytes
@@ -168,6 +171,46 @@ def locate(path: str | Path) -> Path | None:
     if len(subs) > 1:
         raise SeveralModels(p, tuple(subs))
     return subs[0]
+
+
+def rig_frame_rows(path: Path, data: bytes) -> list[list[str]]:
+    """The records of a rigs or frames file (as text tokens), checked whole: a binary file
+    must hold exactly the records its header counts, a text line the tokens its counts say.
+
+    Raises
+    ------
+    InputError
+        Naming the file and the byte or line where it goes wrong.
+    """
+    part = path.name.split(".")[0]
+    if path.suffix == ".bin":
+        try:
+            rows, end = (rigs_from_bin if part == "rigs" else frames_from_bin)(data)
+        except struct.error:
+            raise InputError(path, f"truncated file: the {part} its header counts do not fit "
+                             f"in its {len(data)} bytes") from None
+        if end != len(data):
+            raise InputError(path, f"{len(data) - end} bytes after the last of the "
+                             f"{len(rows)} {part} its header counts", record=f"byte {end}")
+        return rows
+    rows = []
+    for line, text in lines(decode(path, data)):
+        if not text or text.startswith("#"):
+            continue
+        tokens = text.split()
+        need = rig_frame_fields(part, tokens)
+        if need is None or len(tokens) != need:
+            raise InputError(path, f"expected {need if need is not None else 'integer counts and'}"
+                             f" tokens for this {part[:-1]}, found {len(tokens)}", line=line)
+        rows.append(tokens)
+    return rows
+
+
+def read_rig_frame(path: Path) -> bytes:
+    """A rigs or frames file's bytes, once :func:`rig_frame_rows` has checked them."""
+    data = read_bytes(path)
+    rig_frame_rows(path, data)
+    return data
 
 
 def _model_parts(d: Path) -> list[str]:
@@ -666,7 +709,7 @@ def read_model(path: str | Path) -> ColmapModel:
         pts, tracks = np.zeros(0, POINT_RECORD), np.zeros(0, TRACK_ELEMENT)
         where = np.zeros(0, dtype=np.int64)
     passthrough = {
-        f"{part}{ext}": read_bytes(d / f"{part}{ext}")
+        f"{part}{ext}": read_rig_frame(d / f"{part}{ext}")
         for part in EXTRA_PARTS
         if (d / f"{part}{ext}").is_file()
     }
@@ -872,7 +915,7 @@ def _read_streaming(d: Path, files: dict[str, Path], path: str | Path) -> Scene:
         raise Fallback
     cameras, models, rt = _views(cams, a.image_id, a.image_camera_id, a.image_qvec,
                                  a.image_tvec, path)
-    passthrough = {f"{part}.bin": read_bytes(d / f"{part}.bin") for part in EXTRA_PARTS
+    passthrough = {f"{part}.bin": read_rig_frame(d / f"{part}.bin") for part in EXTRA_PARTS
                    if (d / f"{part}.bin").is_file()}
     return Scene(
         cameras=cameras,

@@ -28,16 +28,16 @@ from lcfact.io.colmap.format import (
     POINT_ERROR,
     POINT_RECORD,
     POINT_XYZ,
+    SENSOR_IDS,
     TRACK_ELEMENT,
+    frames_from_bin,
+    rigs_from_bin,
 )
 from lcfact.io.colmap.parse import ColmapModel, ColmapSource
 from lcfact.io.colmap.stream import Fallback, IdIndex, Mapped, record_starts
 from lcfact.io.jsonio import dumps
 from lcfact.io.outputs import MARKER
 from lcfact.types import F64
-
-_SENSOR_NAMES = {-1: "INVALID", 0: "CAMERA", 1: "IMU"}
-_SENSOR_IDS = {v: k for k, v in _SENSOR_NAMES.items()}
 
 
 def _r(x: float) -> str:
@@ -47,29 +47,6 @@ def _r(x: float) -> str:
 # ------------------------------------------------------------------------ rigs and frames
 
 
-def _rigs_from_bin(data: bytes) -> list[list[str]]:
-    """rigs.bin -> rows of text tokens (COLMAP's rigs.txt layout)."""
-    pos, rows = 8, []
-    (n,) = struct.unpack_from("<Q", data, 0)
-    for _ in range(n):
-        rig_id, num = struct.unpack_from("<II", data, pos)
-        pos += 8
-        row = [str(rig_id), str(num)]
-        if num > 0:
-            t, sid = struct.unpack_from("<iI", data, pos)
-            pos += 8
-            row += [_SENSOR_NAMES.get(t, str(t)), str(sid)]
-        for _ in range(max(0, num - 1)):
-            t, sid, has = struct.unpack_from("<iIB", data, pos)
-            pos += 9
-            row += [_SENSOR_NAMES.get(t, str(t)), str(sid), str(has)]
-            if has:
-                row += [_r(v) for v in struct.unpack_from("<7d", data, pos)]
-                pos += 56
-        rows.append(row)
-    return rows
-
-
 def _rigs_to_bin(rows: list[list[str]]) -> bytes:
     out = [struct.pack("<Q", len(rows))]
     for row in rows:
@@ -77,33 +54,16 @@ def _rigs_to_bin(rows: list[list[str]]) -> bytes:
         out.append(struct.pack("<II", rig_id, num))
         k = 2
         if num > 0:
-            out.append(struct.pack("<iI", _SENSOR_IDS[row[k]], int(row[k + 1])))
+            out.append(struct.pack("<iI", SENSOR_IDS[row[k]], int(row[k + 1])))
             k += 2
         for _ in range(max(0, num - 1)):
             has = row[k + 2] == "1"
-            out.append(struct.pack("<iIB", _SENSOR_IDS[row[k]], int(row[k + 1]), has))
+            out.append(struct.pack("<iIB", SENSOR_IDS[row[k]], int(row[k + 1]), has))
             k += 3
             if has:
                 out.append(struct.pack("<7d", *map(float, row[k:k + 7])))
                 k += 7
     return b"".join(out)
-
-
-def _frames_from_bin(data: bytes) -> list[list[str]]:
-    pos, rows = 8, []
-    (n,) = struct.unpack_from("<Q", data, 0)
-    for _ in range(n):
-        frame_id, rig_id = struct.unpack_from("<II", data, pos)
-        pose = struct.unpack_from("<7d", data, pos + 8)
-        (num,) = struct.unpack_from("<I", data, pos + 64)
-        pos += 68
-        row = [str(frame_id), str(rig_id), *map(_r, pose), str(num)]
-        for _ in range(num):
-            t, sid, did = struct.unpack_from("<iIQ", data, pos)
-            pos += 16
-            row += [_SENSOR_NAMES.get(t, str(t)), str(sid), str(did)]
-        rows.append(row)
-    return rows
 
 
 def _frames_to_bin(rows: list[list[str]]) -> bytes:
@@ -113,7 +73,7 @@ def _frames_to_bin(rows: list[list[str]]) -> bytes:
                                int(row[9])))
         for k in range(int(row[9])):
             t, sid, did = row[10 + 3 * k:13 + 3 * k]
-            out.append(struct.pack("<iIQ", _SENSOR_IDS[t], int(sid), int(did)))
+            out.append(struct.pack("<iIQ", SENSOR_IDS[t], int(sid), int(did)))
     return b"".join(out)
 
 
@@ -133,7 +93,7 @@ def _passthrough(name: str, data: bytes, binary: bool) -> tuple[str, bytes]:
     if (ext == "bin") == binary:
         return name, data
     if ext == "bin":
-        rows = (_rigs_from_bin if part == "rigs" else _frames_from_bin)(data)
+        rows = (rigs_from_bin if part == "rigs" else frames_from_bin)(data)[0]
         text = _HEADERS[part].format(n=len(rows)) + "".join(" ".join(r) + "\n" for r in rows)
         return f"{part}.txt", text.encode()
     rows = [ln.split() for ln in data.decode().splitlines() if ln.strip()
