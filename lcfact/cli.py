@@ -542,6 +542,8 @@ def filter_model(input: str, fmt: str | None, output_dir: str, max_reproj_error:
       lcfact filter model/ -o model_clean/ --max-reproj-error 2 --min-tri-angle 3
       lcfact filter bundle.out -o colmap_model/ | jq .removed
     """
+    import numpy as np
+
     from lcfact.geometry.angles import view_rays
     from lcfact.io import read_scene
     from lcfact.io.colmap.convert import filtered_model, model_of, scene_order
@@ -558,12 +560,12 @@ def filter_model(input: str, fmt: str | None, output_dir: str, max_reproj_error:
     with _steps() as step:
         step("reading")
         scene = read_scene(input, fmt)
-        if scene.points is None:
-            raise LcfactError(f"{input}: no points to filter (the input has cameras and "
-                              "images only)")
+        # cameras and images only (transforms.json): no point to filter, the model is
+        # written as it is, as for a COLMAP model without points
+        xyz = scene.points if scene.points is not None else np.zeros((scene.num_tracks, 3))
         step("filtering")
         centre, direction = view_rays(scene.cam_from_world)
-        filtered = filter_points(scene, scene.points, thresholds, centre, direction)
+        filtered = filter_points(scene, xyz, thresholds, centre, direction)
         step("writing")
         model = model_of(scene)
         track, observation = scene_order(model, scene)

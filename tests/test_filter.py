@@ -143,3 +143,18 @@ def test_filter_edges(tmp_path):
     assert res.exit_code == 0, res.output
     out = pycolmap.Reconstruction(str(tmp_path / "c"))
     assert out.num_points3D() == 0 and out.num_reg_images() == rec.num_reg_images()
+
+
+def test_filter_cameras_only_and_output_to_stdout(tmp_path):
+    """A transforms.json (cameras and images only) is written as it is, as a COLMAP model
+    without points is; a model cannot go to standard output."""
+    from conftest import FIXTURES
+
+    res = CliRunner().invoke(cli, ["filter", str(FIXTURES / "transforms-fox"), "-o",
+                                   str(tmp_path / "fox"), "--json"])
+    assert res.exit_code == 0, res.output
+    assert pycolmap.Reconstruction(str(tmp_path / "fox")).num_reg_images() == 67
+    res = CliRunner().invoke(cli, ["triangulate", str(COLMAP_MODELS[0]), "-o", "-"])
+    assert res.exit_code == 2
+    assert res.stderr == ("Error: --output -: a COLMAP model is a folder; standard output "
+                          "cannot hold it\n")

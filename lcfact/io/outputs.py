@@ -107,6 +107,9 @@ def check_outputs(
         return
     target = model
     where = f"{option} {value}"
+    if value == "-":
+        raise UsageError(f"{where}: a COLMAP model is a folder; standard output cannot hold "
+                         "it")
     for d in folders:
         if _inside(d, target):
             what = "is" if d == target else "holds"
