@@ -1,4 +1,4 @@
-"""The one place that chooses compiled (numba) or numpy for a piece of work.
+"""The one place that chooses compiled (numba), numpy or pycolmap for a piece of work.
 
 Every compiled kernel (``lcfact.kernels.numba_*``, installed with ``lcfact[fast]``) has a
 numpy twin that gives the same numbers within roundoff. A kernel is used where it saves more
@@ -37,6 +37,20 @@ GAIN_US = {
 to triangulate, to undistort and reproject, to refine (analytic Jacobians on both paths:
 numpy about 2.3, compiled about 0.3, per observation); per point record walked in a binary
 COLMAP file."""
+
+
+PYCOLMAP_SECONDS = 0.18
+"""Importing pycolmap (its C++ extension) in a process."""
+PYCOLMAP_GAIN_US = 0.5
+"""Microseconds pycolmap's C++ camera models save per observation over the numpy ones
+(undistorted once, reprojected twice), where numba does not do the work."""
+
+
+def pycolmap_pays(observations: int) -> bool:
+    """Whether undistorting and reprojecting ``observations`` through pycolmap saves more
+    than importing it costs (nothing once it is imported)."""
+    load = 0.0 if "pycolmap" in sys.modules else PYCOLMAP_SECONDS
+    return observations * PYCOLMAP_GAIN_US * 1e-6 > load
 
 
 def pays(work: str, size: int) -> bool:

@@ -70,8 +70,10 @@ def packed_models(scene: Scene) -> camera_models.Packed | None:
 
 def _numpy_models(scene: Scene) -> camera_models.Packed | None:
     """The packed models where numpy projects and undistorts them (every view's model
-    written out, none of the closed-form inverses); None: pycolmap does."""
-    if scene.camera_models is None or scene.cam_from_world is None:
+    written out, none of the closed-form inverses, and too few observations for pycolmap's
+    faster C++ to pay for importing it); None: pycolmap does."""
+    if scene.camera_models is None or scene.cam_from_world is None or \
+            dispatch.pycolmap_pays(scene.num_observations):
         return None
     packed = packed_models(scene)
     if packed is None or np.isin(packed.code, CLOSED_FORM).any():

@@ -391,8 +391,15 @@ def significant_digits(x: F64) -> int | None:
     a = np.abs(x[np.isfinite(x) & (x != 0)])
     if not len(a):
         return None
+    # the fewest digits a sample needs first: full-precision numbers (binary models) are
+    # told apart on it, and the whole array is checked from that count up only
+    lowest = _digits(a[:: max(1, len(a) // 4096)], 1)
+    return None if lowest is None else _digits(a, lowest)
+
+
+def _digits(a: F64, lowest: int) -> int | None:
     exponent = np.floor(np.log10(a))
-    for digits in range(1, MAX_SHORT_DIGITS + 1):
+    for digits in range(lowest, MAX_SHORT_DIGITS + 1):
         scaled = a * 10.0 ** (digits - 1 - exponent)
         if (np.abs(scaled - np.rint(scaled)) <= 1e-13 * 10.0 ** digits).all():
             return digits
