@@ -2,11 +2,13 @@
 
 Views with a COLMAP camera model are handled through that model: compiled
 (:mod:`lcfact.kernels.numba_camera_models`) where :mod:`lcfact.kernels.dispatch` says it
-pays, else in numpy (:func:`lcfact.geometry.refine.project_packed`,
-:func:`~lcfact.geometry.refine.undistort_packed`: the same formulas, so a run imports no
-pycolmap), and through pycolmap (:mod:`lcfact.kernels.pycolmap`, vectorized per camera) only
-for the models whose undistortion COLMAP writes in closed form; other views are linear:
-``x ~ P X``. Coordinates are never shifted: every pixel is in its input's own frame.
+pays; else, below the size from which pycolmap's C++ pays for importing it, in numpy
+(:func:`lcfact.geometry.refine.project_packed`,
+:func:`~lcfact.geometry.refine.undistort_packed`: the same formulas, so a small run imports
+no pycolmap); else, and for the models whose undistortion COLMAP writes in closed form,
+through pycolmap (:mod:`lcfact.kernels.pycolmap`, vectorized per camera); other views are
+linear: ``x ~ P X``. Coordinates are never shifted: every pixel is in its input's own
+frame.
 """
 
 from __future__ import annotations
