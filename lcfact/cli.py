@@ -84,6 +84,22 @@ def _print_tables(renderable: Any) -> None:
     console().print(renderable)
 
 
+def _deliver(doc: dict[str, Any], report_file: str | None, tables: bool, render: str,
+             *args: Any) -> None:
+    """A command's JSON document to ``--report FILE`` (atomically), and to stdout as the
+    tables ``reports.render.<render>(*args)`` draws (rich loaded only then) or as the JSON."""
+    from lcfact.io.jsonio import dumps, write_text_atomic
+
+    if report_file is not None:
+        write_text_atomic(report_file, dumps(doc))
+    if tables:
+        from lcfact.reports import render as drawing
+
+        _print_tables(getattr(drawing, render)(*args))
+    else:
+        click.echo(dumps(doc), nl=False)
+
+
 def _plot_option(what: str) -> Callable[[F], F]:
     """``--plot FILE``, shared by the commands that draw."""
     return click.option("--plot", type=click.Path(), default=None,
@@ -342,7 +358,6 @@ def triangulate(
     from lcfact.io import read_scene
     from lcfact.io.colmap.convert import model_of
     from lcfact.io.converted import ConvertedSource
-    from lcfact.io.jsonio import dumps, write_text_atomic
     from lcfact.kernels.factorize import factorize as lc_factorize
     from lcfact.kernels.filtering import Thresholds, filter_points
     from lcfact.kernels.robust import robust_triangulate
@@ -431,14 +446,7 @@ def triangulate(
 
             step("plotting")
             plots.plot_residuals(scene, triangulation, plot)
-    if report_file is not None:
-        write_text_atomic(report_file, dumps(report.to_json()))
-    if tables:
-        from lcfact.reports.render import report_tables
-
-        _print_tables(report_tables(report))
-    else:
-        click.echo(dumps(report.to_json()), nl=False)
+    _deliver(report.to_json(), report_file, tables, "report_tables", report)
     failed = [g for g in gates if not g.passed]
     for g in failed:
         click.echo(f"Gate failed: {g.reason}", err=True)
@@ -549,7 +557,6 @@ def filter_model(input: str, fmt: str | None, output_dir: str, max_reproj_error:
     from lcfact.io.colmap.convert import filtered_model, model_of, scene_order
     from lcfact.io.colmap.parse import ColmapSource
     from lcfact.io.colmap.write import write_colmap
-    from lcfact.io.jsonio import dumps, write_text_atomic
     from lcfact.kernels.filtering import Thresholds, filter_points
     from lcfact.reports.conversion import Conversion
     from lcfact.reports.filtering import FilterReport, FilterSummary
@@ -577,14 +584,8 @@ def filter_model(input: str, fmt: str | None, output_dir: str, max_reproj_error:
                      binary=binary)
     report = FilterReport(scene.path, scene.format, str(output_dir),
                           FilterSummary.of(filtered, thresholds), Conversion.of(scene.source))
-    if report_file is not None:
-        write_text_atomic(report_file, dumps(report.to_json()))
-    if tables:
-        from lcfact.reports.render import filter_table
-
-        _print_tables(filter_table(report.summary, f"lcfact filter {input} -> {output_dir}"))
-    else:
-        click.echo(dumps(report.to_json()), nl=False)
+    _deliver(report.to_json(), report_file, tables, "filter_table", report.summary,
+             f"lcfact filter {input} -> {output_dir}")
 
 
 @cli.command()
@@ -620,7 +621,6 @@ def convert(input: str, fmt: str | None, output_dir: str, overwrite: bool,
     from lcfact.io.colmap.convert import model_of
     from lcfact.io.colmap.parse import ColmapSource, to_scene
     from lcfact.io.colmap.write import write_colmap
-    from lcfact.io.jsonio import dumps, write_text_atomic
     from lcfact.kernels.observations import reprojection_errors
     from lcfact.kernels.triangulate import track_mean
     from lcfact.reports.info import build_info
@@ -643,14 +643,7 @@ def convert(input: str, fmt: str | None, output_dir: str, overwrite: bool,
                   else not isinstance(scene.source, ColmapSource) or scene.source.binary)
         write_colmap(model, model.point_xyz, errors, output_dir, binary=binary)
     found = build_info(read_scene(output_dir, "colmap"))
-    if report_file is not None:
-        write_text_atomic(report_file, dumps(found.to_json()))
-    if tables:
-        from lcfact.reports.render import info_tables
-
-        _print_tables(info_tables(found))
-    else:
-        click.echo(dumps(found.to_json()), nl=False)
+    _deliver(found.to_json(), report_file, tables, "info_tables", found)
 
 
 @cli.command()
@@ -674,7 +667,6 @@ def info(input: str, fmt: str | None, as_json: bool, table: bool,
     """
     from lcfact.io import read_scene
     from lcfact.io.colmap import SeveralModels
-    from lcfact.io.jsonio import dumps
     from lcfact.reports.info import Info, ModelsInfo, UnreadableModel, build_info, models_info
 
     def model(folder: str) -> Info | UnreadableModel:
@@ -707,16 +699,7 @@ def info(input: str, fmt: str | None, as_json: bool, table: bool,
                 models.append(model(str(d)))
                 step.advance()
             found = models_info(input, models)
-    if report_file is not None:
-        from lcfact.io.jsonio import write_text_atomic
-
-        write_text_atomic(report_file, dumps(found.to_json()))
-    if tables:
-        from lcfact.reports.render import info_tables
-
-        _print_tables(info_tables(found))
-    else:
-        click.echo(dumps(found.to_json()), nl=False)
+    _deliver(found.to_json(), report_file, tables, "info_tables", found)
 
 
 def main(argv: Sequence[str] | None = None) -> None:
