@@ -22,7 +22,11 @@ import numpy as np
 from lcfact.conventions import INFO_SCHEMA, VERSION
 from lcfact.geometry.factorize import class_counts, classify
 from lcfact.reports.conversion import Conversion
-from lcfact.reports.triangulation import StoredErrorCurrency, stored_error_currency
+from lcfact.reports.triangulation import (
+    ClassCounts,
+    StoredErrorCurrency,
+    stored_error_currency,
+)
 from lcfact.scene import Scene
 
 SCHEMA = INFO_SCHEMA
@@ -31,24 +35,6 @@ JSON = dict[str, Any]
 
 OBSERVATION_BINS = (0, 1, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10000, 20000, 50000)
 """Lower edges of the observations-per-image histogram's bins (the last is open)."""
-
-
-@dataclass(frozen=True)
-class ClassCounts:
-    """Images by the LC class of their 3x4 projection."""
-
-    pinhole: int
-    affine: int
-    general: int
-    invalid: int
-
-    def items(self) -> tuple[tuple[str, int], ...]:
-        """(class, count) by class."""
-        return (("pinhole", self.pinhole), ("affine", self.affine), ("general", self.general),
-                ("invalid", self.invalid))
-
-    def to_json(self) -> JSON:
-        return dict(self.items())
 
 
 @dataclass(frozen=True)

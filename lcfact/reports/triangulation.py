@@ -171,18 +171,20 @@ class TriangulationConventions:
 
 @dataclass(frozen=True)
 class ClassCounts:
-    """Images by the LC class of their projection, and those refused their factors."""
+    """Images by the LC class of their 3x4 projection, and (once factorized) those refused
+    their factors (``refused`` None: not factorized, as ``info`` counts them)."""
 
     pinhole: int
     affine: int
     general: int
     invalid: int
-    refused: int
+    refused: int | None = None
 
     def items(self) -> tuple[tuple[str, int], ...]:
-        """(class, count) in the report's order."""
-        return (("pinhole", self.pinhole), ("affine", self.affine), ("general", self.general),
-                ("invalid", self.invalid), ("refused", self.refused))
+        """(class, count) in the documents' order."""
+        out = (("pinhole", self.pinhole), ("affine", self.affine), ("general", self.general),
+               ("invalid", self.invalid))
+        return out if self.refused is None else (*out, ("refused", self.refused))
 
     def to_json(self) -> JSON:
         return dict(self.items())
