@@ -162,7 +162,7 @@ def _guard(input: str, fmt: str | None, files: dict[str, str | None],
     writable = ("colmap", *(m.FORMAT for m in CONVERTED))
     if folder is not None and (fmt or detect(input)) not in writable:
         raise UsageError("--output writes a COLMAP model and needs an input with camera models "
-                         "and poses (COLMAP, Bundler, NVM, OpenMVG)" + instead)
+                         "and poses (COLMAP, Bundler, NVM, OpenMVG, transforms.json)" + instead)
     check_outputs(*input_paths(input, fmt), files, ("--output", folder), overwrite=overwrite)
 
 

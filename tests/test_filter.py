@@ -90,7 +90,8 @@ def test_filter_needs_a_model_with_poses(tmp_path):
     res = CliRunner().invoke(cli, ["filter", str(HOUSE), "-o", str(tmp_path / "x")])
     assert res.exit_code == 2
     assert res.stderr == ("Error: --output writes a COLMAP model and needs an input with camera "
-                          "models and poses (COLMAP, Bundler, NVM, OpenMVG)\n")
+                          "models and poses (COLMAP, Bundler, NVM, OpenMVG, "
+                          "transforms.json)\n")
     assert not (tmp_path / "x").exists()
 
 

@@ -308,8 +308,8 @@ def test_cli_outputs(tmp_path):
     res = run("triangulate", str(HOUSE), "--output", str(tmp_path / "x"))
     assert res.exit_code == 2
     assert res.output == ("Error: --output writes a COLMAP model and needs an input with camera "
-                          "models and poses (COLMAP, Bundler, NVM, OpenMVG); use --ply or "
-                          "--p3d\n")
+                          "models and poses (COLMAP, Bundler, NVM, OpenMVG, transforms.json); use "
+                          "--ply or --p3d\n")
 
 
 def test_cli_cameras_only_input(tmp_path):

@@ -24,7 +24,7 @@ from lcfact.geometry.symmedian import STATUSES, symmedian_points
 from lcfact.kernels.filtering import MIN_DEPTH
 from lcfact.kernels.observations import reproject, undistorted
 from lcfact.kernels.triangulate import Triangulation, triangulate
-from lcfact.progress import Step
+from lcfact.progress import Quiet, Step
 from lcfact.scene import Scene
 from lcfact.types import F64, I64
 
@@ -200,7 +200,7 @@ def robust_triangulate(scene: Scene, factors: Factorization, threshold: float, *
         Of ``kept``; tracks without consensus have the status ``no_consensus``.
     consensus : Consensus
     """
-    say = step or (lambda _name: None)
+    say: Step = step or Quiet()
     say("finding each track's inliers")
     found = consensus(scene, view_geometry(factors), threshold, jit=jit)
     kept = subset(scene, found.inlier)
