@@ -39,6 +39,7 @@ from lcfact.kernels.triangulate import triangulate as _triangulate
 from lcfact.reports.triangulation import Report, build_report
 from lcfact.scene import Scene
 from lcfact.types import F64, I64
+from lcfact.words import counted
 
 Index = SupportsIndex | slice | Sequence[int] | Sequence[bool] | NDArray[np.integer[Any]] | \
     NDArray[np.bool_]
@@ -70,14 +71,16 @@ DERIVED: tuple[str, ...] = tuple(dict.fromkeys(
 
 
 def read(path: str | os.PathLike[str], format: str | None = None) -> Scene:
-    """Read a COLMAP model, a VGG data set, a camera list or a factors JSON.
+    """Read a COLMAP model, a VGG data set, a Bundler, NVM, OpenMVG or transforms.json file,
+    a camera list or a factors JSON.
 
     Parameters
     ----------
     path : str or path-like
         A file, a folder, a VGG file prefix, or ``"-"`` for standard input.
-    format : {"colmap", "vgg", "camlist", "factors"}, optional
-        Default: detected from ``path``.
+    format : str, optional
+        One of ``lcfact.conventions.INPUT_FORMATS`` ("colmap", "vgg", "bundler", "nvm",
+        "openmvg", "transforms", "camlist", "factors"). Default: detected from ``path``.
 
     Returns
     -------
@@ -234,7 +237,8 @@ class Factors:
             what = str(f.kind[0]) if f.ok[0] else f"{f.kind[0]}, no factors"
             return f"Factors({what}, {conventions})"
         counts = ", ".join(f"{n} {k}" for k, n in class_counts(f.kind).items() if n)
-        return f"Factors({len(f)} cameras{': ' if counts else ''}{counts}, {conventions})"
+        what = counted(len(f), "camera") + (f": {counts}" if counts else "")
+        return f"Factors({what}, {conventions})"
 
     def _out(self, a: NDArray[Any]) -> Any:
         """``a`` (N, ...) as returned: without its leading axis for a single camera."""
@@ -442,7 +446,8 @@ class Factors:
         if names is None:
             names = scene.names if scene is not None else [f"cam{i}" for i in range(n)]
         if len(names) != n:
-            raise ValueError(f"Expected `names` to have {n} entries, got {len(names)}")
+            raise ValueError(f"Expected `names` to have {counted(n, 'entry', 'entries')}, "
+                             f"got {len(names)}")
         doc_scene = Scene(cameras=self._cameras, names=tuple(str(s) for s in names),
                           format=scene.format if scene is not None else "camlist",
                           path=scene.path if scene is not None else "")

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import math
 import sys
-from collections.abc import Callable, Sequence
-from contextlib import AbstractContextManager, nullcontext
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any, TypeVar
 
@@ -19,7 +19,8 @@ import click
 from lcfact import __version__
 from lcfact.conventions import INPUT_FORMATS
 from lcfact.errors import InputError, LcfactError, UsageError
-from lcfact.progress import Quiet
+from lcfact.progress import Quiet, shown
+from lcfact.words import counted
 
 if TYPE_CHECKING:
     from lcfact.io.colmap.parse import ColmapModel
@@ -55,14 +56,13 @@ def _input_options(func: F) -> F:
     return click.argument("input", metavar="INPUT")(func)
 
 
-def _output_options(report: bool = True) -> Callable[[F], F]:
-    """``--json``, ``--table`` and (``report``) ``--report FILE``: the same in every command.
+def _output_options() -> Callable[[F], F]:
+    """``--json``, ``--table`` and ``--report FILE``: the same in every command.
 
     On a terminal the tables are the default, elsewhere (a pipe, a file) the JSON."""
     def apply(func: F) -> F:
-        if report:
-            func = click.option("--report", "report_file", type=click.Path(), default=None,
-                                help="Also write the JSON report to FILE.")(func)
+        func = click.option("--report", "report_file", type=click.Path(), default=None,
+                            help="Also write the JSON report to FILE.")(func)
         func = click.option("--table", is_flag=True, help="Print the tables for people "
                             "(the default on a terminal).")(func)
         return click.option("--json", "as_json", is_flag=True, help="Print JSON to stdout "
@@ -166,14 +166,18 @@ def _guard(input: str, fmt: str | None, files: dict[str, str | None],
     check_outputs(*input_paths(input, fmt), files, ("--output", folder), overwrite=overwrite)
 
 
-def _steps() -> AbstractContextManager[Quiet | Steps]:
-    """Progress on stderr where it is a terminal (rich's :class:`~lcfact.reports.render.Steps`);
-    elsewhere nothing, without loading rich."""
+@contextmanager
+def _steps() -> Iterator[Quiet | Steps]:
+    """Progress on stderr where it is a terminal (rich's :class:`~lcfact.reports.render.Steps`,
+    also told the notes of deep code: :func:`lcfact.progress.note`); elsewhere nothing,
+    without loading rich."""
     if not sys.stderr.isatty():  # CI logs get no bars, whatever FORCE_COLOR says
-        return nullcontext(Quiet())
+        yield Quiet()
+        return
     from lcfact.reports.render import Steps
 
-    return Steps()
+    with Steps() as steps, shown(steps):
+        yield steps
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
@@ -205,7 +209,7 @@ def cli() -> None:
               "two2three.")
 @click.option("--krt", is_flag=True, help="Add K, R, t and the centre (pinhole projections) "
               "and their difference to an RQ decomposition.")
-@_output_options(report=False)
+@_output_options()
 @_plot_option("the images' LC geometry")
 def factorize(
     input: str,
@@ -217,6 +221,7 @@ def factorize(
     krt: bool,
     as_json: bool,
     table: bool,
+    report_file: str | None,
     plot: str | None,
 ) -> None:
     """LC-factorize the 3x4 projection of every image of INPUT.
@@ -234,10 +239,9 @@ def factorize(
     from lcfact.kernels.factorize import factorize as lc_factorize
 
     tables = _tables(as_json, table)
-    _guard(input, fmt, {"-o": output, "--plot": plot})
+    _guard(input, fmt, {"-o": output, "--report": report_file, "--plot": plot})
     with _steps() as step:
-        step("reading")
-        scene = read_scene(input, fmt)
+        scene = read_scene(input, fmt, step)
         step("factorizing", len(scene.cameras))
         factorization = lc_factorize(scene.cameras, mirror=mirror, f_sign=f_sign)
         if plot is not None:
@@ -246,15 +250,16 @@ def factorize(
             step("plotting")
             plots.plot_cameras(scene, factorization, plot)
         text = None
-        if not tables or output is not None or as_json:
+        if not tables or output is not None or as_json or report_file is not None:
+            from lcfact.io.jsonio import write_text_atomic
             from lcfact.reports.factors import factors_document
 
             step("writing")
             text = dumps(factors_document(scene, factorization, matrices=matrices, krt=krt))
             if output is not None and output != "-":
-                from lcfact.io.jsonio import write_text_atomic
-
                 write_text_atomic(output, text)
+            if report_file is not None:  # the factors JSON is also the command's report
+                write_text_atomic(report_file, text)
     if tables:
         from lcfact.reports.render import factors_table
 
@@ -384,8 +389,7 @@ def triangulate(
         defaults.min_tri_angle if min_tri_angle is None else min_tri_angle,
         defaults.min_track_length if min_track_length is None else min_track_length)
     with _steps() as step:
-        step("reading")
-        scene = read_scene(input, fmt)
+        scene = read_scene(input, fmt, step)
         if scene.num_observations == 0:
             from lcfact.io.vgg import without_tracks
 
@@ -451,8 +455,9 @@ def triangulate(
     for g in failed:
         click.echo(f"Gate failed: {g.reason}", err=True)
     if not factorization.ok.all():
-        click.echo(f"Warning: {int((~factorization.ok).sum())} images have no LC factors; their "
-                   "observations were not used", err=True)
+        unfactored = counted(int((~factorization.ok).sum()), "image")
+        click.echo(f"Warning: no LC factors for {unfactored}; their observations were not "
+                   "used", err=True)
     if failed or not factorization.ok.all():
         sys.exit(1)
 
@@ -565,15 +570,13 @@ def filter_model(input: str, fmt: str | None, output_dir: str, max_reproj_error:
     _guard(input, fmt, {"--report": report_file}, output_dir, overwrite)
     thresholds = Thresholds(max_reproj_error, min_tri_angle, min_track_length)
     with _steps() as step:
-        step("reading")
-        scene = read_scene(input, fmt)
+        scene = read_scene(input, fmt, step)
         # cameras and images only (transforms.json): no point to filter, the model is
         # written as it is, as for a COLMAP model without points
         xyz = scene.points if scene.points is not None else np.zeros((scene.num_tracks, 3))
         step("filtering")
         centre, direction = view_rays(scene.cam_from_world)
         filtered = filter_points(scene, xyz, thresholds, centre, direction)
-        step("writing")
         model = model_of(scene)
         track, observation = scene_order(model, scene)
         keep_point = filtered.keep_point[track]
@@ -581,7 +584,7 @@ def filter_model(input: str, fmt: str | None, output_dir: str, max_reproj_error:
         binary = (output_type == "bin" if output_type is not None
                   else not isinstance(scene.source, ColmapSource) or scene.source.binary)
         write_colmap(kept, kept.point_xyz, filtered.error[track][keep_point], output_dir,
-                     binary=binary)
+                     binary=binary, step=step)
     report = FilterReport(scene.path, scene.format, str(output_dir),
                           FilterSummary.of(filtered, thresholds), Conversion.of(scene.source))
     _deliver(report.to_json(), report_file, tables, "filter_table", report.summary,
@@ -628,9 +631,8 @@ def convert(input: str, fmt: str | None, output_dir: str, overwrite: bool,
     tables = _tables(as_json, table)
     _guard(input, fmt, {"--report": report_file}, output_dir, overwrite)
     with _steps() as step:
-        step("reading")
-        scene = read_scene(input, fmt)
-        step("writing")
+        scene = read_scene(input, fmt, step)
+        step("measuring the errors")
         model = model_of(scene)
         # the errors of the model as written: its rotations are unit quaternions (a file's
         # rotation written to 11 digits is one only to roundoff)
@@ -641,7 +643,7 @@ def convert(input: str, fmt: str | None, output_dir: str, overwrite: bool,
                 written, written.points, written.obs_xy)[0], written.num_tracks)
         binary = (output_type.lower() == "bin" if output_type is not None
                   else not isinstance(scene.source, ColmapSource) or scene.source.binary)
-        write_colmap(model, model.point_xyz, errors, output_dir, binary=binary)
+        write_colmap(model, model.point_xyz, errors, output_dir, binary=binary, step=step)
     found = build_info(read_scene(output_dir, "colmap"))
     _deliver(found.to_json(), report_file, tables, "info_tables", found)
 
@@ -687,9 +689,8 @@ def info(input: str, fmt: str | None, as_json: bool, table: bool,
                     continue
     found: Info | ModelsInfo
     with _steps() as step:
-        step("reading")
         try:
-            scene = read_scene(input, fmt)
+            scene = read_scene(input, fmt, step)
             step("measuring the stored errors")
             found = build_info(scene)
         except SeveralModels as several:  # a parent of models: list each with its counts

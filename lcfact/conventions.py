@@ -20,7 +20,10 @@ TRIANGULATION_SCHEMA = "lcfact.triangulation/2"
 FILTER_SCHEMA = "lcfact.filter/2"
 """``lcfact filter``'s JSON report."""
 INFO_SCHEMA = "lcfact.info/2"
-"""``lcfact info``'s JSON."""
+"""``lcfact info``'s JSON of one model."""
+MODELS_INFO_SCHEMA = "lcfact.info-models/2"
+"""``lcfact info``'s JSON of a folder holding several COLMAP models: ``models`` holds
+one ``lcfact.info/2`` document per model (or ``{input, error}`` for one that cannot be read)."""
 MODEL_SCHEMA = "lcfact.model/1"
 """The marker file in every COLMAP model folder lcfact writes."""
 

@@ -16,7 +16,7 @@ from conftest import ROOT
 PACKAGE = ROOT / "lcfact"
 
 CORE = {"lcfact.errors", "lcfact.types", "lcfact.conventions", "lcfact.scene",
-        "lcfact.progress"}
+        "lcfact.progress", "lcfact.words"}
 RANKS = {"geometry": 1, "kernels": 2, "io": 3, "reports": 4, "api": 5, "cli": 6, "__main__": 6}
 
 

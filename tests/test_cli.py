@@ -221,3 +221,108 @@ def test_progress_on_a_terminal_only(monkeypatch):
     with render.Steps() as step:
         step("reading")
         assert step.progress is None
+
+
+def test_progress_counts_bytes_and_tells_notes(monkeypatch):
+    """A step in bytes counts MiB; a note is printed above the bars and stays."""
+    import io
+
+    import rich.console
+
+    from lcfact import progress
+    from lcfact.reports import render
+
+    buf = io.StringIO()
+    real = rich.console.Console
+    monkeypatch.setattr(render, "Console",
+                        lambda **k: real(file=buf, force_terminal=True, width=120))
+    with render.Steps() as step, progress.shown(step):
+        step("reading", 3 << 20, progress.BYTES)
+        step.advance(1 << 20)
+        progress.note("compiling")
+        assert step.progress is not None
+        step.progress.refresh()
+    out = buf.getvalue()
+    assert "1.0/3.0 MiB" in out and "lcfact: compiling" in out
+    progress.note("nobody shows this")  # outside shown(): nothing, no error
+
+
+def test_first_run_says_the_kernels_compile(tmp_path, monkeypatch):
+    """numba's cache is looked up where numba puts it: no index (or an index older than the
+    source) means the kernels compile now, and the progress shown is told so."""
+    import hashlib
+    import os
+
+    pytest.importorskip("numba")
+    from lcfact import progress
+    from lcfact.kernels import numba_loader, numba_symmedian
+
+    monkeypatch.setattr(numba_loader.numba.config, "CACHE_DIR", str(tmp_path))
+    source = Path(numba_symmedian.__file__).resolve()
+    notes: list[str] = []
+
+    class Notes(progress.Quiet):
+        def note(self, text: str) -> None:
+            notes.append(text)
+
+    with progress.shown(Notes()):
+        numba_loader.announce(str(source))
+        sub = tmp_path / (f"{source.parent.name}_"
+                          f"{hashlib.sha1(str(source.parent).encode()).hexdigest()}")
+        sub.mkdir()
+        index = sub / f"{source.stem}._kernel-35.py311.nbi"
+        index.write_bytes(b"")
+        os.utime(index, (source.stat().st_mtime - 10,) * 2)  # older than the source: stale
+        numba_loader.announce(str(source))
+        os.utime(index, (source.stat().st_mtime + 10,) * 2)
+        numba_loader.announce(str(source))  # cached: nothing said
+    assert len(notes) == 2 and "compiling the numba kernels of numba_symmedian" in notes[0]
+    assert str(tmp_path) in notes[0]
+
+
+def test_writing_a_model_counts_its_files(tmp_path):
+    """filter and convert tell the files of the model as they are written."""
+    from lcfact.io.colmap.parse import read_model
+    from lcfact.io.colmap.write import write_colmap
+
+    model = read_model(HEXGP_BIN)
+
+    from lcfact.progress import Quiet
+
+    class Recorder(Quiet):
+        def __init__(self) -> None:
+            self.steps: list[list] = []
+
+        def __call__(self, name: str, total: int | None = None, unit: str = "") -> None:
+            self.steps.append([name, total, 0])
+
+        def advance(self, n: int = 1) -> None:
+            self.steps[-1][2] += n
+
+    rec = Recorder()
+    write_colmap(model, model.point_xyz, model.point_error, tmp_path / "m", binary=True,
+                 step=rec)
+    files = sorted(p.name for p in (tmp_path / "m").iterdir() if not p.name.startswith("."))
+    assert rec.steps == [["writing (files)", len(files), len(files)]]
+    assert "rigs.bin" in files and "frames.bin" in files
+
+
+def test_counts_are_worded_in_the_singular_too(tmp_path):
+    """"1 image", never "1 images": a one-camera list's table title and a points3D.bin cut in
+    its only record."""
+    f = tmp_path / "cams.txt"
+    f.write_text("800 0 320 1\n0 800 240 2\n0 0 1 3\n")
+    out = run("factorize", str(f), "--table").output
+    assert "1 image)" in out and "1 images" not in out
+    d = tmp_path / "m"
+    d.mkdir()
+    for name in ("cameras.bin", "images.bin"):
+        (d / name).write_bytes((HEXGP_BIN / name).read_bytes())
+    data = (HEXGP_BIN / "points3D.bin").read_bytes()
+    one = bytearray(data[:8 + 51 + 8])  # one point of a track of 1, its element cut
+    one[:8] = (1).to_bytes(8, "little")
+    one[8 + 43:8 + 51] = (1).to_bytes(8, "little")
+    (d / "points3D.bin").write_bytes(bytes(one[:8 + 51 + 4]))
+    res = run("info", str(d), "--json")
+    assert res.exit_code == 2
+    assert "(record 1 of 1) needs 59 bytes (a track of 1 element), found 55" in res.stderr

@@ -267,6 +267,7 @@ def test_info_lists_every_model(two_models, monkeypatch):
     res = run("info", "proj/sparse", "--json")
     assert res.exit_code == 0
     doc = json.loads(res.stdout)
+    assert doc["schema"] == "lcfact.info-models/2"  # its own schema: another shape
     models = doc["models"]
     assert [m["input"]["path"] for m in models] == ["proj/sparse/0", "proj/sparse/1"]
     for m in models:  # each entry is that model's own info
@@ -455,7 +456,7 @@ def test_warning_on_unfactored_cameras_survives_a_failed_gate(tmp_path):
     assert res.exit_code == 1
     lines = res.stderr.splitlines()
     assert lines[0].startswith("Gate failed: ")
-    assert lines[-1] == ("Warning: 1 images have no LC factors; their observations were not "
+    assert lines[-1] == ("Warning: no LC factors for 1 image; their observations were not "
                          "used")
 
 

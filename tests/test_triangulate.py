@@ -347,19 +347,28 @@ def test_progress_counts_observations_and_points(jit):
         def __init__(self) -> None:
             self.steps: list[list] = []
 
-        def __call__(self, name: str, total: int | None = None) -> None:
+        def __call__(self, name: str, total: int | None = None, unit: str = "") -> None:
             self.steps.append([name, total, 0])
 
         def advance(self, n: int = 1) -> None:
             self.steps[-1][2] += n
 
-    scene = read_scene(str(BARTOSZEK))
+        def note(self, text: str) -> None:
+            pass
+
+    from lcfact.io import read_scene as read_counted
+
     rec = Recorder()
+    scene = read_counted(str(BARTOSZEK), step=rec)
     triangulate(scene, factorize(scene.cameras), refine=True, step=rec, jit=jit)
     counted = {name: (total, done) for name, total, done in rec.steps if total is not None}
+    size = sum(f.stat().st_size for f in BARTOSZEK.iterdir()
+               if f.stem in ("cameras", "images", "points3D", "rigs", "frames"))
     assert counted == {
+        "reading": (size, size),
         "undistorting and triangulating symmedian points (observations)":
             (scene.num_observations, scene.num_observations),
+        "reprojecting (observations)": (2 * scene.num_observations,) * 2,
         "refining (L2, points)": (scene.num_tracks, scene.num_tracks)}
 
 

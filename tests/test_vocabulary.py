@@ -364,13 +364,28 @@ def test_vocabulary_table_is_in_the_readme():
         assert word in section, word
 
 
-@pytest.mark.skipif(shutil.which("jq") is None or shutil.which("bash") is None,
-                    reason="the README's examples pipe into jq")
+@pytest.mark.skipif(shutil.which("bash") is None, reason="the README's examples are bash")
 def test_readme_transcripts_are_the_real_output():
     """Every command of the README's console blocks runs and prints its transcript exactly
-    (regenerate with tests/readme/regenerate.py)."""
+    (regenerate with tests/readme/regenerate.py; where jq is not installed, its stand-in
+    tests/readme/bin/jq runs the README's filters in libjq)."""
     assert len(readme.commands(README)) >= 12
     same_but_roundoff(readme.regenerate(README), README)
+
+
+@pytest.mark.skipif(shutil.which("jq") is None, reason="compared with the jq command")
+def test_the_jq_stand_in_prints_what_jq_prints(tmp_path, monkeypatch):
+    """Each README command piping into jq prints the same through the stand-in that runs
+    where jq is not installed (tests/readme/bin/jq) as through jq."""
+    piped = [c for c in readme.commands(README) if "jq " in c]
+    assert len(piped) >= 5
+    (tmp_path / "fixtures").symlink_to(FIXTURES)
+    which = shutil.which
+    real = [readme.run(c, tmp_path) for c in piped]
+    monkeypatch.setattr(readme.shutil, "which", lambda n: None if n == "jq" else which(n))
+    stand_in = [readme.run(c, tmp_path) for c in piped]
+    for a, b in zip(stand_in, real, strict=True):
+        same_but_roundoff(a, b)
 
 
 _RULE = re.compile(r"[ ─━]+")

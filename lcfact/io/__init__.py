@@ -28,6 +28,7 @@ from lcfact.errors import InputError
 from lcfact.io import bundler, camlist, colmap, factors_json, nvm, openmvg, transforms, vgg
 from lcfact.io.outputs import STDIN_PATH
 from lcfact.io.text import STDIN, decode, read_bytes
+from lcfact.progress import BYTES, Quiet, Step
 from lcfact.scene import Scene
 
 FORMATS = INPUT_FORMATS
@@ -126,7 +127,7 @@ def _regular(fd: int) -> bool:
         return False
 
 
-def read_scene(path: str | Path, fmt: str | None = None) -> Scene:
+def read_scene(path: str | Path, fmt: str | None = None, step: Step | None = None) -> Scene:
     """Read ``path`` as ``fmt``, or as the detected format.
 
     Parameters
@@ -135,10 +136,17 @@ def read_scene(path: str | Path, fmt: str | None = None) -> Scene:
         File, folder, VGG prefix, or ``-`` for standard input.
     fmt : str, optional
         One of :data:`FORMATS`.
+    step : Step, optional
+        Told the step "reading" with the size of the files read (bytes), and each file's
+        size as it is read.
     """
     if fmt is not None and fmt not in FORMATS:
         raise InputError(path, f"unknown format {fmt!r}; expected one of {', '.join(FORMATS)}")
-    scene = _read(path, fmt)
+    tally = _Tally(step or Quiet())
+    files = input_paths(path, fmt)[0] if str(path) != STDIN else ()
+    tally("reading", sum(f.stat().st_size for f in files if f.is_file()) or None, BYTES)
+    scene = _read(path, fmt, tally)
+    tally.finish()
     bad = ~np.isfinite(scene.cameras).all(axis=(1, 2))
     if bad.any():
         i = int(np.argmax(bad))
@@ -148,11 +156,35 @@ def read_scene(path: str | Path, fmt: str | None = None) -> Scene:
     return scene
 
 
-def _read(path: str | Path, fmt: str | None) -> Scene:
+class _Tally:
+    """A step that remembers what was counted, so that the bytes a reader does not count
+    file by file are counted when it is done."""
+
+    def __init__(self, step: Step) -> None:
+        self.step, self.total, self.done = step, 0, 0
+
+    def __call__(self, name: str, total: int | None = None, unit: str = "") -> None:
+        self.total = total or 0
+        self.step(name, total, unit)
+
+    def advance(self, n: int = 1) -> None:
+        self.done += n
+        self.step.advance(n)
+
+    def note(self, text: str) -> None:
+        self.step.note(text)
+
+    def finish(self) -> None:
+        """Count what is left of the total."""
+        if self.total > self.done:
+            self.advance(self.total - self.done)
+
+
+def _read(path: str | Path, fmt: str | None, step: Step) -> Scene:
     detected = fmt is None
     fmt = fmt or detect(path)
     if fmt == "colmap":
-        return colmap.read(path)
+        return colmap.read(path, step)
     if fmt == "vgg":
         return vgg.read(path)
     for module in CONVERTED:

@@ -43,6 +43,7 @@ from lcfact.io.text import decode, read_bytes
 from lcfact.io.tokens import PointRecords, Tokens, point_block, sniff
 from lcfact.scene import CameraModel, Scene
 from lcfact.types import F64
+from lcfact.words import counted
 
 FORMAT = "bundler"
 HEADER = b"# Bundle file v"
@@ -102,8 +103,8 @@ def _names(found: Path, ncam: int, notes: list[str]) -> tuple[list[str], Path | 
         if fields:
             names.append(fields[0].removeprefix("./"))
     if len(names) != ncam:
-        raise InputError(lst, f"{len(names)} {'image' if len(names) == 1 else 'images'} "
-                         f"listed, but {found.name} has {ncam} cameras")
+        raise InputError(lst, f"{counted(len(names), 'image')} listed, but {found.name} has "
+                         f"{counted(ncam, 'camera')}")
     return names, lst.parent
 
 
@@ -162,8 +163,8 @@ def read(path: str | Path) -> Scene:
     keep = ~zero[cam]
     dropped = int((~keep).sum())
     if dropped:
-        notes.append(f"{dropped} observations of unreconstructed cameras dropped (Bundler's "
-                     "own reader drops them too)")
+        notes.append(f"{counted(dropped, 'observation')} of unreconstructed cameras dropped "
+                     "(Bundler's own reader drops them too)")
     index = np.full(ncam, -1, np.int64)
     index[kept] = np.arange(len(kept))
     view = index[cam[keep]]
@@ -182,7 +183,7 @@ def read(path: str | Path) -> Scene:
     if from_files < n:
         notes.append("image sizes derived from the keypoints (the file has none)"
                      if from_files == 0 else
-                     f"image sizes of {n - from_files} of {n} images derived from the "
+                     f"image sizes of {n - from_files} of {counted(n, 'image')} derived from the "
                      "keypoints (the others read from the image files)")
     cx, cy = w / 2.0, h / 2.0
     c = cams[kept]

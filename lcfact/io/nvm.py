@@ -42,6 +42,7 @@ from lcfact.io.text import decode, read_bytes
 from lcfact.io.tokens import PointRecords, Tokens, point_block, sniff
 from lcfact.scene import CameraModel, Scene
 from lcfact.types import F64, I64
+from lcfact.words import counted
 
 FORMAT = "nvm"
 MAGIC = b"NVM_V3"
@@ -123,8 +124,8 @@ def read(path: str | Path) -> Scene:
         raise t.fail(k, "no model in the file (expected the number of cameras of model 0)")
     m0 = models[0]
     if len(m0.starts) == 0:
-        raise t.fail(m0.point_tok, f"model 0 has no points: its {len(m0.names)} images are "
-                     "VisualSfM's unregistered images (no model is reconstructed)")
+        raise t.fail(m0.point_tok, f"model 0 has no points: its {counted(len(m0.names), 'image')} "
+                     "are VisualSfM's unregistered images (no model is reconstructed)")
     notes: list[str] = []
     unrec: list[Unreconstructed] = []
     if len(models) > 1:
@@ -247,8 +248,8 @@ def _scene(path: str | Path, found: Path, t: Tokens, variant: str, fixed: F64 | 
     if not known.all():
         notes.append("image sizes derived from the keypoints (the file has none)"
                      if not known.any() else
-                     f"image sizes of {int((~known).sum())} of {n} images derived from the "
-                     "keypoints (the others read from the image files)")
+                     f"image sizes of {int((~known).sum())} of {counted(n, 'image')} derived "
+                     "from the keypoints (the others read from the image files)")
     obs_xy = np.stack([cx[view] + u[:, 0], cy[view] + u[:, 1] * fy / fx], axis=1)
     fy_all = f * fy / fx
     shared = fixed is not None and bool((f == f[0]).all())

@@ -45,6 +45,7 @@ from lcfact.io.converted import ConvertedSource, Unreconstructed
 from lcfact.io.text import decode, read_bytes
 from lcfact.scene import CameraModel, Scene
 from lcfact.types import F64, I64
+from lcfact.words import counted
 
 FORMAT = "openmvg"
 
@@ -698,9 +699,9 @@ def read(path: str | Path) -> Scene:
     del doc
     track, view, xy, points, point_ids, dropped = _tracks(r, landmarks, view_ids, all_view_ids)
     if dropped:
-        notes.append(f"{dropped} observations in unreconstructed views dropped")
+        notes.append(f"{counted(dropped, 'observation')} in unreconstructed views dropped")
     if control:
-        notes.append(f"{control} control points (ground control, with their own "
+        notes.append(f"{counted(control, 'control point')} (ground control, with their own "
                      "observations) not read")
     return Scene(
         cameras=kmat @ cam_from_world,

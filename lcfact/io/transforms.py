@@ -39,6 +39,7 @@ from lcfact.io.imagesize import image_size
 from lcfact.io.text import decode, read_bytes
 from lcfact.scene import CameraModel, Scene
 from lcfact.types import F64
+from lcfact.words import counted
 
 FORMAT = "transforms"
 
@@ -254,15 +255,16 @@ def read(path: str | Path) -> Scene:
     if n == 0:
         first = (f": {unreconstructed[0].name}: {unreconstructed[0].reason}"
                  if unreconstructed else "")
-        raise InputError(found, "no camera: " + (f"none of the {len(frames)} frames has a "
-                         f"camera lcfact converts{first}" if frames else "frames is empty"))
+        raise InputError(found, "no camera: " + (
+            f"none of the {counted(len(frames), 'frame')} has a camera lcfact converts{first}"
+            if frames else "frames is empty"))
     exact, cam_from_world = _poses(np.array(c2w).reshape(n, 3, 4), notes)
     ids = {key: j + 1 for j, key in enumerate(dict.fromkeys(intrinsics))}
     models = tuple(CameraModel(m, w, h, params, ids[(m, w, h, params)])
                    for m, w, h, params in intrinsics)
     k = np.array([_k(cm) for cm in models]).reshape(n, 3, 3)
     if sizes_from_images:
-        notes.append(f"image sizes of {sizes_from_images} frames read from the images' "
+        notes.append(f"image sizes of {counted(sizes_from_images, 'frame')} read from the images' "
                      "headers (the file has no w, h)")
     if k3_used and variant == "instant-ngp":
         notes.append("k3 taken as OpenCV's (nerfstudio's reading); instant-ngp's OpenCV lens "

@@ -24,6 +24,7 @@ from lcfact.errors import InputError
 from lcfact.io import camlist
 from lcfact.io.text import integer, lines, read_text, table
 from lcfact.scene import Scene
+from lcfact.words import counted
 
 FORMAT = "vgg"
 
@@ -151,8 +152,8 @@ def _parse_nview(path: Path, text: str, nviews: int,
                        and len(tokens) > nviews else "")
             raise InputError(
                 path,
-                f"expected {nviews} entries (one per image with a .P file), found "
-                f"{len(tokens)}{lacking}",
+                f"expected {counted(nviews, 'entry', 'entries')} (one per image with a .P "
+                f"file), found {len(tokens)}{lacking}",
                 line=lineno,
             )
         entries = []
@@ -234,14 +235,16 @@ def read(path: str | Path) -> Scene:
                 first = np.flatnonzero(sel)[np.argmax(bad)]
                 raise InputError(
                     files.nview,
-                    f"corner index {index[first]} is beyond {cf.name} ({len(pts)} corners)",
+                    f"corner index {index[first]} is beyond {cf.name} "
+                    f"({counted(len(pts), 'corner')})",
                     line=int(line_of[track[first]]),
                 )
             xy[sel] = pts.reshape(-1, 2)[index[sel]]
         if points is not None and len(points) != len(rows):
             raise InputError(
                 files.p3d or path,
-                f"{len(points)} points, but {files.nview.name} has {len(rows)} tracks (one "
+                f"{counted(len(points), 'point')}, but {files.nview.name} has "
+                f"{counted(len(rows), 'track')} (one "
                 "per point)",
             )
         num_tracks = len(rows)

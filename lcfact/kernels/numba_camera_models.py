@@ -28,8 +28,10 @@ from lcfact.geometry.camera_models import (
     Packed,
 )
 from lcfact.geometry.cheirality import Cheirality
-from lcfact.kernels.numba_loader import numba, prange
+from lcfact.kernels.numba_loader import announce, numba, prange
 from lcfact.types import F64
+
+announce(__file__)
 
 EPS = 2.220446049250313e-16
 """COLMAP's ``std::numeric_limits<double>::epsilon()``."""

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from lcfact.kernels.numba_loader import numba, prange
+from lcfact.kernels.numba_loader import announce, numba, prange
+
+announce(__file__)
 
 
 @numba.njit(cache=True)

@@ -12,8 +12,10 @@ import math
 
 import numpy as np
 
-from lcfact.kernels.numba_loader import numba, prange
+from lcfact.kernels.numba_loader import announce, numba, prange
 from lcfact.types import F64
+
+announce(__file__)
 
 OUT_NAMES = ("f", "sigma", "tau", "u", "v", "alpha", "x_s", "y_s", "z_s", "r", "theta", "c",
              "d", "u_s", "v_s", "scale", "residual", "in_front", "status")

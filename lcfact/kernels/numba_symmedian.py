@@ -11,8 +11,10 @@ import math
 
 import numpy as np
 
-from lcfact.kernels.numba_loader import numba, prange
+from lcfact.kernels.numba_loader import announce, numba, prange
 from lcfact.types import F64
+
+announce(__file__)
 
 
 @numba.njit(cache=True)

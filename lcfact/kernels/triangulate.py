@@ -134,7 +134,8 @@ def triangulate(
         geometry, track, view, pixels,
         scene.num_tracks, by_track=scene.by_track, jit=jit)  # undistorted pixels: a chunk at a time
     rayless = int(scene.num_observations - points.views.sum())
-    say("reprojecting")
+    passes = 1 + (scene.points is not None)  # the symmedian points, the input's own
+    say("reprojecting (observations)", passes * len(track))
     # COLMAP views: in front is camera-frame z > 0; other inputs: the majority's side
     front = 1.0 if scene.cam_from_world is not None else None
     cheirality = Cheirality(
@@ -143,6 +144,7 @@ def triangulate(
     err, behind_obs = reprojection_errors(scene, points.xyz, observed, cheirality=cheirality,
                                           jit=jit)
     assert behind_obs is not None
+    say.advance(len(track))
     behind = np.bincount(track[behind_obs], minlength=scene.num_tracks) > 0
     zero = _zero_baseline(scene.by_track, view, geometry.centre) & (points.views >= 2)
     points.xyz[zero] = np.nan
@@ -154,6 +156,7 @@ def triangulate(
     original_error = None
     if scene.points is not None:
         original_error = reprojection_errors(scene, scene.points, observed, jit=jit)[0]
+        say.advance(len(track))
     refined = refined_error = None
     if refine:
         say("refining (L2, points)", scene.num_tracks)

@@ -7,6 +7,7 @@ from typing import Any
 
 from lcfact.io.converted import ConvertedSource
 from lcfact.scene import Source
+from lcfact.words import counted
 
 
 @dataclass(frozen=True)
@@ -45,6 +46,6 @@ class Conversion:
         if self.unreconstructed:
             shown = ", ".join(f"{n} ({r})" for n, r in self.unreconstructed[:10])
             more = len(self.unreconstructed) - 10
-            out.append(f"{len(self.unreconstructed)} images not reconstructed: {shown}"
+            out.append(f"{counted(len(self.unreconstructed), 'image')} not reconstructed: {shown}"
                        + (f", and {more} more" if more > 0 else ""))
         return out

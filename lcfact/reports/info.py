@@ -19,7 +19,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from lcfact.conventions import INFO_SCHEMA, VERSION
+from lcfact.conventions import INFO_SCHEMA, MODELS_INFO_SCHEMA, VERSION
 from lcfact.geometry.factorize import class_counts, classify
 from lcfact.reports.conversion import Conversion
 from lcfact.reports.triangulation import (
@@ -208,7 +208,7 @@ class ModelsInfo:
     path: str
     models: tuple[Info | UnreadableModel, ...]
 
-    SCHEMA: ClassVar[str] = SCHEMA
+    SCHEMA: ClassVar[str] = MODELS_INFO_SCHEMA
 
     def to_json(self) -> JSON:
         return {"schema": self.SCHEMA, "lcfact_version": VERSION,

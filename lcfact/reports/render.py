@@ -17,6 +17,7 @@ from rich.console import Console, Group, RenderableType
 from rich.table import Table
 
 from lcfact.reports.info import Info, ModelsInfo, UnreadableModel
+from lcfact.words import counted
 
 if TYPE_CHECKING:
     from rich.progress import Progress, TaskID
@@ -37,8 +38,8 @@ def console() -> Console:
 class Steps:
     """Progress on stderr, only when stderr is a terminal: one line per step with its elapsed
     time, cleared when the command ends. A step whose size is known (``total``: images,
-    models, points, ...) shows its count, a bar and the time left as it advances; the others
-    a pulsing bar.
+    models, points, bytes read, ...) shows its count, a bar and the time left as it advances;
+    the others a pulsing bar. A note is printed above the bars, and stays.
 
     Use as a context manager; calling it with a step's name (and its ``total``, if known)
     starts that step and ends the one before; :meth:`advance` counts the step's items done.
@@ -47,7 +48,6 @@ class Steps:
     def __init__(self) -> None:
         from rich.progress import (
             BarColumn,
-            MofNCompleteColumn,
             Progress,
             SpinnerColumn,
             TextColumn,
@@ -58,7 +58,7 @@ class Steps:
         stderr = Console(stderr=True)
         self.progress: Progress | None = Progress(
             SpinnerColumn(), TextColumn("lcfact: {task.description}"), BarColumn(),
-            MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(),
+            _count_column(), TimeElapsedColumn(), TimeRemainingColumn(),
             console=stderr, transient=True) if stderr.is_terminal else None
         self.task: TaskID | None = None
 
@@ -71,18 +71,44 @@ class Steps:
         if self.progress is not None:
             self.progress.__exit__(None, None, None)
 
-    def __call__(self, name: str, total: int | None = None) -> None:
+    def __call__(self, name: str, total: int | None = None, unit: str = "") -> None:
         if self.progress is None:
             return
         if self.task is not None:  # the previous step is done: its bar fills, time stops
             done = self.progress.tasks[-1].total or 1
             self.progress.update(self.task, total=done, completed=done)
-        self.task = self.progress.add_task(name, total=total)
+        self.task = self.progress.add_task(name, total=total, unit=unit)
 
     def advance(self, n: int = 1) -> None:
         """``n`` more items of the current step are done."""
         if self.progress is not None and self.task is not None:
             self.progress.advance(self.task, n)
+
+    def note(self, text: str) -> None:
+        """Print ``text`` (``lcfact: text``) above the bars."""
+        if self.progress is not None:
+            self.progress.console.print(f"lcfact: {text}", markup=False, highlight=False)
+
+
+def _count_column() -> Any:
+    """The column "done/total" of a step of known size (MiB for a step in bytes)."""
+    from rich.progress import ProgressColumn
+    from rich.text import Text
+
+    from lcfact.progress import BYTES
+
+    class Count(ProgressColumn):
+        def render(self, task: Any) -> Text:
+            if task.total is None:
+                return Text("")
+            if task.fields.get("unit") == BYTES:
+                mib = 1 << 20
+                return Text(f"{task.completed / mib:.1f}/{task.total / mib:.1f} MiB",
+                            style="progress.download")
+            return Text(f"{int(task.completed)}/{int(task.total)}",
+                        style="progress.download")
+
+    return Count()
 
 
 def _table(title: str, **options: Any) -> Table:
@@ -106,7 +132,8 @@ def _finite(x: float, digits: int = 6) -> str:
 
 def factors_table(scene: Scene, factorization: Factorization) -> Table:
     """One row per image: LC class, main parameters, residual, status."""
-    t = _table(f"LC factors of {scene.path} ({scene.format}, {len(factorization)} images)")
+    t = _table(f"LC factors of {scene.path} "
+               f"({scene.format}, {counted(len(factorization), 'image')})")
     for column in ("image", "class", "f|rho", "sigma", "tau", "u, v", "alpha", "centre|dir",
                    "resid."):
         t.add_column(column, justify="left" if column in ("image", "class") else "right")
@@ -173,8 +200,8 @@ def report_tables(report: Report) -> Group:
     if report.robust is not None:
         r = report.robust
         parts.append(f"robust (--max-reproj-error {r.threshold:g} px): {r.outliers} of "
-                     f"{r.observations} observations are outliers, left out; "
-                     f"{r.no_consensus} points without consensus")
+                     f"{counted(r.observations, 'observation')} are outliers, left out; "
+                     f"{counted(r.no_consensus, 'point')} without consensus")
     if report.filter is not None:
         parts.append(filter_table(report.filter, "point filter (what --output writes)"))
     angles = report.angles
@@ -184,9 +211,10 @@ def report_tables(report: Report) -> Group:
                      + ", ".join(f"{share:.1%} below {lim:g}" for lim, share in angles.below))
     refinement = report.refinement
     if refinement is not None:
-        line = (f"refinement: {refinement.converged} of {refinement.points} points converged "
-                f"in {refinement.iterations} iterations; {refinement.improved} improved, "
-                f"{refinement.worse_than_start} worse than their start")
+        line = (f"refinement: {refinement.converged} of "
+                f"{counted(refinement.points, 'point')} converged in "
+                f"{counted(refinement.iterations, 'iteration')}; {refinement.improved} "
+                f"improved, {refinement.worse_than_start} worse than their start")
         not_worse = refinement.not_worse_than_original
         if not_worse is not None:
             line += (f"; {not_worse.points} of {not_worse.of} not worse than the original "

@@ -26,6 +26,7 @@ from lcfact.reports.conversion import Conversion
 from lcfact.reports.filtering import FilterSummary
 from lcfact.scene import Scene
 from lcfact.types import F64
+from lcfact.words import counted
 
 SCHEMA = TRIANGULATION_SCHEMA
 STORED_ERROR_TOL = 1e-6
@@ -842,7 +843,7 @@ def evaluate_gates(report: Report, gates: Gates,
     final = sets.final.statistics
     counts = report.counts
     nothing = (f"no triangulated observations ({counts.triangulated} of "
-               f"{counts.points} points triangulated; status "
+               f"{counted(counts.points, 'point')} triangulated; status "
                + ", ".join(f"{k} {v}" for k, v in counts.status.items() if v) + ")")
     out = []
     measures: tuple[tuple[GateName, float | None, float | None, str], ...] = (

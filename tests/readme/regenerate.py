@@ -53,8 +53,11 @@ def commands(text: str) -> list[str]:
 
 def run(command: str, cwd: Path) -> str:
     """What ``command`` prints on a terminal (stderr first, then stdout), lines stripped."""
+    path = [str(ROOT / ".venv" / "bin"), os.environ.get("PATH", "")]
+    if shutil.which("jq") is None:  # the README pipes into jq: its stand-in (libjq, test extra)
+        path.insert(1, str(Path(__file__).parent / "bin"))
     env = {**os.environ, "COLUMNS": str(COLUMNS), "NO_COLOR": "1", "TERM": "xterm",
-           "PATH": f"{ROOT / '.venv' / 'bin'}{os.pathsep}{os.environ.get('PATH', '')}"}
+           "PATH": os.pathsep.join(path)}
     env.pop("FORCE_COLOR", None)
     argv = ["bash", "-o", "pipefail", "-c", command]
     if "|" in command:  # lcfact writes into a pipe, and jq or head print uncoloured

@@ -40,6 +40,7 @@ from lcfact.io.colmap.format import (
     MAX_ID32,
     MODEL_FILES,
     PARTS,
+    POINT_HEADER,
     POINT_LENGTH,
     POINT_RECORD,
     TRACK_ELEMENT,
@@ -49,8 +50,10 @@ from lcfact.io.colmap.format import (
 )
 from lcfact.io.colmap.stream import Fallback, index_of, read_arrays, walk_records
 from lcfact.io.text import decode, lines, read_bytes
+from lcfact.progress import Quiet, Step
 from lcfact.scene import CameraModel, Scene, Source
 from lcfact.types import F64, I64
+from lcfact.words import counted
 
 FORMAT = "colmap"
 MAX_COUNT = 10**10
@@ -188,7 +191,7 @@ def rig_frame_rows(path: Path, data: bytes) -> list[list[str]]:
             rows, end = (rigs_from_bin if part == "rigs" else frames_from_bin)(data)
         except struct.error:
             raise InputError(path, f"truncated file: the {part} its header counts do not fit "
-                             f"in its {len(data)} bytes") from None
+                             f"in its {counted(len(data), 'byte')}") from None
         if end != len(data):
             raise InputError(path, f"{len(data) - end} bytes after the last of the "
                              f"{len(rows)} {part} its header counts", record=f"byte {end}")
@@ -255,15 +258,16 @@ class _Bin:
         if self.pos > end:  # a record before ran past the end, by its own count
             raise InputError(
                 self.path,
-                f"truncated file: expected {what} ({n} bytes) here, but the file ends at "
-                f"byte {end}: the record before it runs {self.pos - end} bytes past the end",
+                f"truncated file: expected {what} ({counted(n, 'byte')}) here, but the file ends "
+                f"at byte {end}: the record before it runs {counted(self.pos - end, 'byte')} "
+                "past the end",
                 record=f"byte {self.pos}",
             )
         if self.pos + n > end:
             raise InputError(
                 self.path,
-                f"truncated file: expected {what} of {n} bytes, found {end - self.pos} "
-                f"before the end of the file at byte {end}",
+                f"truncated file: expected {what} of {counted(n, 'byte')}, found "
+                f"{end - self.pos} before the end of the file at byte {end}",
                 record=f"byte {self.pos}",
             )
 
@@ -274,14 +278,17 @@ class _Bin:
         self.pos += size
         return out
 
-    def count(self, what: str, item_size: int) -> int:
+    def count(self, what: str, item_size: int, fits: bool = True) -> int:
+        """A header's count of ``what`` (records of at least ``item_size`` bytes); unless
+        ``fits`` is False (the caller walks the records and says where they end), they must
+        fit in the rest of the file."""
         (n,) = self.unpack("<Q", f"the {what} count")
         left = len(self.data) - self.pos
-        if n > MAX_COUNT or n * item_size > left:
+        if n > MAX_COUNT or (fits and n * item_size > left):
             raise InputError(
                 self.path,
-                f"header claims {n} {what}, but only {left} bytes follow "
-                f"(at least {item_size} bytes each)",
+                f"header claims {n} {what}, but only {counted(left, 'byte')} follow "
+                f"(at least {counted(item_size, 'byte')} each)",
                 record=f"byte {self.pos - 8}",
             )
         return int(n)
@@ -296,7 +303,8 @@ class _Bin:
         if self.pos != len(self.data):
             raise InputError(
                 self.path,
-                f"{len(self.data) - self.pos} bytes of trailing garbage after the last record",
+                f"{counted(len(self.data) - self.pos, 'byte')} of trailing garbage after the "
+                "last record",
                 record=f"byte {self.pos}",
             )
 
@@ -396,27 +404,45 @@ def _read_points_bin(path: Path, lengths: I64 | None = None,
     """
     data = read_bytes(path)
     b = _Bin(path, data)
-    n = b.count("points3D", POINT_RECORD.itemsize)
+    n = b.count("points3D", POINT_RECORD.itemsize, fits=False)
     predicted = _predicted_starts(data, n, lengths)
     if predicted is not None:
         head, tracks = _split(data, predicted, np.full(n, POINT_RECORD.itemsize))
         return head.view(POINT_RECORD), tracks.view(TRACK_ELEMENT), predicted
-    st, walked, pos = walk_records(data, n)
-    if walked < n:
-        if pos + POINT_RECORD.itemsize > len(data):
-            b.pos = pos
-            b.need(POINT_RECORD.itemsize, "a point3D record")
-        pid, length = struct.unpack_from("<Q", data, pos)[0], struct.unpack_from(
-            "<Q", data, pos + POINT_LENGTH)[0]
-        raise InputError(path, f"point3D {pid}: track of {length} elements exceeds the "
-                         "file", record=f"byte {pos}")
-    if pos > len(data):
-        raise InputError(path, "truncated file: the last point3D's track runs past the end",
-                         record=f"byte {st[-1]}")
+    # no more records than whole headers fit: a count past the file is walked to its end
+    st, walked, pos = walk_records(data, min(n, (len(data) - 8) // POINT_HEADER + 1))
+    if walked < n or pos > len(data):
+        raise _cut_short(path, data, n, st, walked, pos)
     b.pos = pos
     b.end()
     head, tracks = _split(data, st, np.full(len(st), POINT_RECORD.itemsize))
     return head.view(POINT_RECORD), tracks.view(TRACK_ELEMENT), st
+
+
+def _cut_short(path: Path, data: bytes, n: int, starts: I64, walked: int,
+               end: int) -> InputError:
+    """The error of a ``points3D.bin`` that ends before the ``n`` records its header counts:
+    the record it ends in, what that record needs and what is left (see
+    :func:`stream.walk_records` for ``starts``, ``walked`` and ``end``)."""
+    size = len(data)
+    counted_n = f"{n} points3D" if n != 1 else "1 point3D"
+    if end > size:  # the last record walked runs past the end
+        k, at = walked - 1, int(starts[walked - 1])
+    elif end + POINT_HEADER > size:  # the file ends before the next record's header
+        if end == size:
+            return InputError(path, f"truncated file: the header counts {counted_n}, the file "
+                              f"ends after {walked} of them", record=f"byte {end}")
+        return InputError(path, f"truncated file: the header counts {counted_n}, the file "
+                          f"ends in the header of record {walked + 1}: expected "
+                          f"{POINT_HEADER} bytes, found {size - end}", record=f"byte {end}")
+    else:  # the next record's track is longer than the rest of the file
+        k, at = walked, end
+    pid = struct.unpack_from("<Q", data, at)[0]
+    length = struct.unpack_from("<Q", data, at + POINT_LENGTH)[0]
+    return InputError(path, f"truncated file: point3D {pid} (record {k + 1} of {n}) needs "
+                      f"{counted(POINT_HEADER + 8 * length, 'byte')} (a track of "
+                      f"{counted(length, 'element')}), found {size - at} before the end",
+                      record=f"byte {at}")
 
 
 # ------------------------------------------------------------------------------ text
@@ -676,8 +702,9 @@ def _track_lengths(blocks: list[np.ndarray]) -> I64 | None:
     return counts.astype(np.int64)
 
 
-def read_model(path: str | Path) -> ColmapModel:
-    """Parse a COLMAP model into arrays, validating ids and cross references.
+def read_model(path: str | Path, step: Step | None = None) -> ColmapModel:
+    """Parse a COLMAP model into arrays, validating ids and cross references; ``step`` is
+    told each file's size as it is read.
 
     Raises
     ------
@@ -695,24 +722,22 @@ def read_model(path: str | Path) -> ColmapModel:
     # poses only: no points3D file, or an empty one
     has_points = "points3D" in files and files["points3D"].stat().st_size > 0
     files = {"points3D": d / f"points3D{ext}", **files}
+    say = _ByFile(step)
     if binary:
-        cams = _read_cameras_bin(files["cameras"])
-        imgs, blocks = _read_images_bin(files["images"])
+        cams = say.read(files["cameras"], _read_cameras_bin)
+        imgs, blocks = say.read(files["images"], _read_images_bin)
         if has_points:
-            pts, tracks, where = _read_points_bin(files["points3D"], _track_lengths(blocks))
+            pts, tracks, where = say.read(
+                files["points3D"], lambda f: _read_points_bin(f, _track_lengths(blocks)))
     else:
-        cams = _read_cameras_txt(files["cameras"])
-        imgs, blocks = _read_images_txt(files["images"])
+        cams = say.read(files["cameras"], _read_cameras_txt)
+        imgs, blocks = say.read(files["images"], _read_images_txt)
         if has_points:
-            pts, tracks, where = _read_points_txt(files["points3D"])
+            pts, tracks, where = say.read(files["points3D"], _read_points_txt)
     if not has_points:
         pts, tracks = np.zeros(0, POINT_RECORD), np.zeros(0, TRACK_ELEMENT)
         where = np.zeros(0, dtype=np.int64)
-    passthrough = {
-        f"{part}{ext}": read_rig_frame(d / f"{part}{ext}")
-        for part in EXTRA_PARTS
-        if (d / f"{part}{ext}").is_file()
-    }
+    passthrough = _rigs_frames(d, ext, say)
     cam_ids = np.array([c[0] for c in cams], dtype=np.int64)
     _unique(files["cameras"], cam_ids, lambda k: _pos(files["cameras"], cams[k][5]), "camera")
     img_ids = np.array([r[0] for r in imgs], dtype=np.int64)
@@ -824,8 +849,8 @@ def _check_references(
                          f"references point3D {back[k]}", **pt_pos(int(owner[k])))
     if has.sum() != len(m.track_image_id):
         # every referencing keypoint is in some track, else counts would differ
-        raise InputError(ifile, f"{has.sum()} keypoints reference points3D, but the tracks "
-                         f"hold {len(m.track_image_id)} elements")
+        raise InputError(ifile, f"{counted(int(has.sum()), 'keypoint')} reference points3D, "
+                         f"but the tracks hold {len(m.track_image_id)} elements")
 
 
 @dataclass(frozen=True)
@@ -906,17 +931,41 @@ def to_scene(m: ColmapModel, path: str | Path, folder: Path | None = None) -> Sc
     )
 
 
-def _read_streaming(d: Path, files: dict[str, Path], path: str | Path) -> Scene:
+class _ByFile:
+    """Reads a model's files one by one, telling ``step`` each one's size once read."""
+
+    def __init__(self, step: Step | None) -> None:
+        self.step = step or Quiet()
+
+    def read(self, path: Path, parse: Callable[[Path], Any]) -> Any:
+        out = parse(path)
+        self.step.advance(path.stat().st_size)
+        return out
+
+    def done(self, *paths: Path) -> None:
+        """``paths`` were read (together)."""
+        self.step.advance(sum(p.stat().st_size for p in paths))
+
+
+def _rigs_frames(d: Path, ext: str, say: _ByFile) -> dict[str, bytes]:
+    """The rigs and frames files of the model in ``d``, whole (written back as they are)."""
+    return {f"{part}{ext}": say.read(d / f"{part}{ext}", read_rig_frame)
+            for part in EXTRA_PARTS if (d / f"{part}{ext}").is_file()}
+
+
+def _read_streaming(d: Path, files: dict[str, Path], path: str | Path,
+                    step: Step | None = None) -> Scene:
     """A binary model through :mod:`lcfact.io.colmap.stream` (raises Fallback)."""
+    say = _ByFile(step)
     cams = _read_cameras_bin(files["cameras"])
     cam_ids = [c[0] for c in cams]
     a = read_arrays(files["images"], files["points3D"])
     if len(set(cam_ids)) != len(cam_ids) or not np.isin(a.image_camera_id, cam_ids).all():
         raise Fallback
+    say.done(files["cameras"], files["images"], files["points3D"])
     cameras, models, rt = _views(cams, a.image_id, a.image_camera_id, a.image_qvec,
                                  a.image_tvec, path)
-    passthrough = {f"{part}.bin": read_rig_frame(d / f"{part}.bin") for part in EXTRA_PARTS
-                   if (d / f"{part}.bin").is_file()}
+    passthrough = _rigs_frames(d, ".bin", say)
     return Scene(
         cameras=cameras,
         names=a.image_name,
@@ -934,8 +983,9 @@ def _read_streaming(d: Path, files: dict[str, Path], path: str | Path) -> Scene:
     )
 
 
-def read(path: str | Path) -> Scene:
-    """Read a COLMAP model (binary or text); see the module docstring.
+def read(path: str | Path, step: Step | None = None) -> Scene:
+    """Read a COLMAP model (binary or text); see the module docstring. ``step`` is told each
+    file's size as it is read.
 
     Binary models as COLMAP writes them are streamed (:mod:`lcfact.io.colmap.stream`);
     any other layout, and every damaged file, goes through :func:`read_model`.
@@ -945,7 +995,7 @@ def read(path: str | Path) -> Scene:
     if d is not None and found is not None and found[1] and "points3D" in found[0] and \
             found[0]["points3D"].stat().st_size > 0:
         try:
-            return _read_streaming(d, found[0], path)
+            return _read_streaming(d, found[0], path, step)
         except Fallback:
             pass
-    return to_scene(read_model(path), path, d)
+    return to_scene(read_model(path, step), path, d)

@@ -37,6 +37,7 @@ from lcfact.io.colmap.parse import ColmapModel, ColmapSource
 from lcfact.io.colmap.stream import Fallback, IdIndex, Mapped, record_starts
 from lcfact.io.jsonio import dumps
 from lcfact.io.outputs import MARKER
+from lcfact.progress import Quiet, Step
 from lcfact.types import F64
 
 
@@ -226,7 +227,8 @@ def point_records(ids: NDArray[np.int64], xyz: F64, rgb: NDArray[np.uint8], err:
 
 
 def write_colmap(
-    model: ColmapModel, xyz: F64, errors: F64, directory: str | Path, *, binary: bool
+    model: ColmapModel, xyz: F64, errors: F64, directory: str | Path, *, binary: bool,
+    step: Step | None = None,
 ) -> None:
     """Write ``model`` with its points replaced by ``xyz`` and their ``errors``.
 
@@ -241,6 +243,8 @@ def write_colmap(
         Created if missing; an existing model there is replaced as a whole.
     binary : bool
         ``.bin`` files, else ``.txt``.
+    step : Step, optional
+        Told the step "writing (files)" with their number, and each file written.
     """
     ext = ".bin" if binary else ".txt"
     if not binary:
@@ -250,13 +254,20 @@ def write_colmap(
                               "text format cannot hold (it reads up to the first space); "
                               "write the model binary (--output-type bin)")
 
+    say = step or Quiet()
+    say("writing (files)", 3 + len(model.passthrough))
+
     def fill(tmp: Path) -> None:
         (tmp / f"cameras{ext}").write_bytes(_cameras(model, binary))
+        say.advance()
         (tmp / f"images{ext}").write_bytes(_images(model, binary))
+        say.advance()
         (tmp / f"points3D{ext}").write_bytes(_points(model, xyz, errors, binary))
+        say.advance()
         for name, data in model.passthrough.items():
             out_name, out_data = _passthrough(name, data, binary)
             (tmp / out_name).write_bytes(out_data)
+            say.advance()
 
     _write_model_dir(Path(directory), fill)
 
