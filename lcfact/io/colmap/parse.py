@@ -48,7 +48,13 @@ from lcfact.io.colmap.format import (
     rig_frame_fields,
     rigs_from_bin,
 )
-from lcfact.io.colmap.stream import Fallback, index_of, read_arrays, walk_records
+from lcfact.io.colmap.stream import (
+    Fallback,
+    index_of,
+    predicted_starts,
+    read_arrays,
+    walk_records,
+)
 from lcfact.io.text import decode, lines, read_bytes
 from lcfact.progress import Quiet, Step
 from lcfact.scene import CameraModel, Scene, Source
@@ -375,25 +381,6 @@ def _read_images_bin(path: Path) -> tuple[list[tuple[Any, ...]], list[np.ndarray
     return records, blocks
 
 
-def _predicted_starts(data: bytes, n: int, lengths: I64 | None) -> I64 | None:
-    """Record offsets from predicted track lengths, if the file agrees with them.
-
-    COLMAP writes points sorted by id, and each point's track length is the number of
-    keypoints referencing it; where every predicted record header carries exactly that
-    length (checked vectorized) and the records end at the end of the file, the offsets are
-    known without walking the file.
-    """
-    if lengths is None or len(lengths) != n:
-        return None
-    starts = 8 + np.concatenate([[0], np.cumsum(POINT_RECORD.itemsize + 8 * lengths)])
-    if starts[-1] != len(data):
-        return None
-    starts = starts[:-1]
-    buf = np.frombuffer(data, dtype=np.uint8)
-    stored = buf[(starts + POINT_LENGTH)[:, None] + np.arange(8)].view("<u8")[:, 0]
-    return starts if np.array_equal(stored, lengths.astype(np.uint64)) else None
-
-
 def _read_points_bin(path: Path, lengths: I64 | None = None,
                      ) -> tuple[np.ndarray, np.ndarray, I64]:
     """Point records (structured, file order), their track elements, and byte offsets.
@@ -405,7 +392,7 @@ def _read_points_bin(path: Path, lengths: I64 | None = None,
     data = read_bytes(path)
     b = _Bin(path, data)
     n = b.count("points3D", POINT_RECORD.itemsize, fits=False)
-    predicted = _predicted_starts(data, n, lengths)
+    predicted = predicted_starts(data, n, lengths)
     if predicted is not None:
         head, tracks = _split(data, predicted, np.full(n, POINT_RECORD.itemsize))
         return head.view(POINT_RECORD), tracks.view(TRACK_ELEMENT), predicted

@@ -217,14 +217,39 @@ def walk_records(buf: bytes | mmap.mmap, n: int, jit: bool | None = None,
     return starts, n, end
 
 
-def record_starts(f: Mapped, n: int, jit: bool | None = None) -> I64:
-    """Offsets of the ``n`` point3D records of a mapped file (see :func:`walk_records`).
+def predicted_starts(buf: bytes | mmap.mmap, n: int, lengths: I64 | None) -> I64 | None:
+    """Offsets of the ``n`` point3D records from predicted track lengths, if the file agrees.
+
+    COLMAP writes points sorted by id, and each point's track length is the number of
+    keypoints referencing it (``lengths``, by ascending id); where every predicted record
+    header carries exactly that length (checked vectorized) and the records end at the end
+    of the file, the offsets are known without walking the file.
+    """
+    if lengths is None or len(lengths) != n:
+        return None
+    starts = 8 + np.concatenate([[0], np.cumsum(POINT_HEADER + 8 * lengths)])
+    if starts[-1] != len(buf):
+        return None
+    starts = starts[:-1]
+    # the u8 at every byte offset, without a copy (the lengths are not 8-byte aligned)
+    at_byte = np.ndarray(shape=(max(len(buf) - 7, 0),), dtype="<u8", buffer=buf, strides=(1,))
+    return starts if np.array_equal(at_byte[starts + POINT_LENGTH], lengths) else None
+
+
+def record_starts(f: Mapped, n: int, jit: bool | None = None,
+                  lengths: I64 | None = None) -> I64:
+    """Offsets of the ``n`` point3D records of a mapped file: predicted from the track
+    ``lengths`` by ascending id where the file agrees (:func:`predicted_starts`), else walked
+    (:func:`walk_records`).
 
     Raises
     ------
     Fallback
         If a record runs past the end of the file or the records do not end with it.
     """
+    predicted = predicted_starts(f.mm, n, lengths)
+    if predicted is not None:
+        return predicted
     starts, walked, end = walk_records(f.mm, n, jit)
     if walked != n or end != f.size:
         raise Fallback
@@ -246,7 +271,7 @@ def _points(path: Path, ids: I64, lengths: I64, image_id: I64, kp_first: I64,
     if f.size < 8 or struct.unpack_from("<Q", f.mm, 0)[0] != n_points:
         raise Fallback
     use_jit = dispatch.use_compiled("colmap_records", n_points, jit)
-    starts = record_starts(f, n_points, use_jit)
+    starts = record_starts(f, n_points, use_jit, lengths)
     u1, u4, u8, f8 = f.view("u1"), f.view("<u4"), f.view("<u8"), f.view("<f8")
     m = int(lengths.sum())
     xyz = np.empty((n_points, 3))
