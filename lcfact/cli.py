@@ -19,7 +19,7 @@ import click
 from lcfact import __version__
 from lcfact.conventions import INPUT_FORMATS
 from lcfact.errors import InputError, LcfactError, UsageError
-from lcfact.progress import Quiet, shown
+from lcfact.progress import Quiet, Step, shown
 from lcfact.words import counted
 
 if TYPE_CHECKING:
@@ -62,7 +62,7 @@ def _output_options() -> Callable[[F], F]:
     On a terminal the tables are the default, elsewhere (a pipe, a file) the JSON."""
     def apply(func: F) -> F:
         func = click.option("--report", "report_file", type=click.Path(), default=None,
-                            help="Also write the JSON report to FILE.")(func)
+                            metavar="FILE", help="Also write the JSON report to FILE.")(func)
         func = click.option("--table", is_flag=True, help="Print the tables for people "
                             "(the default on a terminal).")(func)
         return click.option("--json", "as_json", is_flag=True, help="Print JSON to stdout "
@@ -198,8 +198,8 @@ def cli() -> None:
 @cli.command()
 @_input_options
 @click.option("-o", "--output", type=click.Path(), default=None,
-              help="Write the JSON to FILE (atomically); stdout then gets only what --json "
-              "or --table asks for.")
+              help="Write the JSON to FILE (atomically); stdout then gets the tables on a "
+              "terminal (or with --table), and the JSON only with --json.")
 @click.option("--mirror", type=click.Choice(["plus", "minus"], case_sensitive=False),
               default="plus", show_default=True,
               help="Mirror plane of the reflection factor (pi +- xoy).")
@@ -408,7 +408,7 @@ def triangulate(
         # the scene before --robust keeps its inliers, where an edited model or the outliers
         # need it (else not kept: its observed pixels are freed once every error is known)
         whole = scene if robust or model is not None else None
-        step("factorizing")
+        step("factorizing", len(scene.cameras))
         factorization = lc_factorize(scene.cameras)
         consensus = None
         if robust:
@@ -435,10 +435,9 @@ def triangulate(
         gates = evaluate_gates(report, Gates(max_mean_error, max_rms_error, fail_if_worse),
                                triangulation.original_error)
         report = report.with_gates(gates)
-        outputs = [f for f in (output_dir, ply, p3d, points_file) if f is not None]
-        step("writing", len(outputs) or None)  # the output files, counted as written
+        others = sum(f is not None for f in (ply, p3d, points_file))
         _write_points(scene, triangulation, source, output_dir, output_type, ply, p3d,
-                      _Edits(model, whole, consensus, filtered), step.advance)
+                      _Edits(model, whole, consensus, filtered), step, others)
         if points_file is not None:
             from lcfact.reports.tracks import write_tracks
 
@@ -476,9 +475,11 @@ class _Edits:
 
 def _write_points(scene: Scene, triangulation: Triangulation, source: Source | None,
                   output_dir: str | None, output_type: str | None, ply: str | None,
-                  p3d: str | None, edits: _Edits, written: Callable[[], None]) -> None:
-    """The requested point outputs; untriangulated tracks keep the input's own point;
-    ``written`` is called as each is written (progress).
+                  p3d: str | None, edits: _Edits, step: Step, others: int) -> None:
+    """The requested point outputs; untriangulated tracks keep the input's own point.
+    ``step`` is told the files of the model as they are written, then the step "writing"
+    of the ``others`` point files (PLY, p3d, and the --points file its caller writes) and
+    each one written.
 
     A COLMAP input is written back from its ``source`` with new points; a converted,
     robust or filtered one as ``edits.model`` with its outliers, the points without
@@ -497,7 +498,8 @@ def _write_points(scene: Scene, triangulation: Triangulation, source: Source | N
         binary = None if output_type is None else output_type == "bin"
         if edits.model is None:
             assert isinstance(source, ColmapSource)  # checked before reading
-            write.write_points(source, scene.point_ids, xyz, errors, output_dir, binary=binary)
+            write.write_points(source, scene.point_ids, xyz, errors, output_dir, binary=binary,
+                               step=step)
         else:
             whole = edits.whole
             assert whole is not None  # kept with the model
@@ -513,15 +515,17 @@ def _write_points(scene: Scene, triangulation: Triangulation, source: Source | N
             model, track = kept_model(edits.model, whole, keep_obs, keep_point)
             if binary is None:
                 binary = not isinstance(source, ColmapSource) or source.binary
-            write.write_colmap(model, xyz[track], errors[track], output_dir, binary=binary)
-        written()
+            write.write_colmap(model, xyz[track], errors[track], output_dir, binary=binary,
+                               step=step)
+    if others:
+        step("writing", others)
     if ply is not None:
         rgb = (source.point_rgb if isinstance(source, ColmapSource | ConvertedSource) else None)
         points.write_ply(ply, xyz, rgb)
-        written()
+        step.advance()
     if p3d is not None:
         points.write_p3d(p3d, xyz)
-        written()
+        step.advance()
 
 
 @cli.command("filter")
@@ -644,7 +648,7 @@ def convert(input: str, fmt: str | None, output_dir: str, overwrite: bool,
         binary = (output_type.lower() == "bin" if output_type is not None
                   else not isinstance(scene.source, ColmapSource) or scene.source.binary)
         write_colmap(model, model.point_xyz, errors, output_dir, binary=binary, step=step)
-    found = build_info(read_scene(output_dir, "colmap"))
+        found = build_info(read_scene(output_dir, "colmap", step))
     _deliver(found.to_json(), report_file, tables, "info_tables", found)
 
 
@@ -701,6 +705,9 @@ def info(input: str, fmt: str | None, as_json: bool, table: bool,
                 step.advance()
             found = models_info(input, models)
     _deliver(found.to_json(), report_file, tables, "info_tables", found)
+    if isinstance(found, ModelsInfo) and any(isinstance(m, UnreadableModel)
+                                             for m in found.models):
+        sys.exit(1)  # listed with its error, but CI must see it
 
 
 def main(argv: Sequence[str] | None = None) -> None:

@@ -44,7 +44,8 @@ LONG = 10_000
 WHOLE_FILE = ("no camera found", "no COLMAP model", "points, but", "keypoints reference",
               "is a directory", "no such file", "expected a JSON document", "expected a list",
               "conventions.mirror", "has non-finite entries", "an observation has",
-              "no VGG camera files", "unrecognised format", "several VGG data sets")
+              "no VGG camera files", "unrecognised format", "several VGG data sets",
+              "empty file")
 
 TOKENS = st.sampled_from(["nan", "inf", "-1", "0", "1e309", "-1e309", "*", "x", "#", "",
                           "99999999999999999999", "1e-320", "3.5", "{", "}", "\"", ","])

@@ -476,8 +476,11 @@ def test_text_model_spacing_does_not_change_it(tmp_path):
 def test_rigs_and_frames_are_read_whole(tmp_path):
     """A truncated or padded frames.bin, or a short frames.txt line, is an error naming the
     file (it was counted from its header and copied to --output before)."""
-    for cut, message in ((10, "truncated file: the frames its header counts do not fit"),
-                         (None, "bytes after the last of the 13 frames")):
+    for cut, message in ((10, "byte 8: truncated file: the file ends in frame record 1 of 13: "
+                              "expected 8 bytes here, found 2"),
+                         (3, "byte 0: truncated file: the file ends in its header \\(the "
+                             "count of frames\\): expected 8 bytes here, found 3"),
+                         (None, "3 bytes after the 13 frames its header counts")):
         model = tmp_path / f"b{cut}"
         shutil.copytree(HEXGP_BIN, model)
         data = (model / "frames.bin").read_bytes()

@@ -467,7 +467,9 @@ def test_an_incomplete_sibling_model_is_named(two_models, monkeypatch):
     assert res.exit_code == 2
     assert res.stderr.startswith("Error: proj/sparse: 2 COLMAP models here (proj/sparse/0, "
                                  "proj/sparse/1)")
-    doc = json.loads(run("info", "proj", "--json").stdout)
+    listed = run("info", "proj", "--json")
+    assert listed.exit_code == 1  # listed, and CI sees a model it cannot read
+    doc = json.loads(listed.stdout)
     assert doc["models"][0]["points"] == 1443
     assert doc["models"][1] == {
         "input": {"path": "proj/sparse/1", "format": "colmap"},

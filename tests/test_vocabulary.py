@@ -164,20 +164,25 @@ def test_six_digit_text_model_is_current(extra_models, tmp_path):
 
 def poses_only(tmp_path: Path, source: Path, how: str) -> Path:
     d = tmp_path / how
+    if how == "pycolmap":  # every point deleted: the keypoints reference none, 0 records
+        rec = pycolmap.Reconstruction(str(source))
+        for pid in list(rec.point3D_ids()):
+            rec.delete_point3D(pid)
+        d.mkdir()
+        (rec.write_text if (source / "points3D.txt").is_file() else rec.write)(str(d))
+        return d
     shutil.copytree(source, d)
     points = next(d.glob("points3D.*"))
     if how == "no-file":
         points.unlink()
-    elif how == "empty-file":
+    else:
         points.write_bytes(b"")
-    else:  # a binary file with no points
-        points.write_bytes(bytes(8))
     return d
 
 
 @pytest.mark.parametrize("source,how", [(HEXGP_BIN, "no-file"), (HEXGP_BIN, "empty-file"),
-                                        (HEXGP_BIN, "zero-points"), (HEXGP_TXT, "no-file"),
-                                        (HEXGP_TXT, "empty-file")])
+                                        (HEXGP_BIN, "pycolmap"), (HEXGP_TXT, "no-file"),
+                                        (HEXGP_TXT, "empty-file"), (HEXGP_TXT, "pycolmap")])
 def test_poses_only_models(tmp_path, source, how):
     model = poses_only(tmp_path, source, how)
     full = json_of("factorize", str(source), "--json")
@@ -186,11 +191,34 @@ def test_poses_only_models(tmp_path, source, how):
     info = json_of("info", str(model), "--json")
     assert (info["cameras"], info["images"], info["points"], info["observations"]) == (
         1, 13, 0, 0)
-    assert info["stored_error"] is None and info["mean_track_length"] is None
+    assert info["stored_error"] is None
+    if how == "pycolmap":  # pycolmap's own numbers of a model without points
+        rec = pycolmap.Reconstruction(str(model))
+        assert (info["mean_track_length"], info["mean_observations_per_image"],
+                info["mean_reprojection_error"]) == (
+            rec.compute_mean_track_length(), rec.compute_mean_observations_per_reg_image(),
+            rec.compute_mean_reprojection_error()) == (0.0, 0.0, 0.0)
     res = run("triangulate", str(model))
     assert res.exit_code == 2
     assert res.stderr == (f"Error: {model}: no points to triangulate: the input has cameras "
                           "and images only (info and factorize work on it)\n")
+
+
+@pytest.mark.parametrize("source", [HEXGP_BIN, HEXGP_TXT])
+def test_a_points_file_of_no_points_with_references_is_refused(tmp_path, source):
+    """A points3D file that holds no point while the keypoints reference points (cut to its
+    header, or its points deleted by hand) is damaged, not poses-only: named, exit 2."""
+    d = tmp_path / "m"
+    shutil.copytree(source, d)
+    binary = (d / "points3D.bin").is_file()
+    (d / ("points3D.bin" if binary else "points3D.txt")).write_bytes(
+        bytes(8) if binary else b"# 3D point list\n")
+    res = run("info", str(d), "--json")
+    assert res.exit_code == 2 and res.stdout == ""
+    assert res.stderr.startswith(f"Error: {d}/images.bin: byte 8: " if binary
+                                 else f"Error: {d}/images.txt:5: ")
+    assert ("image 21: point2D 2 references point3D 132, but points3D."
+            f"{'bin' if binary else 'txt'} holds no point") in res.stderr
 
 
 # ------------------------------------------------------------------------ output mode

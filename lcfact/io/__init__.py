@@ -69,6 +69,10 @@ def detect(path: str | Path) -> str:
     if converted is not None:
         return str(converted[0].FORMAT)
     if p.is_dir():
+        for module, name in _usual_files(p):
+            size = name.stat().st_size
+            raise InputError(name, f"named as {_KINDS[module.FORMAT]} file, but "
+                             + ("empty" if not size else "its content is not one"))
         raise InputError(path, "unrecognised input folder: tried colmap (cameras, images, "
                          "points3D .bin/.txt, also in 0/ or sparse/), vgg (*.P files, also in "
                          "2D/ or 3D/), bundler (bundle.out, bundle/bundle.out), nvm (one *.nvm), "
@@ -80,6 +84,21 @@ def detect(path: str | Path) -> str:
     if p.suffix == ".json":
         return "factors"
     return "camlist"
+
+
+_KINDS = {"bundler": "a Bundler", "nvm": "a VisualSfM NVM", "openmvg": "an OpenMVG sfm_data",
+          "transforms": "an instant-ngp / nerfstudio transforms.json"}
+"""How messages name the converted formats."""
+
+
+def _usual_files(folder: Path) -> list[tuple[ModuleType, Path]]:
+    """The files of ``folder`` named as a converted format's (bundle.out, *.nvm,
+    sfm_data.json, transforms.json, ...)."""
+    named = [(bundler, folder / n) for n in bundler.USUAL_NAMES]
+    named += [(openmvg, folder / n) for n in openmvg.USUAL_NAMES]
+    named += [(transforms, folder / transforms.USUAL_NAME)]
+    named += [(nvm, f) for f in sorted(folder.glob("*")) if f.suffix.lower() == ".nvm"]
+    return [(m, f) for m, f in named if f.is_file()]
 
 
 def input_paths(path: str | Path, fmt: str | None = None) -> tuple[tuple[Path, ...],
@@ -164,14 +183,17 @@ class _Tally:
         self.step, self.total, self.done = step, 0, 0
 
     def __call__(self, name: str, total: int | None = None, unit: str = "") -> None:
+        """Start the step (remembering its total)."""
         self.total = total or 0
         self.step(name, total, unit)
 
     def advance(self, n: int = 1) -> None:
+        """Count ``n`` more (remembered)."""
         self.done += n
         self.step.advance(n)
 
     def note(self, text: str) -> None:
+        """Pass a note on."""
         self.step.note(text)
 
     def finish(self) -> None:
@@ -191,6 +213,8 @@ def _read(path: str | Path, fmt: str | None, step: Step) -> Scene:
         if fmt == module.FORMAT:
             return module.read(path)  # type: ignore[no-any-return]
     data = read_bytes(path)
+    if detected and not data.strip():
+        raise InputError(path, "empty file: nothing to read (tried " + ", ".join(FORMATS) + ")")
     try:
         text = decode(path, data)
     except InputError as exc:

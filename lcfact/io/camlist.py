@@ -19,6 +19,7 @@ import numpy as np
 from lcfact.errors import InputError
 from lcfact.io.text import STDIN, lines, number, numbers
 from lcfact.scene import Scene
+from lcfact.words import counted
 
 FORMAT = "camlist"
 
@@ -82,7 +83,7 @@ def parse(path: str | Path, text: str, *, max_cameras: int | None = None) -> Sce
                 "line": "12 numbers (one camera, row-major), optionally after a name",
                 None: "4 numbers (a matrix row) or 12 numbers (a whole camera)",
             }[layout]
-            raise InputError(path, f"expected {expected}, found {len(tokens)} tokens",
+            raise InputError(path, f"expected {expected}, found {counted(len(tokens), 'token')}",
                              line=lineno)
         if layout is None:
             layout, layout_line = kind, lineno

@@ -31,8 +31,6 @@ from lcfact.geometry.cheirality import Cheirality
 from lcfact.kernels.numba_loader import announce, numba, prange
 from lcfact.types import F64
 
-announce(__file__)
-
 EPS = 2.220446049250313e-16
 """COLMAP's ``std::numeric_limits<double>::epsilon()``."""
 NAN6 = (math.nan, math.nan, math.nan, math.nan, math.nan, math.nan)
@@ -363,6 +361,7 @@ def undistort_observations(view: np.ndarray, xy: F64, models: Packed,
     """Pixels of each view's K (distortion removed), shape (M, 2)."""
     out = np.empty_like(xy)
     code, intr, _ = models
+    announce(_undistort_kernel)
     _undistort_kernel(np.ascontiguousarray(view), code, intr,
                              np.ascontiguousarray(xy), out)
     return out
@@ -379,6 +378,7 @@ def reprojection_errors(track: np.ndarray, view: np.ndarray, xyz: F64, observed:
     test = cheirality is not None
     behind = np.empty(m if test else 0, dtype=np.bool_)
     none = np.zeros(0)
+    announce(_error_kernel)
     _error_kernel(
         np.ascontiguousarray(track), np.ascontiguousarray(view), code, intr,
         np.ascontiguousarray(mats), np.ascontiguousarray(xyz), np.ascontiguousarray(observed),
@@ -400,6 +400,7 @@ def refine_tracks(first_obs: np.ndarray, view: np.ndarray, observed: F64, start:
     converged = np.zeros(t, dtype=np.bool_)
     used = np.zeros(t, dtype=np.int64)
     code, intr, mats = models
+    announce(_kernel)
     _kernel(first_obs, np.ascontiguousarray(view), np.ascontiguousarray(observed[:, 0]),
                 np.ascontiguousarray(observed[:, 1]), code, intr, np.ascontiguousarray(mats),
                 np.ascontiguousarray(start), max_iterations, rtol, xyz, cost_start, cost,

@@ -11,9 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lcfact.kernels.numba_loader import announce, numba, prange
-
-announce(__file__)
+from lcfact.kernels.numba_loader import numba, prange
 
 
 @numba.njit(cache=True)

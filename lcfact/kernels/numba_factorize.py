@@ -15,8 +15,6 @@ import numpy as np
 from lcfact.kernels.numba_loader import announce, numba, prange
 from lcfact.types import F64
 
-announce(__file__)
-
 OUT_NAMES = ("f", "sigma", "tau", "u", "v", "alpha", "x_s", "y_s", "z_s", "r", "theta", "c",
              "d", "u_s", "v_s", "scale", "residual", "in_front", "status")
 """Columns of the kernel's output; ``status``: 0 pinhole ok, 1 refused (minus mirror),
@@ -195,6 +193,7 @@ def _q(r: float, ct: float, st: float, c: float, plus: bool) -> tuple[float, ...
 def pinhole_factors(p: F64, plus: bool, negative: bool, tol: float) -> F64:
     """Run the kernel on a (N, 3, 4) stack; returns (len(OUT_NAMES), N), NaN where unset."""
     out = np.full((len(OUT_NAMES), len(p)), np.nan)
+    announce(_kernel)
     _kernel(np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 12), plus, negative, tol,
             out)
     return out

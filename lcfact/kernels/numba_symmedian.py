@@ -14,8 +14,6 @@ import numpy as np
 from lcfact.kernels.numba_loader import announce, numba, prange
 from lcfact.types import F64
 
-announce(__file__)
-
 
 @numba.njit(cache=True)
 def _eig_extremes(a11: float, a12: float, a13: float, a22: float, a23: float,
@@ -104,6 +102,7 @@ def symmedian_tracks(first_obs: np.ndarray, view: np.ndarray, xy: F64, two: F64,
     xyz = np.full((t, 3), np.nan)
     views = np.zeros(t, dtype=np.int64)
     cond = np.full(t, np.inf)
+    announce(_kernel)
     _kernel(first_obs, view, np.ascontiguousarray(xy),
                 np.ascontiguousarray(two.reshape(-1, 12)),
                 np.nan_to_num(centre), np.nan_to_num(direction), pinhole, max_cond, xyz,

@@ -118,8 +118,8 @@ class Info:
     observations_per_image : tuple of ObservationBin
         The registered images by their observations, in the bins of
         :data:`OBSERVATION_BINS` that hold some image.
-    mean_track_length, mean_observations_per_image : float or None
-        Observations per point, and per registered image (None without any).
+    mean_track_length, mean_observations_per_image : float
+        Observations per point, and per registered image (0 without any, as pycolmap).
     stored_error : StoredErrorCurrency or None
         COLMAP's stored per-point errors (``ERROR``), their mean (COLMAP's mean
         reprojection error) and whether they are current.
@@ -144,8 +144,8 @@ class Info:
     point_coordinates: bool
     track_lengths: tuple[TrackLength, ...]
     observations_per_image: tuple[ObservationBin, ...]
-    mean_track_length: float | None
-    mean_observations_per_image: float | None
+    mean_track_length: float
+    mean_observations_per_image: float
     stored_error: StoredErrorCurrency | None
     camera_uses: tuple[CameraUse, ...]
     rig_frame_files: tuple[str, ...]
@@ -155,8 +155,11 @@ class Info:
 
     @property
     def mean_reprojection_error(self) -> float | None:
-        """COLMAP's: the mean of the stored per-point errors (None without them)."""
-        return None if self.stored_error is None else self.stored_error.mean
+        """COLMAP's: the mean of the stored per-point errors (0 for a COLMAP model without
+        points, as pycolmap's ``compute_mean_reprojection_error``; None without them)."""
+        if self.stored_error is None:
+            return 0.0 if self.format == "colmap" and not self.points else None
+        return self.stored_error.mean
 
     def to_json(self) -> JSON:
         """The ``lcfact.info/2`` document."""
@@ -306,9 +309,11 @@ def build_info(scene: Scene) -> Info:
         point_coordinates=scene.points is not None,
         track_lengths=tuple(TrackLength(n, int(c)) for n, c in enumerate(histogram) if c),
         observations_per_image=_observation_bins(per_image) if registered else (),
-        mean_track_length=float(lengths.mean()) if len(lengths) else None,
+        # no points, no images: 0, as pycolmap's compute_mean_track_length and
+        # compute_mean_observations_per_reg_image
+        mean_track_length=float(lengths.mean()) if len(lengths) else 0.0,
         mean_observations_per_image=(scene.num_observations / registered if registered
-                                     else None),
+                                     else 0.0),
         stored_error=stored,
         camera_uses=cameras,
         rig_frame_files=tuple(sorted(extra)),

@@ -20,7 +20,7 @@ from lcfact.reports.info import Info, ModelsInfo, UnreadableModel
 from lcfact.words import counted
 
 if TYPE_CHECKING:
-    from rich.progress import Progress, TaskID
+    from rich.progress import Progress, ProgressColumn, TaskID
 
     from lcfact.geometry.factorize import Factorization
     from lcfact.reports.filtering import FilterSummary
@@ -77,7 +77,8 @@ class Steps:
         if self.task is not None:  # the previous step is done: its bar fills, time stops
             done = self.progress.tasks[-1].total or 1
             self.progress.update(self.task, total=done, completed=done)
-        self.task = self.progress.add_task(name, total=total, unit=unit)
+        self.task = self.progress.add_task(name, total=total, unit=unit,
+                                           sized=total is not None)
 
     def advance(self, n: int = 1) -> None:
         """``n`` more items of the current step are done."""
@@ -90,7 +91,7 @@ class Steps:
             self.progress.console.print(f"lcfact: {text}", markup=False, highlight=False)
 
 
-def _count_column() -> Any:
+def _count_column() -> ProgressColumn:
     """The column "done/total" of a step of known size (MiB for a step in bytes)."""
     from rich.progress import ProgressColumn
     from rich.text import Text
@@ -99,7 +100,8 @@ def _count_column() -> Any:
 
     class Count(ProgressColumn):
         def render(self, task: Any) -> Text:
-            if task.total is None:
+            """``done/total``; nothing for a step of unknown size (also once it ends)."""
+            if task.total is None or not task.fields.get("sized", True):
                 return Text("")
             if task.fields.get("unit") == BYTES:
                 mib = 1 << 20
@@ -264,9 +266,8 @@ def _models_table(info: ModelsInfo) -> Table:
         if isinstance(m, UnreadableModel):
             t.add_row(m.path, f"unreadable: {m.error}", "", "", "", "")
             continue
-        mean = m.mean_track_length
         t.add_row(m.path, str(m.cameras), str(m.images), str(m.points),
-                  str(m.observations), "" if mean is None else f"{mean:.3f}")
+                  str(m.observations), f"{m.mean_track_length:.3f}")
     return t
 
 

@@ -26,6 +26,7 @@ import os
 import pty
 import re
 import select
+import shlex
 import shutil
 import struct
 import subprocess
@@ -51,6 +52,16 @@ def commands(text: str) -> list[str]:
             if line.startswith("$ ")]
 
 
+def _piped(command: str) -> bool:
+    """Whether the shell pipes ``command``'s lcfact into another program: a ``|`` of the
+    shell, not one quoted in a jq filter."""
+    lexer = shlex.shlex(command, posix=True, punctuation_chars=True)
+    lexer.whitespace_split = True
+    words = list(lexer)
+    first = words.index("&&") if "&&" in words else len(words)  # lcfact comes first
+    return "|" in words[:first]
+
+
 def run(command: str, cwd: Path) -> str:
     """What ``command`` prints on a terminal (stderr first, then stdout), lines stripped."""
     path = [str(ROOT / ".venv" / "bin"), os.environ.get("PATH", "")]
@@ -60,7 +71,7 @@ def run(command: str, cwd: Path) -> str:
            "PATH": os.pathsep.join(path)}
     env.pop("FORCE_COLOR", None)
     argv = ["bash", "-o", "pipefail", "-c", command]
-    if "|" in command:  # lcfact writes into a pipe, and jq or head print uncoloured
+    if _piped(command):  # lcfact writes into a pipe, and jq or head print uncoloured
         done = subprocess.run(argv, cwd=cwd, env=env, stdin=subprocess.DEVNULL,
                               capture_output=True, timeout=TIMEOUT)
         return _lines(done.stderr + done.stdout)
@@ -89,9 +100,16 @@ def run(command: str, cwd: Path) -> str:
     return _lines(err + bytes(out).replace(b"\r\n", b"\n"))
 
 
+_SGR = re.compile(r"\x1b\[[0-9;]*m")
+"""Colour escapes: jq before 1.7.1 colours a terminal whatever NO_COLOR says (lcfact's
+own no-colour output is tested elsewhere)."""
+
+
 def _lines(output: bytes) -> str:
-    """``output`` as text, trailing white space stripped from every line and the end."""
-    return "\n".join(line.rstrip() for line in output.decode().rstrip().splitlines())
+    """``output`` as text without colour escapes, trailing white space stripped from every
+    line and the end."""
+    text = _SGR.sub("", output.decode())
+    return "\n".join(line.rstrip() for line in text.rstrip().splitlines())
 
 
 def regenerate(text: str) -> str:

@@ -9,6 +9,7 @@ Used by the exact parser (:mod:`.parse`), the streaming reader (:mod:`.stream`),
 from __future__ import annotations
 
 import struct
+from typing import Any
 
 import numpy as np
 
@@ -76,46 +77,67 @@ def rig_frame_fields(part: str, tokens: list[str]) -> int | None:
     return n
 
 
+class CutShort(Exception):  # noqa: N818 - carries where a rigs/frames file ends
+    """A binary rigs or frames file ends inside its header (``record`` None) or inside
+    record ``record`` (0-based) of the ``count`` its header counts: at byte ``at``, ``need``
+    bytes were expected and ``left`` remain."""
+
+    def __init__(self, record: int | None, count: int, at: int, need: int, left: int) -> None:
+        super().__init__(record, count, at, need, left)
+        self.record, self.count, self.at, self.need, self.left = record, count, at, need, left
+
+
+class _Records:
+    """Unpacks a binary rigs/frames file, knowing which record it is in (for CutShort)."""
+
+    def __init__(self, data: bytes) -> None:
+        self.data, self.pos, self.record, self.count = data, 0, None, 0
+        self.count = int(self.take("<Q")[0])
+        self.record = 0
+
+    def take(self, fmt: str) -> tuple[Any, ...]:
+        size = struct.calcsize(fmt)
+        if self.pos + size > len(self.data):
+            raise CutShort(self.record, self.count, self.pos, size, len(self.data) - self.pos)
+        out = struct.unpack_from(fmt, self.data, self.pos)
+        self.pos += size
+        return out
+
+
 def rigs_from_bin(data: bytes) -> tuple[list[list[str]], int]:
     """rigs.bin -> rows of text tokens (COLMAP's rigs.txt layout), and the bytes read.
 
-    Raises ``struct.error`` where the file ends inside a record."""
-    pos, rows = 8, []
-    (n,) = struct.unpack_from("<Q", data, 0)
-    for _ in range(n):
-        rig_id, num = struct.unpack_from("<II", data, pos)
-        pos += 8
+    Raises :class:`CutShort` where the file ends inside its header or a record."""
+    f, rows = _Records(data), []
+    for k in range(f.count):
+        f.record = k
+        rig_id, num = f.take("<II")
         row = [str(rig_id), str(num)]
         if num > 0:
-            t, sid = struct.unpack_from("<iI", data, pos)
-            pos += 8
+            t, sid = f.take("<iI")
             row += [SENSOR_NAMES.get(t, str(t)), str(sid)]
         for _ in range(max(0, num - 1)):
-            t, sid, has = struct.unpack_from("<iIB", data, pos)
-            pos += 9
+            t, sid, has = f.take("<iIB")
             row += [SENSOR_NAMES.get(t, str(t)), str(sid), str(has)]
             if has:
-                row += [repr(float(v)) for v in struct.unpack_from("<7d", data, pos)]
-                pos += 56
+                row += [repr(float(v)) for v in f.take("<7d")]
         rows.append(row)
-    return rows, pos
+    return rows, f.pos
 
 
 def frames_from_bin(data: bytes) -> tuple[list[list[str]], int]:
     """frames.bin -> rows of text tokens (COLMAP's frames.txt layout), and the bytes read.
 
-    Raises ``struct.error`` where the file ends inside a record."""
-    pos, rows = 8, []
-    (n,) = struct.unpack_from("<Q", data, 0)
-    for _ in range(n):
-        frame_id, rig_id = struct.unpack_from("<II", data, pos)
-        pose = struct.unpack_from("<7d", data, pos + 8)
-        (num,) = struct.unpack_from("<I", data, pos + 64)
-        pos += 68
+    Raises :class:`CutShort` where the file ends inside its header or a record."""
+    f, rows = _Records(data), []
+    for k in range(f.count):
+        f.record = k
+        frame_id, rig_id = f.take("<II")
+        pose = f.take("<7d")
+        (num,) = f.take("<I")
         row = [str(frame_id), str(rig_id), *(repr(float(v)) for v in pose), str(num)]
         for _ in range(num):
-            t, sid, did = struct.unpack_from("<iIQ", data, pos)
-            pos += 16
+            t, sid, did = f.take("<iIQ")
             row += [SENSOR_NAMES.get(t, str(t)), str(sid), str(did)]
         rows.append(row)
-    return rows, pos
+    return rows, f.pos

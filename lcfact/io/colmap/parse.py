@@ -44,6 +44,7 @@ from lcfact.io.colmap.format import (
     POINT_LENGTH,
     POINT_RECORD,
     TRACK_ELEMENT,
+    CutShort,
     frames_from_bin,
     rig_frame_fields,
     rigs_from_bin,
@@ -192,15 +193,20 @@ def rig_frame_rows(path: Path, data: bytes) -> list[list[str]]:
         Naming the file and the byte or line where it goes wrong.
     """
     part = path.name.split(".")[0]
+    one = part[:-1]  # rig, frame
     if path.suffix == ".bin":
         try:
             rows, end = (rigs_from_bin if part == "rigs" else frames_from_bin)(data)
-        except struct.error:
-            raise InputError(path, f"truncated file: the {part} its header counts do not fit "
-                             f"in its {counted(len(data), 'byte')}") from None
+        except CutShort as cut:
+            where = ("its header (the count of " + part + ")" if cut.record is None else
+                     f"{one} record {cut.record + 1} of {cut.count}")
+            raise InputError(path, f"truncated file: the file ends in {where}: expected "
+                             f"{counted(cut.need, 'byte')} here, found {cut.left}",
+                             record=f"byte {cut.at}") from None
         if end != len(data):
-            raise InputError(path, f"{len(data) - end} bytes after the last of the "
-                             f"{len(rows)} {part} its header counts", record=f"byte {end}")
+            raise InputError(path, f"{counted(len(data) - end, 'byte')} after the "
+                             f"{counted(len(rows), one)} its header counts",
+                             record=f"byte {end}")
         return rows
     rows = []
     for line, text in lines(decode(path, data)):
@@ -209,8 +215,9 @@ def rig_frame_rows(path: Path, data: bytes) -> list[list[str]]:
         tokens = text.split()
         need = rig_frame_fields(part, tokens)
         if need is None or len(tokens) != need:
-            raise InputError(path, f"expected {need if need is not None else 'integer counts and'}"
-                             f" tokens for this {part[:-1]}, found {len(tokens)}", line=line)
+            expected = "integer counts and tokens" if need is None else counted(need, "token")
+            raise InputError(path, f"expected {expected} for this {one}, found "
+                             f"{len(tokens)}", line=line)
         rows.append(tokens)
     return rows
 
@@ -272,7 +279,7 @@ class _Bin:
         if self.pos + n > end:
             raise InputError(
                 self.path,
-                f"truncated file: expected {what} of {counted(n, 'byte')}, found "
+                f"truncated file: expected {what} ({counted(n, 'byte')}), found "
                 f"{end - self.pos} before the end of the file at byte {end}",
                 record=f"byte {self.pos}",
             )
@@ -284,16 +291,18 @@ class _Bin:
         self.pos += size
         return out
 
-    def count(self, what: str, item_size: int, fits: bool = True) -> int:
-        """A header's count of ``what`` (records of at least ``item_size`` bytes); unless
-        ``fits`` is False (the caller walks the records and says where they end), they must
-        fit in the rest of the file."""
+    def count(self, what: str, item_size: int, fits: bool = True,
+              singular: str = "") -> int:
+        """A header's count of ``what`` (records of at least ``item_size`` bytes; one is a
+        ``singular``); unless ``fits`` is False (the caller walks the records and says where
+        they end), they must fit in the rest of the file."""
         (n,) = self.unpack("<Q", f"the {what} count")
         left = len(self.data) - self.pos
         if n > MAX_COUNT or (fits and n * item_size > left):
             raise InputError(
                 self.path,
-                f"header claims {n} {what}, but only {counted(left, 'byte')} follow "
+                f"header claims {n} {what if n != 1 else singular}, but only "
+                f"{counted(left, 'byte')} follow "
                 f"(at least {counted(item_size, 'byte')} each)",
                 record=f"byte {self.pos - 8}",
             )
@@ -320,9 +329,11 @@ class _Bin:
 def _read_cameras_bin(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
     b = _Bin(path, read_bytes(path))
     out = []
-    for i in range(b.count("cameras", CAMERA_HEADER.size)):
+    n = b.count("cameras", CAMERA_HEADER.size, singular="camera")
+    for i in range(n):
         at = b.pos
-        cam_id, model_id, width, height = b.unpack(CAMERA_HEADER.format, f"camera {i}")
+        cam_id, model_id, width, height = b.unpack(CAMERA_HEADER.format,
+                                                   f"camera record {i + 1} of {n}")
         if width > 2**31 - 1 or height > 2**31 - 1:
             raise InputError(path, f"camera {cam_id}: implausible image size {width} x "
                              f"{height}", record=f"byte {at}")
@@ -357,9 +368,10 @@ def _read_images_bin(path: Path) -> tuple[list[tuple[Any, ...]], list[np.ndarray
     data = read_bytes(path)
     b = _Bin(path, data)
     records, kp_starts, kp_counts = [], [], []
-    for i in range(b.count("images", IMAGE_HEADER.size + 1 + 8)):
+    count = b.count("images", IMAGE_HEADER.size + 1 + 8, singular="image")
+    for i in range(count):
         at = b.pos
-        vals = b.unpack(IMAGE_HEADER.format, f"image {i}")
+        vals = b.unpack(IMAGE_HEADER.format, f"image record {i + 1} of {count}")
         try:
             end = data.index(b"\0", b.pos)
         except ValueError:
@@ -367,7 +379,8 @@ def _read_images_bin(path: Path) -> tuple[list[tuple[Any, ...]], list[np.ndarray
                              record=f"byte {b.pos}") from None
         name = data[b.pos:end].decode("utf-8", errors="replace")
         b.pos = end + 1
-        n = b.count(f"points2D of image {vals[0]}", KEYPOINT.itemsize)
+        n = b.count(f"points2D of image {vals[0]}", KEYPOINT.itemsize,
+                    singular=f"point2D of image {vals[0]}")
         kp_starts.append(b.pos)
         kp_counts.append(n)
         b.need(KEYPOINT.itemsize * n, f"points2D of image {vals[0]}")
@@ -391,7 +404,7 @@ def _read_points_bin(path: Path, lengths: I64 | None = None,
     """
     data = read_bytes(path)
     b = _Bin(path, data)
-    n = b.count("points3D", POINT_RECORD.itemsize, fits=False)
+    n = b.count("points3D", POINT_RECORD.itemsize, fits=False, singular="point3D")
     predicted = predicted_starts(data, n, lengths)
     if predicted is not None:
         head, tracks = _split(data, predicted, np.full(n, POINT_RECORD.itemsize))
@@ -470,7 +483,7 @@ def _read_cameras_txt(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
         tok = text.split()
         if len(tok) < 4:
             raise InputError(path, "expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS[], found "
-                             f"{len(tok)} tokens", line=line)
+                             f"{counted(len(tok), 'token')}", line=line)
         info = camera_models.model_by_name(tok[1])
         if info is None:
             raise InputError(path, f"unknown camera model {tok[1]!r} (known: "
@@ -561,7 +574,7 @@ def _read_images_txt_lines(path: Path, raw: list[str],
         tok = text.split(maxsplit=9)
         if len(tok) < 10:
             raise InputError(path, "expected IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME, "
-                             f"found {len(tok)} tokens", line=line)
+                             f"found {counted(len(tok), 'token')}", line=line)
         vals = _nums(path, line, tok[1:8], "a number", float)
         ids = _nums(path, line, [tok[0], tok[8]], "an integer", int, MAX_ID32)
         # The keypoint line follows directly and may be empty (COLMAP reads it verbatim).
@@ -569,7 +582,7 @@ def _read_images_txt_lines(path: Path, raw: list[str],
         i += 1
         if len(pts) % 3:
             raise InputError(path, f"expected POINTS2D as X Y POINT3D_ID triples, found "
-                             f"{len(pts)} tokens", line=i)
+                             f"{counted(len(pts), 'token')}", line=i)
         block = np.zeros(len(pts) // 3, dtype=KEYPOINT)
         block["x"] = _nums(path, i, pts[0::3], "a number", float)
         block["y"] = _nums(path, i, pts[1::3], "a number", float)
@@ -632,7 +645,7 @@ def _read_points_txt_lines(path: Path) -> tuple[np.ndarray, np.ndarray, I64]:
         tok = text.split()
         if len(tok) < 8 or (len(tok) - 8) % 2:
             raise InputError(path, "expected POINT3D_ID X Y Z R G B ERROR and (IMAGE_ID "
-                             f"POINT2D_IDX) pairs, found {len(tok)} tokens", line=line)
+                             f"POINT2D_IDX) pairs, found {counted(len(tok), 'token')}", line=line)
         xyz_err = _nums(path, line, tok[1:4] + tok[7:8], "a number", float)
         ints = np.concatenate([_nums(path, line, [tok[0]], "an integer", int),
                                _nums(path, line, tok[4:7] + tok[8:], "an integer", int,
@@ -736,6 +749,7 @@ def read_model(path: str | Path, step: Step | None = None) -> ColmapModel:
         raise InputError(files["images"], f"image {img_ids[k]} references camera "
                          f"{img_cam[k]}, which is not in {files['cameras'].name}",
                          **_pos(files["images"], imgs[k][5]))
+    _check_rigs_frames(d, ext, passthrough, cam_ids, img_ids)
     pt_ids = pts["id"].astype(np.int64)
 
     def pt_pos(k: int) -> dict[str, Any]:
@@ -751,8 +765,16 @@ def read_model(path: str | Path, step: Step | None = None) -> ColmapModel:
     offsets = np.concatenate([[0], np.cumsum(counts)])
     raw_pid = p2d["id"]
     p2d_pid = np.where(raw_pid == INVALID_ID_U64, -1, raw_pid.astype(np.int64))
-    if not len(pts):  # a model without points: its keypoints observe none
-        p2d_pid[:] = -1
+    if not len(pts):
+        if has_points and (p2d_pid >= 0).any():  # a file of no points, but references
+            k = int(np.argmax(p2d_pid >= 0))
+            img = int(np.searchsorted(offsets, k, side="right") - 1)
+            raise InputError(files["images"], f"image {img_ids[io[img]]}: point2D "
+                             f"{k - offsets[img]} references point3D {p2d_pid[k]}, but "
+                             f"{files['points3D'].name} holds no point (a cut file? a "
+                             "poses-only model has no points3D file, or an empty one)",
+                             **_pos(files["images"], imgs[io[img]][5]))
+        p2d_pid[:] = -1  # no points3D file, or an empty one: poses only, no observation
     length = pts["length"].astype(np.int64)
     if (np.diff(pt_ids) > 0).all():  # COLMAP writes points sorted by id
         tlen, tr = length, tracks
@@ -925,6 +947,7 @@ class _ByFile:
         self.step = step or Quiet()
 
     def read(self, path: Path, parse: Callable[[Path], Any]) -> Any:
+        """``parse(path)``, then the file's size counted."""
         out = parse(path)
         self.step.advance(path.stat().st_size)
         return out
@@ -940,6 +963,46 @@ def _rigs_frames(d: Path, ext: str, say: _ByFile) -> dict[str, bytes]:
             for part in EXTRA_PARTS if (d / f"{part}{ext}").is_file()}
 
 
+def _check_rigs_frames(d: Path, ext: str, passthrough: dict[str, bytes], camera_ids: I64,
+                       image_ids: I64) -> None:
+    """What COLMAP (pycolmap 4) refuses in rigs and frames: a rig sensor that is no camera of
+    the model, a frame of a rig that is not in the rigs file, a frame holding an image that
+    is not in the images file, and an image in no frame (where a frames file exists)."""
+    rows = {part: rig_frame_rows(d / f"{part}{ext}", passthrough[f"{part}{ext}"])
+            for part in EXTRA_PARTS if f"{part}{ext}" in passthrough}
+    cams = set(camera_ids.tolist())
+    rig_ids = set()
+    for row in rows.get("rigs", []):
+        rig_ids.add(int(row[0]))
+        sensors = [(row[2], row[3])] if int(row[1]) > 0 else []
+        k = 4
+        while k < len(row):
+            sensors.append((row[k], row[k + 1]))
+            k += 3 + (7 if row[k + 2] == "1" else 0)
+        for kind, sensor in sensors:
+            if kind == "CAMERA" and int(sensor) not in cams:
+                raise InputError(d / f"rigs{ext}", f"rig {row[0]}: its sensor CAMERA {sensor} "
+                                 f"is not in cameras{ext}")
+    if "frames" not in rows:
+        return
+    images, framed = set(image_ids.tolist()), set()
+    for row in rows["frames"]:
+        if "rigs" in rows and int(row[1]) not in rig_ids:
+            raise InputError(d / f"frames{ext}", f"frame {row[0]} is of rig {row[1]}, which "
+                             f"is not in rigs{ext}")
+        for k in range(10, len(row), 3):
+            if row[k] == "CAMERA":
+                if int(row[k + 2]) not in images:
+                    raise InputError(d / f"frames{ext}", f"frame {row[0]} holds image "
+                                     f"{row[k + 2]}, which is not in images{ext}")
+                framed.add(int(row[k + 2]))
+    alone = sorted(images - framed)
+    if alone:
+        raise InputError(d / f"images{ext}", f"image {alone[0]} is in no frame of "
+                         f"frames{ext}" + (f" (nor are {len(alone) - 1} more)"
+                                           if len(alone) > 1 else ""))
+
+
 def _read_streaming(d: Path, files: dict[str, Path], path: str | Path,
                     step: Step | None = None) -> Scene:
     """A binary model through :mod:`lcfact.io.colmap.stream` (raises Fallback)."""
@@ -953,6 +1016,7 @@ def _read_streaming(d: Path, files: dict[str, Path], path: str | Path,
     cameras, models, rt = _views(cams, a.image_id, a.image_camera_id, a.image_qvec,
                                  a.image_tvec, path)
     passthrough = _rigs_frames(d, ".bin", say)
+    _check_rigs_frames(d, ".bin", passthrough, np.array(cam_ids), a.image_id)
     return Scene(
         cameras=cameras,
         names=a.image_name,

@@ -200,7 +200,9 @@ def walk_records(buf: bytes | mmap.mmap, n: int, jit: bool | None = None,
     starts = np.empty(n, dtype=np.int64)
     if dispatch.use_compiled("colmap_records", n, jit):
         from lcfact.kernels.numba_colmap_records import walk
+        from lcfact.kernels.numba_loader import announce
 
+        announce(walk)
         walked, end = walk(np.frombuffer(buf, dtype=np.uint8), n, POINT_HEADER,
                                       starts)
         return starts, int(walked), int(end)
@@ -288,6 +290,9 @@ def _points(path: Path, ids: I64, lengths: I64, image_id: I64, kp_first: I64,
     point_index, image_index = IdIndex(ids), IdIndex(sorted_id)
     if use_jit and point_index.table is not None and image_index.table is not None:
         from lcfact.kernels.numba_colmap_records import parse_points
+        from lcfact.kernels.numba_loader import announce
+
+        announce(parse_points)
 
         bad = np.zeros(1, dtype=bool)
         data = np.frombuffer(f.mm, dtype=np.uint8)

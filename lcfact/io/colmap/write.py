@@ -273,7 +273,7 @@ def write_colmap(
 
 
 def write_colmap_patched(source: Path, point_ids: NDArray[np.int64], xyz: F64, errors: F64,
-                         directory: str | Path) -> None:
+                         directory: str | Path, step: Step | None = None) -> None:
     """Copy the binary model in ``source`` with each point's XYZ and ERROR replaced.
 
     Streams: every file but ``points3D.bin`` is copied byte for byte, and ``points3D.bin``
@@ -291,12 +291,20 @@ def write_colmap_patched(source: Path, point_ids: NDArray[np.int64], xyz: F64, e
     errors : ndarray, shape (T,)
     directory : str or Path
         As for :func:`write_colmap`.
+    step : Step, optional
+        As for :func:`write_colmap`.
     """
+    say = step or Quiet()
+    copied = [name for name in ("cameras.bin", "images.bin", "rigs.bin", "frames.bin")
+              if (source / name).is_file()]
+    say("writing (files)", len(copied) + 1)
+
     def fill(tmp: Path) -> None:
-        for name in ("cameras.bin", "images.bin", "rigs.bin", "frames.bin"):
-            if (source / name).is_file():
-                shutil.copyfile(source / name, tmp / name)
+        for name in copied:
+            shutil.copyfile(source / name, tmp / name)
+            say.advance()
         _patch_points(source / "points3D.bin", tmp / "points3D.bin", point_ids, xyz, errors)
+        say.advance()
 
     _write_model_dir(Path(directory), fill)
 
@@ -366,7 +374,8 @@ def _write_model_dir(target: Path, fill: Callable[[Path], None]) -> None:
 
 
 def write_points(source: ColmapSource, point_ids: NDArray[np.int64], xyz: F64, errors: F64,
-                 directory: str | Path, *, binary: bool | None = None) -> None:
+                 directory: str | Path, *, binary: bool | None = None,
+                 step: Step | None = None) -> None:
     """Write the model read from ``source`` back with new points, into ``directory``.
 
     Parameters
@@ -382,9 +391,11 @@ def write_points(source: ColmapSource, point_ids: NDArray[np.int64], xyz: F64, e
         The encoding to write; default: the input's. The same binary encoding is a streamed
         copy with the new values patched in (:func:`write_colmap_patched`); anything else
         parses the whole model and writes it (:func:`write_colmap`).
+    step : Step, optional
+        As for :func:`write_colmap`.
     """
     binary = source.binary if binary is None else binary
     if binary and source.binary:
-        write_colmap_patched(source.path, point_ids, xyz, errors, directory)
+        write_colmap_patched(source.path, point_ids, xyz, errors, directory, step)
     else:
-        write_colmap(source.model(), xyz, errors, directory, binary=binary)
+        write_colmap(source.model(), xyz, errors, directory, binary=binary, step=step)
