@@ -238,3 +238,20 @@ def assert_symmedians_close(got, ref, tol, ulps: float = ULPS) -> None:
     assert_within(got.xyz, ref.xyz, tol[:, None], "xyz")
     with np.errstate(invalid="ignore"):
         assert_within(got.cond, ref.cond, ulps * EPS * ref.cond**2, "cond")
+
+
+class StepRecorder:
+    """A progress (``lcfact.progress.Step``) that records each step as ``[name, total,
+    counted]``."""
+
+    def __init__(self) -> None:
+        self.steps: list[list] = []
+
+    def __call__(self, name: str, total: int | None = None, unit: str = "") -> None:
+        self.steps.append([name, total, 0])
+
+    def advance(self, n: int = 1) -> None:
+        self.steps[-1][2] += n
+
+    def note(self, text: str) -> None:
+        """Notes are not recorded."""

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from conftest import DINO, HEXGP_BIN, HOUSE, ROOT
+from conftest import DINO, HEXGP_BIN, HOUSE, ROOT, StepRecorder
 
 from lcfact import __version__
 from lcfact.cli import cli
@@ -314,19 +314,7 @@ def test_writing_a_model_counts_its_files(tmp_path):
 
     model = read_model(HEXGP_BIN)
 
-    from lcfact.progress import Quiet
-
-    class Recorder(Quiet):
-        def __init__(self) -> None:
-            self.steps: list[list] = []
-
-        def __call__(self, name: str, total: int | None = None, unit: str = "") -> None:
-            self.steps.append([name, total, 0])
-
-        def advance(self, n: int = 1) -> None:
-            self.steps[-1][2] += n
-
-    rec = Recorder()
+    rec = StepRecorder()
     write_colmap(model, model.point_xyz, model.point_error, tmp_path / "m", binary=True,
                  step=rec)
     files = sorted(p.name for p in (tmp_path / "m").iterdir() if not p.name.startswith("."))

@@ -15,6 +15,7 @@ from conftest import (
     FIXTURES,
     HEXGP_BIN,
     HOUSE,
+    StepRecorder,
     assert_symmedians_close,
     symmedian_tolerance,
 )
@@ -340,25 +341,11 @@ def test_fused_kernel_equals_rays_then_symmedian(rng, monkeypatch):
 def test_progress_counts_observations_and_points(jit):
     """The triangulation tells its steps with their sizes and counts every item done: the
     observations triangulated, the points refined (numpy and compiled)."""
+    from lcfact.io import read_scene as read_counted
     from lcfact.kernels.factorize import factorize
     from lcfact.kernels.triangulate import triangulate
 
-    class Recorder:
-        def __init__(self) -> None:
-            self.steps: list[list] = []
-
-        def __call__(self, name: str, total: int | None = None, unit: str = "") -> None:
-            self.steps.append([name, total, 0])
-
-        def advance(self, n: int = 1) -> None:
-            self.steps[-1][2] += n
-
-        def note(self, text: str) -> None:
-            pass
-
-    from lcfact.io import read_scene as read_counted
-
-    rec = Recorder()
+    rec = StepRecorder()
     scene = read_counted(str(BARTOSZEK), step=rec)
     triangulate(scene, factorize(scene.cameras), refine=True, step=rec, jit=jit)
     counted = {name: (total, done) for name, total, done in rec.steps if total is not None}
