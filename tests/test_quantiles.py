@@ -50,3 +50,14 @@ def test_summary_ties_and_large_blocks():
     # positive terms, two summation orders (BLAS dot, numpy's pairwise sum): the sums agree to
     # (n - 1) eps, the square roots to half that
     assert got["rms"] == pytest.approx(np.sqrt(np.mean(x * x)), rel=len(x) * EPS)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 10, 101, 5000])
+def test_small_quantiles_are_numpys(n):
+    """quantiles() gives np.quantile's numbers bit for bit (its linear method)."""
+    from lcfact.reports.quantiles import quantiles
+
+    rng = np.random.default_rng(n)
+    for a in (rng.normal(size=n) * 10, np.round(rng.uniform(0, 3, n), 1), np.zeros(n)):
+        q = (0.5, 0.1, 0.9, 0.0, 1.0, 0.37)
+        assert quantiles(a.copy(), q) == tuple(float(v) for v in np.quantile(a, q))

@@ -23,14 +23,13 @@ Lu & Chen, "A New Way to Factorize Linear Cameras", eqs. (2.3), (2.4), (2.11), (
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from lcfact.conventions import FSign, Mirror
-from lcfact.geometry.linalg import workers
+from lcfact.geometry.linalg import on_threads
 from lcfact.types import F64
 
 __all__ = [
@@ -829,9 +828,7 @@ def factorize_stack(p: F64, mirror: Mirror, f_sign: FSign) -> Factorization:
     if len(p) <= CHUNK:
         return _factorize_block(p, mirror, f_sign)
     starts = range(0, len(p), CHUNK)
-    with ThreadPoolExecutor(max_workers=workers()) as pool:
-        parts = list(pool.map(lambda s: _factorize_block(p[s:s + CHUNK], mirror, f_sign),
-                              starts))
+    parts = on_threads(lambda s: _factorize_block(p[s:s + CHUNK], mirror, f_sign), starts)
     return Factorization(
         kind=np.concatenate([f.kind for f in parts]),
         values={k: np.concatenate([f.values[k] for f in parts]) for k in parts[0].values},

@@ -3,8 +3,16 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
 
 from lcfact.types import F64
+
+T = TypeVar("T")
+R = TypeVar("R")
 
 
 def det3(m: F64) -> F64:
@@ -23,6 +31,27 @@ def det3(m: F64) -> F64:
         - m[..., 0, 1] * (m[..., 1, 0] * m[..., 2, 2] - m[..., 1, 2] * m[..., 2, 0])
         + m[..., 0, 2] * (m[..., 1, 0] * m[..., 2, 1] - m[..., 1, 1] * m[..., 2, 0])
     )
+
+
+def on_threads(fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
+    """``[fn(x) for x in items]`` on :func:`workers` threads; one item runs inline, without
+    loading ``concurrent.futures`` (a small run's start-up)."""
+    if len(items) <= 1:
+        return [fn(x) for x in items]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=workers()) as pool:
+        return list(pool.map(fn, items))
+
+
+def sorted_unique(a: NDArray[Any]) -> NDArray[Any]:
+    """``np.unique(a)`` (sorted distinct values) without its first call's import of
+    ``numpy.ma`` (numpy 2 asks ``np.ma.is_masked``: 15 ms of a small run's start-up)."""
+    s = np.sort(a, axis=None)
+    keep = np.ones(len(s), dtype=bool)
+    keep[1:] = s[1:] != s[:-1]
+    out: NDArray[Any] = s[keep]
+    return out
 
 
 def workers() -> int:

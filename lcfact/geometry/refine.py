@@ -29,6 +29,7 @@ from lcfact.geometry.camera_models import (
     RADIAL,
     Packed,
 )
+from lcfact.geometry.linalg import sorted_unique
 from lcfact.types import F64
 
 Project = Callable[[F64], F64]
@@ -170,7 +171,7 @@ def project_packed(models: Packed, view: NDArray[np.int64], x: F64, *,
     c0 = m[0] * x0 + m[1] * x1 + m[2] * x2 + m[3]
     c1 = m[4] * x0 + m[5] * x1 + m[6] * x2 + m[7]
     c2 = m[8] * x0 + m[9] * x1 + m[10] * x2 + m[11]
-    codes = np.unique(models.code)
+    codes = sorted_unique(models.code)
     code = models.code[view] if len(codes) > 1 else None
     with np.errstate(divide="ignore", invalid="ignore"):
         iz = 1.0 / c2
@@ -441,7 +442,7 @@ def undistort_packed(models: Packed, view: NDArray[np.int64], xy: F64) -> F64:
     v0 = (xy[:, 1] - cy) / fy
     u, w = u0.copy(), v0.copy()
     code = models.code[view]
-    for kind in np.unique(models.code):
+    for kind in sorted_unique(models.code):
         if kind in (LINEAR, PINHOLE):
             continue
         if kind in CLOSED_FORM:

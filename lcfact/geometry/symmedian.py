@@ -10,13 +10,12 @@ solved in closed form with one step of iterative refinement, after a conditionin
 from __future__ import annotations
 
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact.geometry.linalg import workers
+from lcfact.geometry.linalg import on_threads, sorted_unique
 from lcfact.geometry.rays import ViewGeometry, line_components
 from lcfact.scene import Groups
 from lcfact.types import F64
@@ -209,14 +208,13 @@ def symmedian_chunks(
         xyz[t0:t1], cond[t0:t1] = _solve(s)
         views[t0:t1] = s[0]
 
-    with ThreadPoolExecutor(max_workers=workers()) as pool:
-        list(pool.map(chunk, track_chunks(first_obs, int(first_obs[-1]), CHUNK_OBS)))
+    on_threads(chunk, track_chunks(first_obs, int(first_obs[-1]), CHUNK_OBS))
     return Symmedian(xyz, views, cond)
 
 
 def track_chunks(first_obs: NDArray[np.int64], m: int, size: int) -> list[tuple[int, int]]:
     """Ranges of whole tracks holding about ``size`` observations each."""
     num_tracks = len(first_obs) - 1
-    cuts = np.unique(np.concatenate([
+    cuts = sorted_unique(np.concatenate([
         np.searchsorted(first_obs, np.arange(0, m, size), side="right") - 1, [num_tracks]]))
     return [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]

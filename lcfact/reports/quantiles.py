@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from lcfact.geometry.linalg import sorted_unique
 from lcfact.types import F64
 
 BLOCK = 1 << 18
@@ -82,7 +83,7 @@ def summary(e: F64, where: NDArray[np.bool_] | None = None,
     virtual = (n - 1) * q
     prev = np.floor(virtual).astype(np.int64)
     nxt = np.minimum(prev + 1, n - 1)
-    ranks = np.unique(np.concatenate([prev, nxt]))
+    ranks = sorted_unique(np.concatenate([prev, nxt]))
     values = dict(zip(ranks.tolist(), _order_statistics(e, where, hist, ranks), strict=True))
     lo, hi = np.array([values[r] for r in prev]), np.array([values[r] for r in nxt])
     gamma = virtual - prev
@@ -93,6 +94,22 @@ def summary(e: F64, where: NDArray[np.bool_] | None = None,
     for p, value in zip(percentiles, interp, strict=True):
         out[f"p{p:g}"] = float(value)
     return out
+
+
+def quantiles(a: F64, q: tuple[float, ...]) -> tuple[float, ...]:
+    """``np.quantile(a, q)`` (the ``linear`` method, the same numbers) of a small array of
+    finite values, by partition: without np.quantile's first-call import of ``numpy.ma``
+    (numpy 2 calls ``np.unique``, which asks ``np.ma.is_masked``), 15 ms of a small run."""
+    n = len(a)
+    virtual = (n - 1) * np.asarray(q, dtype=np.float64)
+    prev = np.floor(virtual).astype(np.int64)
+    nxt = np.minimum(prev + 1, n - 1)
+    part = np.partition(a, sorted_unique(np.concatenate([prev, nxt])))
+    lo, hi = part[prev], part[nxt]
+    gamma = virtual - prev
+    diff = hi - lo
+    return tuple(float(v) for v in np.where(gamma >= 0.5, hi - diff * (1 - gamma),
+                                             lo + diff * gamma))
 
 
 def _order_statistics(e: F64, where: NDArray[np.bool_] | None, hist: NDArray[np.int64],

@@ -239,7 +239,7 @@ class AngleSummary:
         a = angle_deg[np.isfinite(angle_deg)]
         if not len(a):
             return cls(0, None, None, tuple((lim, 0.0) for lim in ANGLE_LIMITS_DEG))
-        median, p10 = np.quantile(a, [0.5, 0.1])
+        median, p10 = quantiles.quantiles(a, (0.5, 0.1))
         return cls(len(a), float(median), float(p10),
                    tuple((lim, float(np.mean(a < lim))) for lim in ANGLE_LIMITS_DEG))
 
@@ -1031,7 +1031,7 @@ def _displacement(scene: Scene, triangulation: Triangulation,
         if not len(d):
             return PointDisplacement(0)
         top = float(d.max())
-        median, p90 = (float(v) for v in np.percentile(d, [50, 90], overwrite_input=True))
+        median, p90 = quantiles.quantiles(d, (0.5, 0.9))
         return PointDisplacement(len(d), median, p90, top, RelativeDisplacement(
             relative(median), relative(p90), relative(top)))
 
@@ -1086,7 +1086,7 @@ def _per_image(scene: Scene, sets: PointSets[F64], observed: NDArray[np.bool_],
         angles = angles[np.isfinite(angles)]
         return ImageRow(v, scene.names[v], len(selected),
                         sets.map(lambda e: error_statistics(e[selected], observed[selected])),
-                        float(np.median(angles)) if len(angles) else None)
+                        quantiles.quantiles(angles, (0.5,))[0] if len(angles) else None)
 
     return tuple(row(v) for v in range(len(scene.cameras)))
 
