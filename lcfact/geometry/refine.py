@@ -64,7 +64,7 @@ def refine_points(
     xyz: F64,
     *,
     max_iterations: int = 50,
-    rtol: float = 1e-12,
+    rtol: float = 1e-10,
 ) -> Refinement:
     """Levenberg-Marquardt on every point at once (3 unknowns per track).
 
@@ -475,7 +475,7 @@ def undistort_packed(models: Packed, view: NDArray[np.int64], xy: F64) -> F64:
 
 def refine_packed(models: Packed, offsets: NDArray[np.int64], view: NDArray[np.int64],
                   observed: F64, start: F64, *, max_iterations: int = 50,
-                  rtol: float = 1e-12, done: Callable[[int], None] | None = None,
+                  rtol: float = 1e-10, done: Callable[[int], None] | None = None,
                   ) -> Refinement:
     """Levenberg-Marquardt on every point at once with analytic Jacobians
     (:func:`project_packed`): the compiled kernel's algorithm and step control, vectorized
