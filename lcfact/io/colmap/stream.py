@@ -41,6 +41,8 @@ BLOCK_POINTS = 1 << 16
 """Point records parsed per block."""
 RELEASE_BYTES = 1 << 25
 """Mapped file pages are released in steps of this many parsed bytes."""
+KEYPOINT_BATCH = 1 << 20
+"""Keypoints gathered per batch of whole images."""
 
 class Fallback(Exception):  # noqa: N818 - a signal, not an error
     """The model is not in the layout this reader handles; use the whole-file parser."""
@@ -123,15 +125,13 @@ def _images(path: Path) -> tuple[list[tuple[int, tuple[float, ...], int, str]], 
     if f.size < 8:
         raise Fallback
     (n_images,) = struct.unpack_from("<Q", mm, 0)
-    capacity = (f.size - 8) // KEYPOINT.itemsize
     if n_images > (f.size - 8) // (IMAGE_HEADER.size + 9):
         raise Fallback
-    xy = np.empty((capacity, 2))
-    pid = np.empty(capacity, dtype=np.uint32)  # ids beyond 32 bits: the exact parser
-    slot = np.empty(capacity, dtype=np.int32 if capacity < 2**31 else np.int64)
+    # the headers, one by one (few); the keypoint blocks are only located here
     heads = []
+    kp_pos = np.empty(n_images, dtype=np.int64)
     kp_first = np.zeros(n_images + 1, dtype=np.int64)
-    pos, k, m = 8, 0, 0
+    pos = 8
     for i in range(n_images):
         if pos + IMAGE_HEADER.size > f.size:
             raise Fallback
@@ -144,28 +144,40 @@ def _images(path: Path) -> tuple[list[tuple[int, tuple[float, ...], int, str]], 
         pos = end + 9
         if n > (f.size - pos) // KEYPOINT.itemsize:
             raise Fallback
-        block = np.frombuffer(mm, dtype=KEYPOINT, count=n, offset=pos)
-        observes = block["id"] != INVALID_ID
-        rows = np.cumsum(observes) - 1 + m
-        nv = int(rows[-1] - m + 1) if n else 0
-        slot[k:k + n] = np.where(observes, rows, -1)
-        xy[m:m + nv, 0] = block["x"][observes]
-        xy[m:m + nv, 1] = block["y"][observes]
-        ids = block["id"][observes]
-        if nv and int(ids.max()) > MAX_ID32:
-            raise Fallback
-        pid[m:m + nv] = ids
-        del block
         heads.append((int(vals[0]), vals[1:8], int(vals[8]), name))
+        kp_pos[i] = pos
+        kp_first[i + 1] = kp_first[i] + n
         pos += n * KEYPOINT.itemsize
-        k += n
-        m += nv
-        kp_first[i + 1] = k
-        f.release(pos)
     if pos != f.size:
         raise Fallback
-    f.release(pos, force=True)
-    return heads, kp_first, xy[:m], pid[:m], slot[:k]
+    # the keypoints, gathered in batches of whole images (temporaries stay bounded)
+    k = int(kp_first[-1])
+    xy = np.empty((k, 2))
+    pid = np.empty(k, dtype=np.uint32)  # ids beyond 32 bits: the exact parser
+    slot = np.empty(k, dtype=np.int32 if k < 2**31 else np.int64)
+    f8, u8 = f.view("<f8"), f.view("<u8")
+    m, a = 0, 0
+    while a < n_images:
+        b = int(np.searchsorted(kp_first, kp_first[a] + KEYPOINT_BATCH, side="right")) - 1
+        b = min(max(b, a + 1), n_images)
+        k0, k1 = int(kp_first[a]), int(kp_first[b])
+        sizes = np.diff(kp_first[a:b + 1])
+        at = np.repeat(kp_pos[a:b] - KEYPOINT.itemsize * (kp_first[a:b] - k0), sizes) \
+            + KEYPOINT.itemsize * np.arange(k1 - k0)
+        ids = u8[at + 16]
+        observes = ids != INVALID_ID
+        nv = int(observes.sum())
+        if nv and int(ids[observes].max()) > MAX_ID32:
+            raise Fallback
+        slot[k0:k1] = np.where(observes, np.cumsum(observes) - 1 + m, -1)
+        seen = at[observes]
+        xy[m:m + nv, 0], xy[m:m + nv, 1] = f8[seen], f8[seen + 8]
+        pid[m:m + nv] = ids[observes]
+        m += nv
+        a = b
+        f.release(int(kp_pos[b - 1]) + KEYPOINT.itemsize * int(sizes[-1]))
+    f.release(f.size, force=True)
+    return heads, kp_first, xy[:m], pid[:m], slot
 
 
 def _lengths_by_id(pid: NDArray[np.uint32]) -> tuple[I64, I64] | None:
