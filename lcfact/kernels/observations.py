@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from lcfact.geometry import camera_models
 from lcfact.geometry.cheirality import Cheirality
+from lcfact.geometry.linalg import on_threads, workers
 from lcfact.geometry.projection import affine_apply, errors, project_linear
 from lcfact.geometry.refine import CLOSED_FORM, project_packed, undistort_packed
 from lcfact.kernels import dispatch
@@ -192,14 +193,19 @@ def reprojection_errors(
     err = np.empty(m)
     behind = np.empty(m, dtype=bool) if cheirality is not None else None
     depth = np.empty(m) if cheirality is not None and cheirality.front is None else None
-    for a in range(0, m, BLOCK):
-        b = min(a + BLOCK, m)
+
+    def block(bounds: tuple[int, int]) -> None:  # each block fills its own slices
+        a, b = bounds
         pred, d = _reproject_block(scene, xyz, track[a:b], view[a:b])
         err[a:b] = errors(pred, observed[a:b])
         if depth is not None:
             depth[a:b] = d
         elif behind is not None and cheirality is not None and cheirality.front is not None:
             behind[a:b] = cheirality.behind(d, track[a:b], view[a:b], cheirality.front)
+
+    # blocks for every core, of at least 65536 observations (no more than BLOCK)
+    size = min(BLOCK, max(1 << 16, -(-m // workers())))
+    on_threads(block, [(a, min(a + size, m)) for a in range(0, m, size)])
     if depth is not None and behind is not None and cheirality is not None:
         ok = np.isfinite(depth) & cheirality.pinhole[view]
         front = -1.0 if np.sign(depth[ok]).sum() < 0 else 1.0
