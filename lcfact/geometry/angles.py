@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from lcfact.geometry.linalg import on_threads, workers
 from lcfact.geometry.rays import ViewGeometry
 from lcfact.types import F64, I64
 
@@ -110,26 +111,35 @@ def triangulation_angles(
     pairs = pair_counts(np.diff(offsets))
     cum = np.concatenate([[0], np.cumsum(pairs)])
     pinhole: NDArray[np.bool_] = np.asarray(np.isfinite(centre).all(axis=1))
-    a = 0
-    while a < t:  # blocks of whole tracks holding about PAIR_BLOCK pairs
-        b = int(np.searchsorted(cum, cum[a] + PAIR_BLOCK, side="right")) - 1
+    # blocks of whole tracks holding about PAIR_BLOCK pairs, fewer for a small input so
+    # that every core gets one
+    size = min(PAIR_BLOCK, max(1 << 16, -(-int(cum[-1]) // workers())))
+    bounds, a = [], 0
+    while a < t:
+        b = int(np.searchsorted(cum, cum[a] + size, side="right")) - 1
         b = min(max(b, a + 1), t)
+        bounds.append((a, b))
+        a = b
+
+    def block(ab: tuple[int, int]) -> None:  # each block fills its own slice of out
+        a, b = ab
         o0, o1 = int(offsets[a]), int(offsets[b])
         has = pairs[a:b] > 0
-        if has.any():
-            track = np.repeat(np.arange(a, b), np.diff(offsets[a:b + 1]))
-            wx, wy, wz, zero = _unit_rays(xyz[track], view[o0:o1], centre, direction,
-                                          pinhole)
-            i, j = group_pairs(offsets[a:b + 1] - o0)
-            # |cos| of each pair (1 where a ray has no length: COLMAP's angle 0), then the
-            # largest angle is the arccos of the smallest |cos| (min(angle, pi - angle) is
-            # arccos |cos|, decreasing in |cos|)
-            cos = np.abs(wx[i] * wx[j] + wy[i] * wy[j] + wz[i] * wz[j])
-            cos[zero[i] | zero[j]] = 1.0
-            first = (cum[a:b] - cum[a])[has]
-            smallest = np.fmin.reduceat(np.minimum(cos, 1.0), first)
-            out[a:b][has] = np.arccos(smallest)
-        a = b
+        if not has.any():
+            return
+        track = np.repeat(np.arange(a, b), np.diff(offsets[a:b + 1]))
+        wx, wy, wz, zero = _unit_rays(xyz[track], view[o0:o1], centre, direction, pinhole)
+        i, j = group_pairs(offsets[a:b + 1] - o0)
+        # |cos| of each pair (1 where a ray has no length: COLMAP's angle 0), then the
+        # largest angle is the arccos of the smallest |cos| (min(angle, pi - angle) is
+        # arccos |cos|, decreasing in |cos|)
+        cos = np.abs(wx[i] * wx[j] + wy[i] * wy[j] + wz[i] * wz[j])
+        cos[zero[i] | zero[j]] = 1.0
+        first = (cum[a:b] - cum[a])[has]
+        smallest = np.fmin.reduceat(np.minimum(cos, 1.0), first)
+        out[a:b][has] = np.arccos(smallest)
+
+    on_threads(block, bounds)
     out[~np.isfinite(xyz).all(axis=1)] = np.nan
     return out
 
