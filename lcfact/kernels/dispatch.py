@@ -30,13 +30,13 @@ GAIN_US = {
     "factorize": 0.37,
     "symmedian": 0.3,
     "camera_models": 0.15,
-    "refine": 4.0,
+    "refine": 2.2,
     "colmap_records": 2.0,
 }
 """Microseconds the compiled kernel saves per item: per camera to factorize; per observation
 to triangulate, to undistort and reproject, to refine (analytic Jacobians on both paths:
-numpy 4-5.5, compiled 0.2-0.8 per observation in tests/benchmarks/results/
-corpus-2026-12-16-b.md); per point record walked in a binary COLMAP file."""
+numpy 2.2-2.8 on two cores, compiled 0.3-0.6 per observation, measured in process at 1e5,
+3e5 and 1e6 observations); per point record walked in a binary COLMAP file."""
 
 
 PYCOLMAP_SECONDS = 0.18

@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 from lcfact.geometry.angles import triangulation_angles, view_rays
 from lcfact.geometry.cheirality import Cheirality
 from lcfact.geometry.factorize import Factorization
+from lcfact.geometry.linalg import on_threads, workers
 from lcfact.geometry.rays import view_geometry
 from lcfact.geometry.refine import Refinement, refine_packed, refine_points
 from lcfact.geometry.symmedian import STATUSES, track_chunks
@@ -238,12 +239,12 @@ def refine_scene(scene: Scene, start: F64, *, max_iterations: int = REFINE_ITERA
     t = scene.num_tracks
     xyz, c0, c1 = np.empty((t, 3)), np.empty(t), np.empty(t)
     conv = np.empty(t, dtype=bool)
-    its = 0
     sorted_view, sorted_xy = groups.sort(view), groups.sort(observed)
+
     # chunks of points: each point's problem is its own, so the temporaries stay bounded
     # (and in cache on the numpy path), and each chunk is counted as it is done
-    for a in range(0, t, REFINE_CHUNK):
-        b = min(a + REFINE_CHUNK, t)
+    def chunk(bounds: tuple[int, int]) -> int:  # fills its own rows; its iterations
+        a, b = bounds
         o0, o1 = int(groups.offsets[a]), int(groups.offsets[b])
         offsets = groups.offsets[a:b + 1] - o0
         if compiled:
@@ -251,13 +252,20 @@ def refine_scene(scene: Scene, start: F64, *, max_iterations: int = REFINE_ITERA
                 offsets, sorted_view[o0:o1], sorted_xy[o0:o1], start[a:b], packed,
                 max_iterations, rtol)
             say.advance(b - a)
-        else:
-            part = refine_packed(packed, offsets, sorted_view[o0:o1], sorted_xy[o0:o1],
-                                 start[a:b], max_iterations=max_iterations, rtol=rtol,
-                                 done=say.advance)
-            xyz[a:b], c0[a:b], c1[a:b] = part.xyz, part.cost_start, part.cost
-            conv[a:b], used = part.converged, part.iterations
-        its = max(its, used)
+            return int(used)
+        part = refine_packed(packed, offsets, sorted_view[o0:o1], sorted_xy[o0:o1],
+                             start[a:b], max_iterations=max_iterations, rtol=rtol,
+                             done=say.advance)
+        xyz[a:b], c0[a:b], c1[a:b] = part.xyz, part.cost_start, part.cost
+        conv[a:b] = part.converged
+        return part.iterations
+
+    if compiled:  # the kernel runs on every core itself
+        used = [chunk((a, min(a + REFINE_CHUNK, t))) for a in range(0, t, REFINE_CHUNK)]
+    else:  # numpy releases the GIL in its loops: a chunk per core, at least 4096 points
+        size = min(REFINE_CHUNK, max(4096, -(-t // workers())))
+        used = on_threads(chunk, [(a, min(a + size, t)) for a in range(0, t, size)])
+    its = max(used, default=0)
     return Refinement(xyz, c0, c1, np.asarray(conv & np.isfinite(start).all(axis=1)), its)
 
 
