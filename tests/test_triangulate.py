@@ -379,3 +379,34 @@ def test_stored_errors_of_minus_one_or_rounded_are_not_current(tmp_path):
         stored = json.loads(res.stdout)["reprojection"]["colmap_stored_error"]
         assert stored["digits"] is None and stored["tolerance_px"] == 1e-6
         assert stored["current"] < stored["points"] // 10
+
+
+def test_results_do_not_depend_on_the_cores(tmp_path, monkeypatch):
+    """Reprojection, angles and the numpy refinement split their work into one block per
+    core: the numbers are the same bit for bit whatever the number of cores (each block's
+    values are per observation, per track or per point)."""
+    import importlib.util
+
+    from lcfact.geometry import angles
+    from lcfact.kernels import observations
+    from lcfact.kernels import triangulate as tri_module
+    from lcfact.kernels.factorize import factorize
+    from lcfact.kernels.triangulate import triangulate
+
+    spec = importlib.util.spec_from_file_location(
+        "synth", FIXTURES.parent / "tests" / "benchmarks" / "synth.py")
+    assert spec is not None and spec.loader is not None
+    synth = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(synth)
+    model = synth.write_model(tmp_path / "m", 150_000, "OPENCV", per_image=True, images=120)
+    scene = read_scene(str(model))
+    assert scene.num_observations > 2 * (1 << 16)  # several blocks on several cores
+    runs = []
+    for cores in (1, 3):
+        for module in (observations, tri_module, angles):
+            monkeypatch.setattr(module, "workers", lambda cores=cores: cores)
+        t = triangulate(scene, factorize(scene.cameras), refine=True, jit=False)
+        assert t.refined is not None
+        runs.append((t.error, t.angle, t.refined.xyz, t.refined.cost, t.refined_error))
+    for a, b in zip(*runs, strict=True):
+        assert np.array_equal(a, b, equal_nan=True)
