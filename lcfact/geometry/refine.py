@@ -132,7 +132,8 @@ def refine_points(
         obs_better = better[track]
         r[obs_better] = r_new[obs_better]
         lam = np.where(better, lam * 0.1, lam * 10.0)
-        converged |= active & ((better & (small | flat)) | (~better & (small | (lam > 1e12))))
+        # a step that moves the cost by less than rtol, kept or not, ends at the optimum
+        converged |= active & (small | flat | (~better & (lam > 1e12)))
         cost = np.where(better, cost_new, cost)
     return Refinement(x, cost_start, cost, np.asarray(converged & live), iterations)
 
@@ -560,7 +561,7 @@ def refine_packed(models: Packed, offsets: NDArray[np.int64], view: NDArray[np.i
         c[act[better]] = new[better]
         la = np.where(better, la * 0.1, la * 10.0)
         lam[act] = la
-        stop = np.where(better, small | flat, small | (la > 1e12))
+        stop = small | flat | (~better & (la > 1e12))
         converged[act] = stop & solvable
         moved = better[tr]
         r[moved], jac[moved] = r_new[moved], jac_new[moved]

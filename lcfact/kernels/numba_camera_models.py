@@ -325,7 +325,7 @@ def _kernel(first_obs: np.ndarray, view: np.ndarray, ox: F64, oy: F64, code: np.
                 done = small or flat
             else:
                 lam *= 10.0
-                done = small or lam > 1e12
+                done = small or flat or lam > 1e12
         xyz[t, 0], xyz[t, 1], xyz[t, 2] = x0, x1, x2
         cost_out[t] = cost
         converged[t] = done

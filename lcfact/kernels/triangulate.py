@@ -208,11 +208,10 @@ def track_mean(track: NDArray[np.int64], e: F64, num_tracks: int,
 
 REFINE_ITERATIONS = 50
 REFINE_RTOL = 1e-10
-"""A point has converged when a step changes its cost (or its position) by less than this,
-relative. Near the optimum the iteration converges quadratically, so the cost then left is
-far below it: on the corpus 1e-10 leaves costs within 1.4e-10 relative of those at 1e-12,
-with a quarter less refinement time (tests/test_optimality.py: scipy lowers no point's cost
-by more than 1e-6 relative)."""
+"""A point has converged when a step, kept or not, changes its cost (or its position) by
+less than this, relative. On the corpus this leaves costs within 1e-8 relative of those at
+1e-13 (tests/test_optimality.py: scipy lowers no point's cost by more than 1e-6 relative),
+with about half the projections of 1e-12 without the stop on a failed step."""
 
 
 def refine_scene(scene: Scene, start: F64, *, max_iterations: int = REFINE_ITERATIONS,
