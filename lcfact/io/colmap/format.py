@@ -9,6 +9,7 @@ Used by the exact parser (:mod:`.parse`), the streaming reader (:mod:`.stream`),
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -103,41 +104,49 @@ class _Records:
         self.pos += size
         return out
 
+    def rows(self, record: Callable[[_Records], list[str]]) -> tuple[list[list[str]], int]:
+        """Every record the header counts, each read by ``record``, and the bytes read."""
+        out = []
+        for k in range(self.count):
+            self.record = k
+            out.append(record(self))
+        return out, self.pos
+
 
 def rigs_from_bin(data: bytes) -> tuple[list[list[str]], int]:
     """rigs.bin -> rows of text tokens (COLMAP's rigs.txt layout), and the bytes read.
 
     Raises :class:`CutShort` where the file ends inside its header or a record."""
-    f, rows = _Records(data), []
-    for k in range(f.count):
-        f.record = k
-        rig_id, num = f.take("<II")
-        row = [str(rig_id), str(num)]
-        if num > 0:
-            t, sid = f.take("<iI")
-            row += [SENSOR_NAMES.get(t, str(t)), str(sid)]
-        for _ in range(max(0, num - 1)):
-            t, sid, has = f.take("<iIB")
-            row += [SENSOR_NAMES.get(t, str(t)), str(sid), str(has)]
-            if has:
-                row += [repr(float(v)) for v in f.take("<7d")]
-        rows.append(row)
-    return rows, f.pos
+    return _Records(data).rows(_rig)
+
+
+def _rig(f: _Records) -> list[str]:
+    rig_id, num = f.take("<II")
+    row = [str(rig_id), str(num)]
+    if num > 0:
+        t, sid = f.take("<iI")
+        row += [SENSOR_NAMES.get(t, str(t)), str(sid)]
+    for _ in range(max(0, num - 1)):
+        t, sid, has = f.take("<iIB")
+        row += [SENSOR_NAMES.get(t, str(t)), str(sid), str(has)]
+        if has:
+            row += [repr(float(v)) for v in f.take("<7d")]
+    return row
 
 
 def frames_from_bin(data: bytes) -> tuple[list[list[str]], int]:
     """frames.bin -> rows of text tokens (COLMAP's frames.txt layout), and the bytes read.
 
     Raises :class:`CutShort` where the file ends inside its header or a record."""
-    f, rows = _Records(data), []
-    for k in range(f.count):
-        f.record = k
-        frame_id, rig_id = f.take("<II")
-        pose = f.take("<7d")
-        (num,) = f.take("<I")
-        row = [str(frame_id), str(rig_id), *(repr(float(v)) for v in pose), str(num)]
-        for _ in range(num):
-            t, sid, did = f.take("<iIQ")
-            row += [SENSOR_NAMES.get(t, str(t)), str(sid), str(did)]
-        rows.append(row)
-    return rows, f.pos
+    return _Records(data).rows(_frame)
+
+
+def _frame(f: _Records) -> list[str]:
+    frame_id, rig_id = f.take("<II")
+    pose = f.take("<7d")
+    (num,) = f.take("<I")
+    row = [str(frame_id), str(rig_id), *(repr(float(v)) for v in pose), str(num)]
+    for _ in range(num):
+        t, sid, did = f.take("<iIQ")
+        row += [SENSOR_NAMES.get(t, str(t)), str(sid), str(did)]
+    return row
