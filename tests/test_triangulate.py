@@ -387,9 +387,7 @@ def test_results_do_not_depend_on_the_cores(tmp_path, monkeypatch):
     values are per observation, per track or per point)."""
     import importlib.util
 
-    from lcfact.geometry import angles
-    from lcfact.kernels import observations
-    from lcfact.kernels import triangulate as tri_module
+    from lcfact.geometry import linalg
     from lcfact.kernels.factorize import factorize
     from lcfact.kernels.triangulate import triangulate
 
@@ -403,8 +401,7 @@ def test_results_do_not_depend_on_the_cores(tmp_path, monkeypatch):
     assert scene.num_observations > 2 * (1 << 16)  # several blocks on several cores
     runs = []
     for cores in (1, 3):
-        for module in (observations, tri_module, angles):
-            monkeypatch.setattr(module, "workers", lambda cores=cores: cores)
+        monkeypatch.setattr(linalg, "workers", lambda cores=cores: cores)
         t = triangulate(scene, factorize(scene.cameras), refine=True, jit=False)
         assert t.refined is not None
         runs.append((t.error, t.angle, t.refined.xyz, t.refined.cost, t.refined_error))

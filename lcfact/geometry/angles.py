@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact.geometry.linalg import on_threads, workers
+from lcfact.geometry.linalg import on_threads, per_core
 from lcfact.geometry.rays import ViewGeometry
 from lcfact.types import F64, I64
 
@@ -113,7 +113,7 @@ def triangulation_angles(
     pinhole: NDArray[np.bool_] = np.asarray(np.isfinite(centre).all(axis=1))
     # blocks of whole tracks holding about PAIR_BLOCK pairs, fewer for a small input so
     # that every core gets one
-    size = min(PAIR_BLOCK, max(1 << 16, -(-int(cum[-1]) // workers())))
+    size = per_core(int(cum[-1]), 1 << 16, PAIR_BLOCK)
     bounds, a = [], 0
     while a < t:
         b = int(np.searchsorted(cum, cum[a] + size, side="right")) - 1

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextvars
 import os
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
@@ -40,8 +41,16 @@ def on_threads(fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
         return [fn(x) for x in items]
     from concurrent.futures import ThreadPoolExecutor
 
+    # each item in a copy of the caller's context (the progress shown, lcfact.progress)
+    contexts = [contextvars.copy_context() for _ in items]
     with ThreadPoolExecutor(max_workers=workers()) as pool:
-        return list(pool.map(fn, items))
+        return list(pool.map(lambda c, x: c.run(fn, x), contexts, items))
+
+
+def per_core(n: int, floor: int, limit: int) -> int:
+    """The block size that gives every core one block of ``n`` items, at least ``floor`` and
+    at most ``limit`` (small work stays one block; big work stays in bounded blocks)."""
+    return min(limit, max(floor, -(-n // workers())))
 
 
 def sorted_unique(a: NDArray[Any]) -> NDArray[Any]:

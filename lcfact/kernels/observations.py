@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from lcfact.geometry import camera_models
 from lcfact.geometry.cheirality import Cheirality
-from lcfact.geometry.linalg import on_threads, workers
+from lcfact.geometry.linalg import on_threads, per_core
 from lcfact.geometry.projection import affine_apply, errors, project_linear
 from lcfact.geometry.refine import CLOSED_FORM, project_packed, undistort_packed
 from lcfact.kernels import dispatch
@@ -203,8 +203,8 @@ def reprojection_errors(
         elif behind is not None and cheirality is not None and cheirality.front is not None:
             behind[a:b] = cheirality.behind(d, track[a:b], view[a:b], cheirality.front)
 
-    # blocks for every core, of at least 65536 observations (no more than BLOCK)
-    size = min(BLOCK, max(1 << 16, -(-m // workers())))
+    # a block per core, of at least 65536 observations (no more than BLOCK)
+    size = per_core(m, 1 << 16, BLOCK)
     on_threads(block, [(a, min(a + size, m)) for a in range(0, m, size)])
     if depth is not None and behind is not None and cheirality is not None:
         ok = np.isfinite(depth) & cheirality.pinhole[view]

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from lcfact.geometry.angles import triangulation_angles, view_rays
 from lcfact.geometry.cheirality import Cheirality
 from lcfact.geometry.factorize import Factorization
-from lcfact.geometry.linalg import on_threads, workers
+from lcfact.geometry.linalg import on_threads, per_core
 from lcfact.geometry.rays import view_geometry
 from lcfact.geometry.refine import Refinement, refine_packed, refine_points
 from lcfact.geometry.symmedian import STATUSES, track_chunks
@@ -262,7 +262,7 @@ def refine_scene(scene: Scene, start: F64, *, max_iterations: int = REFINE_ITERA
     if compiled:  # the kernel runs on every core itself
         used = [chunk((a, min(a + REFINE_CHUNK, t))) for a in range(0, t, REFINE_CHUNK)]
     else:  # numpy releases the GIL in its loops: a chunk per core, at least 4096 points
-        size = min(REFINE_CHUNK, max(4096, -(-t // workers())))
+        size = per_core(t, 4096, REFINE_CHUNK)
         used = on_threads(chunk, [(a, min(a + size, t)) for a in range(0, t, size)])
     its = max(used, default=0)
     return Refinement(xyz, c0, c1, np.asarray(conv & np.isfinite(start).all(axis=1)), its)
