@@ -425,7 +425,7 @@ def _cut_short(path: Path, data: bytes, n: int, starts: I64, walked: int,
     the record it ends in, what that record needs and what is left (see
     :func:`stream.walk_records` for ``starts``, ``walked`` and ``end``)."""
     size = len(data)
-    counted_n = f"{n} points3D" if n != 1 else "1 point3D"
+    counted_n = counted(n, "point3D", "points3D")
     if end > size:  # the last record walked runs past the end
         k, at = walked - 1, int(starts[walked - 1])
     elif end + POINT_HEADER > size:  # the file ends before the next record's header
