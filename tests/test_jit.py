@@ -121,7 +121,21 @@ def test_default_uses_numpy_for_small_batches(monkeypatch, rng):
     monkeypatch.delenv("LCFACT_NO_JIT")
     monkeypatch.delitem(__import__("sys").modules, "numba", raising=False)
     assert not dispatch.use_compiled("factorize", minimum)  # cold: not worth loading
-    assert dispatch.use_compiled("factorize", int(dispatch.COLD_SECONDS / gain) + 1)
+    cold = dispatch.load_seconds(1)
+    assert cold >= dispatch.COLD_SECONDS
+    assert not dispatch.use_compiled("factorize", int(cold / gain) - 1)
+    assert dispatch.use_compiled("factorize", int(cold / gain) + 1)
+
+
+def test_steps_together_pay_for_loading_numba(monkeypatch):
+    """A run's steps are weighed together: each alone too small to load numba for, all of
+    them enough; once numba is loaded, each step pays for its own kernel only."""
+    monkeypatch.delitem(__import__("sys").modules, "numba", raising=False)
+    work = {k: int(0.6 * dispatch.load_seconds(4) / (dispatch.GAIN_US[k] * 1e-6 * 4))
+            for k in ("symmedian", "angles", "camera_models", "refine")}
+    assert not any(dispatch.pays(k, n) for k, n in work.items())
+    assert not dispatch.worth_loading({k: n // 2 for k, n in work.items()})
+    assert dispatch.worth_loading({k: 2 * n for k, n in work.items()})
 
 
 def test_symmedian_kernel_equals_numpy(rng):
@@ -149,6 +163,35 @@ def test_symmedian_kernel_equals_numpy(rng):
         with pytest.raises(AssertionError):
             assert_symmedians_close(Symmedian(bad, b.views, b.cond), b, tol)
     assert np.isnan(a.xyz[-1]).all()
+
+
+def test_angles_kernel_equals_numpy(rng):
+    """Triangulation angles, compiled and numpy: pinhole and parallel views, a view with
+    neither, a ray of zero length, tracks of 0, 1 and many observations, NaN points."""
+    from lcfact.geometry.angles import triangulation_angles as numpy_angles
+    from lcfact.kernels.angles import triangulation_angles
+
+    sizes = rng.integers(0, 9, 5000)
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
+    views = 40
+    view = rng.integers(0, views, int(offsets[-1]))
+    centre = rng.normal(size=(views, 3))
+    direction = np.full((views, 3), np.nan)
+    centre[:6] = np.nan  # parallel views, one without a direction
+    direction[:5] = rng.normal(size=(5, 3))
+    xyz = 10 * rng.normal(size=(len(sizes), 3))
+    xyz[::13] = np.nan
+    t = int(np.flatnonzero((sizes > 2) & (np.arange(len(sizes)) % 13 != 0))[0])
+    view[offsets[t]:offsets[t + 1]] = [20] + [21] * (sizes[t] - 1)
+    xyz[t] = centre[20]  # a ray of zero length (angle 0 with every other), two equal rays
+    a = triangulation_angles(xyz, offsets, view, centre, direction, jit=True)
+    b = numpy_angles(xyz, offsets, view, centre, direction)
+    np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    assert a[t] < 1e-7 and np.isnan(a[sizes < 2]).all()  # equal rays: 0 to roundoff
+    assert np.isfinite(a[(sizes >= 2) & ~np.isnan(xyz[:, 0])]).mean() > 0.8
+    # a sharp comparison: the second largest angle instead of the largest fails it
+    assert np.nanmax(np.abs(a - b)) < 1e-12 < np.nanmax(np.abs(a - 0.99 * b))
 
 
 @pytest.mark.parametrize("model", ["SIMPLE_RADIAL", "RADIAL", "OPENCV", "PINHOLE",

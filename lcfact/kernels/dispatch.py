@@ -1,42 +1,53 @@
 """The one place that chooses compiled (numba), numpy or pycolmap for a piece of work.
 
-Every compiled kernel (``lcfact.kernels.numba_*``, installed with ``lcfact[fast]``) has a
-numpy twin that gives the same numbers within roundoff. A kernel is used where it saves more
-time than it costs to load: :data:`GAIN_US` is how much faster it is per item of work and
-:data:`COLD_SECONDS` / :data:`WARM_SECONDS` what loading costs, all measured on this
-project's 2-core benchmark machine (``tests/benchmarks/run.py``). ``LCFACT_NO_JIT=1`` turns
-every kernel off; a caller's explicit ``jit=True`` or ``False`` overrides both (the tests run
-both paths).
+Every compiled kernel (``lcfact.kernels.numba_*``; numba is a dependency, but lcfact also
+runs without it, numpy only) has a numpy twin that gives the same numbers within roundoff. A
+kernel is used where it saves more time than it costs to load: :data:`GAIN_US` is how much
+faster it is per item of work and :data:`COLD_SECONDS` / :data:`WARM_SECONDS` what loading
+costs, all measured on this project's 2-core benchmark machine (``tests/benchmarks/``); a
+run of several steps weighs them together (:func:`worth_loading`). ``LCFACT_NO_JIT=1``
+turns every kernel off; a caller's explicit ``jit=True`` or ``False`` overrides both (the
+tests run both paths).
 
 Imports nothing of lcfact, so every layer may ask it.
 """
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import os
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 
 AVAILABLE = importlib.util.find_spec("numba") is not None
 """Whether numba is installed."""
 
-COLD_SECONDS = 1.0
-"""Importing numba and loading the first cached (parallel) kernel in a process."""
+COLD_SECONDS = 0.64
+"""Importing numba (0.28 s) and loading the first cached (parallel) kernel in a process
+(0.36 s: numba builds its typing and target registries then)."""
+SCIPY_SECONDS = 0.2
+"""What that first load costs more where scipy is installed but not imported: numba then
+imports ``scipy.linalg`` to find a BLAS (``numba.np.linalg.ensure_blas``)."""
 WARM_SECONDS = 0.03
 """Loading one more cached kernel once numba is loaded."""
 
 GAIN_US = {
     "factorize": 0.37,
-    "symmedian": 0.3,
+    "symmedian": 0.07,
     "camera_models": 0.15,
-    "refine": 2.2,
-    "colmap_records": 2.0,
+    "angles": 0.13,
+    "refine": 1.6,
+    "colmap_records": 0.5,
 }
-"""Microseconds the compiled kernel saves per item: per camera to factorize; per observation
-to triangulate, to undistort and reproject, to refine (analytic Jacobians on both paths:
-numpy 2.2-2.8 on two cores, compiled 0.3-0.6 per observation, measured in process at 1e5,
-3e5 and 1e6 observations); per point record walked in a binary COLMAP file."""
+"""Microseconds the compiled kernel saves per item, the smallest gain measured in process on
+the benchmark corpus (1e5-2e6 observations, one camera per image or shared, SIMPLE_RADIAL,
+OPENCV, FULL_OPENCV, OPENCV_FISHEYE; numpy on two cores against the compiled kernel loaded):
+per camera to factorize; per observation to triangulate symmedian points (0.07-0.16), for
+each pass of undistortion or reprojection (0.11-0.55), for the triangulation angles
+(0.13-0.14) and to refine (analytic Jacobians on both paths: numpy 2.0-2.7, compiled 0.2-0.5
+per observation); per point record of a binary COLMAP file (0.47-0.5)."""
 
 
 PYCOLMAP_SECONDS = 0.18
@@ -56,8 +67,35 @@ def pycolmap_pays(observations: int) -> bool:
 def pays(work: str, size: int) -> bool:
     """Whether the compiled kernel for ``size`` items of ``work`` saves more than it costs to
     load in this process (numba loaded already or not)."""
-    load = WARM_SECONDS if "numba" in sys.modules else COLD_SECONDS
-    return size * GAIN_US[work] * 1e-6 > load
+    return worth_loading({work: size})
+
+
+def worth_loading(work: Mapping[str, int]) -> bool:
+    """Whether compiled kernels for these items of work (``{work: size}``), together, save
+    more than loading them costs in this process: numba and a first kernel, unless numba is
+    loaded already, then one more kernel each.
+
+    A run that will do several steps asks this once for all of them: where it pays, it
+    loads numba first (:mod:`lcfact.kernels.numba_loader`) and each step then pays for its own
+    kernel only (:func:`pays`)."""
+    return sum(GAIN_US[k] * n for k, n in work.items()) * 1e-6 > load_seconds(len(work))
+
+
+def load_seconds(kernels: int) -> float:
+    """What loading ``kernels`` compiled kernels costs in this process now (seconds)."""
+    if "numba" in sys.modules:
+        return WARM_SECONDS * kernels
+    return COLD_SECONDS + WARM_SECONDS * (kernels - 1) + _scipy_seconds()
+
+
+@functools.cache
+def _scipy_installed() -> bool:
+    return importlib.util.find_spec("scipy") is not None
+
+
+def _scipy_seconds() -> float:
+    """:data:`SCIPY_SECONDS` where numba's first load will import scipy, else 0."""
+    return SCIPY_SECONDS if _scipy_installed() and "scipy.linalg" not in sys.modules else 0.0
 
 
 def cache_dir() -> Path:

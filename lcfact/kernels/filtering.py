@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact.geometry.angles import triangulation_angles
+from lcfact.kernels.angles import triangulation_angles
 from lcfact.kernels.observations import BLOCK, reproject
 from lcfact.scene import Scene
 from lcfact.types import F64, I64

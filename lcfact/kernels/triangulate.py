@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from lcfact.geometry.angles import triangulation_angles, view_rays
+from lcfact.geometry.angles import view_rays
 from lcfact.geometry.cheirality import Cheirality
 from lcfact.geometry.factorize import Factorization
 from lcfact.geometry.linalg import on_threads, per_core
@@ -17,8 +17,10 @@ from lcfact.geometry.rays import view_geometry
 from lcfact.geometry.refine import Refinement, refine_packed, refine_points
 from lcfact.geometry.symmedian import STATUSES, track_chunks
 from lcfact.kernels import dispatch
+from lcfact.kernels.angles import triangulation_angles
 from lcfact.kernels.observations import (
     BLOCK,
+    has_distortion,
     packed_models,
     reproject,
     reprojection_errors,
@@ -119,9 +121,10 @@ def triangulate(
     """
     say: Step = step or Quiet()
     track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
-    if refine and jit is None and packed_models(scene) is not None and \
-            dispatch.use_compiled("refine", len(track)):
-        # the refinement will load numba: loaded now, every earlier step's kernel pays too
+    if jit is None and dispatch.enabled() and dispatch.worth_loading(
+            _compiled_work(scene, refine)):
+        # the steps' kernels together pay for loading numba: loaded now, each step's kernel
+        # then pays for itself
         from lcfact.kernels import numba_loader  # noqa: F401
     say("undistorting and triangulating symmedian points (observations)", len(track))
     geometry = view_geometry(factors)
@@ -167,9 +170,22 @@ def triangulate(
     centre, direction = view_rays(scene.cam_from_world, geometry)
     final = refined.xyz if refined is not None else points.xyz
     angle = triangulation_angles(final, scene.by_track.offsets, scene.by_track.sort(view),
-                                 centre, direction)
+                                 centre, direction, jit=jit)
     return Triangulation(points.xyz, code, points.views, points.cond, err, original_error, refined,
                          refined_error, rayless, behind_obs, zero, angle)
+
+
+def _compiled_work(scene: Scene, refine: bool) -> dict[str, int]:
+    """The work of :func:`triangulate` that compiled kernels can do (``{work: items}``, as
+    :data:`lcfact.kernels.dispatch.GAIN_US` counts it)."""
+    m = scene.num_observations
+    work = {"symmedian": m, "angles": m}
+    if packed_models(scene) is not None:  # every view's camera model written out
+        passes = 1 + (scene.points is not None) + refine + has_distortion(scene)
+        work["camera_models"] = passes * m
+        if refine:
+            work["refine"] = m
+    return work
 
 
 def output_points(scene: Scene, triangulation: Triangulation) -> tuple[F64, F64]:

@@ -1,0 +1,60 @@
+"""The compiled twin (numba) of :func:`lcfact.geometry.angles.triangulation_angles`: each
+track's unit rays, then the smallest ``|cos|`` over its pairs, one track per loop iteration
+on all cores, without the numpy path's pair arrays.
+
+Importing this module loads numba: only :mod:`lcfact.kernels.angles` does, when it pays.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from lcfact.kernels.numba_loader import announce, numba, prange
+from lcfact.types import F64
+
+
+@numba.njit(parallel=True, cache=True)
+def _kernel(offsets: np.ndarray, view: np.ndarray, xyz: F64, centre: F64, direction: F64,
+            pinhole: np.ndarray, ray: F64, out: F64) -> None:
+    for t in prange(len(offsets) - 1):
+        a, b = offsets[t], offsets[t + 1]
+        x0, x1, x2 = xyz[t, 0], xyz[t, 1], xyz[t, 2]
+        if b - a < 2 or not (math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x2)):
+            continue
+        for o in range(a, b):  # unit rays, as geometry.angles._unit_rays
+            v = view[o]
+            if pinhole[v]:
+                wx, wy, wz = x0 - centre[v, 0], x1 - centre[v, 1], x2 - centre[v, 2]
+            else:
+                wx, wy, wz = direction[v, 0], direction[v, 1], direction[v, 2]
+            norm = math.sqrt(wx * wx + wy * wy + wz * wz)
+            inv = 1.0 / norm if norm != 0 else 1.0
+            ray[o, 0], ray[o, 1], ray[o, 2] = wx * inv, wy * inv, wz * inv
+            ray[o, 3] = 1.0 if norm == 0 else 0.0
+        smallest = math.nan  # np.fmin's reduction: NaN only if every pair is NaN
+        for i in range(a, b):
+            for j in range(i + 1, b):
+                if ray[i, 3] != 0 or ray[j, 3] != 0:  # a ray without length: angle 0
+                    c = 1.0
+                else:
+                    c = abs(ray[i, 0] * ray[j, 0] + ray[i, 1] * ray[j, 1]
+                            + ray[i, 2] * ray[j, 2])
+                    if c > 1.0:
+                        c = 1.0
+                if math.isnan(smallest) or c < smallest:
+                    smallest = c
+        out[t] = math.acos(smallest) if not math.isnan(smallest) else math.nan
+
+
+def triangulation_angles(offsets: np.ndarray, view: np.ndarray, xyz: F64, centre: F64,
+                         direction: F64, pinhole: np.ndarray) -> F64:
+    """Largest triangulation angle of every track (T,), NaN where there is none; the
+    arguments as :func:`lcfact.geometry.angles.triangulation_angles` takes them, with
+    ``pinhole`` (V,) the views with a centre."""
+    out = np.full(len(offsets) - 1, np.nan)
+    announce(_kernel)
+    _kernel(offsets, np.ascontiguousarray(view), np.ascontiguousarray(xyz), centre,
+            direction, pinhole, np.empty((len(view), 4)), out)
+    return out
