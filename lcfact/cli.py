@@ -360,13 +360,14 @@ def triangulate(
     """
     from lcfact.geometry.angles import view_rays
     from lcfact.geometry.rays import view_geometry
-    from lcfact.io import read_scene
+    from lcfact.io import estimated_observations, read_scene
     from lcfact.io.colmap.convert import model_of
     from lcfact.io.converted import ConvertedSource
+    from lcfact.kernels import preload
     from lcfact.kernels.factorize import factorize as lc_factorize
     from lcfact.kernels.filtering import Thresholds, filter_points
     from lcfact.kernels.robust import robust_triangulate
-    from lcfact.kernels.triangulate import output_points
+    from lcfact.kernels.triangulate import compiled_work, output_points
     from lcfact.kernels.triangulate import triangulate as run_triangulation
     from lcfact.reports.conversion import Conversion
     from lcfact.reports.filtering import FilterSummary
@@ -389,6 +390,8 @@ def triangulate(
         defaults.min_tri_angle if min_tri_angle is None else min_tri_angle,
         defaults.min_track_length if min_track_length is None else min_track_length)
     with _steps() as step:
+        # a large model's compiled steps will pay for numba: it loads while the model is read
+        preload.start(compiled_work(estimated_observations(input, fmt), refine=refine))
         scene = read_scene(input, fmt, step)
         if scene.num_observations == 0:
             from lcfact.io.vgg import without_tracks
@@ -485,6 +488,8 @@ def _write_points(scene: Scene, triangulation: Triangulation, source: Source | N
     robust or filtered one as ``edits.model`` with its outliers, the points without
     consensus and what the filter removed taken out (binary unless ``--output-type txt`` or
     a text input)."""
+    if output_dir is None and not others:  # nothing to write: no writer imported
+        return
     import numpy as np
 
     from lcfact.io import points

@@ -368,3 +368,46 @@ def test_jit_false_runs_no_compiled_kernel():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
                          text=True, check=True).stdout.strip()
     assert out == "[]"
+
+
+def test_numba_loads_on_a_thread_while_the_input_is_read():
+    """``preload.start`` loads numba on a thread where the work pays for it, once; steps
+    deciding meanwhile take numpy (numba is not loaded for them until the thread ends); a
+    small run starts nothing (a fresh process: numba not imported yet)."""
+    import subprocess
+    import sys
+
+    code = """
+import sys
+from lcfact.kernels import dispatch, preload
+assert "numba" not in sys.modules
+assert not preload.start({"symmedian": 1000})  # does not pay
+assert not dispatch.numba_loaded()
+assert preload.start({"refine": 10**7})
+assert not preload.start({"refine": 10**7})  # loading already
+assert not dispatch.numba_loaded()  # while loading
+assert not dispatch.use_compiled("factorize", 10**5)  # the numpy path meanwhile
+preload.finish()  # waits for the thread
+assert not dispatch.loading() and dispatch.numba_loaded()
+assert dispatch.use_compiled("factorize", 10**5)
+print("ok")
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
+
+
+def test_observations_are_estimated_before_reading():
+    """The estimate of a COLMAP model's observations from its points3D file is within 2x
+    of the count (binary and text); other inputs and unreadable paths give 0."""
+    from conftest import FIXTURES
+
+    from lcfact import read_scene
+    from lcfact.io import estimated_observations
+
+    for model in ("colmap-bartoszek/sparse/0", "colmap-hexgp/colmap_sparse/0",
+                  "colmap-hexgp/colmap_text"):
+        n = read_scene(str(FIXTURES / model)).num_observations
+        assert n / 2 <= estimated_observations(FIXTURES / model) <= 2 * n, model
+    assert estimated_observations(FIXTURES / "vgg-house") == 0
+    assert estimated_observations(FIXTURES / "no-such-model") == 0

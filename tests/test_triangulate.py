@@ -407,3 +407,33 @@ def test_results_do_not_depend_on_the_cores(tmp_path, monkeypatch):
         runs.append((t.error, t.angle, t.refined.xyz, t.refined.cost, t.refined_error))
     for a, b in zip(*runs, strict=True):
         assert np.array_equal(a, b, equal_nan=True)
+
+
+def test_on_threads_keeps_order_context_and_errors(monkeypatch):
+    """``on_threads`` returns the items' results in order, runs each in the caller's
+    context (what ``lcfact.progress.note`` reaches), and raises an item's exception."""
+    import contextvars
+    import threading
+
+    from lcfact.geometry import linalg
+
+    monkeypatch.setattr(linalg, "workers", lambda: 3)
+    var: contextvars.ContextVar[str] = contextvars.ContextVar("v", default="unset")
+    var.set("caller")
+    seen: set[int] = set()
+
+    def fn(x: int) -> tuple[int, str]:
+        seen.add(threading.get_ident())
+        return x * x, var.get()
+
+    assert linalg.on_threads(fn, list(range(50))) == [(x * x, "caller") for x in range(50)]
+    assert threading.get_ident() not in seen  # on worker threads
+
+    def fails(x: int) -> int:
+        if x == 7:
+            raise ValueError("item 7")
+        return x
+
+    with pytest.raises(ValueError, match="item 7"):
+        linalg.on_threads(fails, list(range(20)))
+    assert linalg.on_threads(fn, [4]) == [(16, "caller")]

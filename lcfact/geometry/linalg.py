@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextvars
 import os
+import threading
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
@@ -35,16 +36,37 @@ def det3(m: F64) -> F64:
 
 
 def on_threads(fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
-    """``[fn(x) for x in items]`` on :func:`workers` threads; one item runs inline, without
-    loading ``concurrent.futures`` (a small run's start-up)."""
+    """``[fn(x) for x in items]`` on :func:`workers` threads, each item in a copy of the
+    caller's context (the progress shown, :mod:`lcfact.progress`); the first exception an
+    item raises is raised here, once every thread has stopped. One item runs inline. Plain
+    threads: ``concurrent.futures`` costs a small run 10 ms to import."""
     if len(items) <= 1:
         return [fn(x) for x in items]
-    from concurrent.futures import ThreadPoolExecutor
+    contexts = [contextvars.copy_context() for _ in items]  # of this thread
+    results: list[Any] = [None] * len(items)
+    failed: list[BaseException] = []
+    todo = iter(range(len(items)))
+    lock = threading.Lock()
 
-    # each item in a copy of the caller's context (the progress shown, lcfact.progress)
-    contexts = [contextvars.copy_context() for _ in items]
-    with ThreadPoolExecutor(max_workers=workers()) as pool:
-        return list(pool.map(lambda c, x: c.run(fn, x), contexts, items))
+    def work() -> None:
+        while not failed:
+            with lock:
+                i = next(todo, None)
+            if i is None:
+                return
+            try:
+                results[i] = contexts[i].run(fn, items[i])
+            except BaseException as e:  # raised again by the caller's thread
+                failed.append(e)
+
+    threads = [threading.Thread(target=work) for _ in range(min(workers(), len(items)))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if failed:
+        raise failed[0]
+    return results
 
 
 def per_core(n: int, floor: int, limit: int) -> int:

@@ -24,8 +24,9 @@ from types import ModuleType
 import numpy as np
 
 from lcfact.conventions import INPUT_FORMATS
-from lcfact.errors import InputError
+from lcfact.errors import InputError, LcfactError
 from lcfact.io import bundler, camlist, colmap, factors_json, nvm, openmvg, transforms, vgg
+from lcfact.io.colmap.format import BYTES_PER_OBSERVATION
 from lcfact.io.outputs import STDIN_PATH
 from lcfact.io.text import STDIN, decode, read_bytes
 from lcfact.progress import BYTES, Quiet, Step
@@ -137,6 +138,20 @@ def input_paths(path: str | Path, fmt: str | None = None) -> tuple[tuple[Path, .
             if found is not None:
                 return tuple(module.files(found)), ()
     return (Path(path),), ()
+
+
+def estimated_observations(path: str | Path, fmt: str | None = None) -> int:
+    """About how many observations reading ``path`` will give, from the sizes of its files
+    (COLMAP models: the points3D file, :data:`~lcfact.io.colmap.format.BYTES_PER_OBSERVATION`);
+    0 for other inputs, or where nothing is known (standard input, an unreadable path)."""
+    try:
+        files, _ = input_paths(path, fmt)
+        for f in files:
+            if f.stem == "points3D" and f.suffix in BYTES_PER_OBSERVATION:
+                return f.stat().st_size // BYTES_PER_OBSERVATION[f.suffix]
+    except (LcfactError, OSError):  # the reading that follows says what is wrong
+        pass
+    return 0
 
 
 def _regular(fd: int) -> bool:

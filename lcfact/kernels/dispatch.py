@@ -18,6 +18,7 @@ import functools
 import importlib.util
 import os
 import sys
+import threading
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -83,9 +84,35 @@ def worth_loading(work: Mapping[str, int]) -> bool:
 
 def load_seconds(kernels: int) -> float:
     """What loading ``kernels`` compiled kernels costs in this process now (seconds)."""
-    if "numba" in sys.modules:
+    if numba_loaded():
         return WARM_SECONDS * kernels
     return COLD_SECONDS + WARM_SECONDS * (kernels - 1) + _scipy_seconds()
+
+
+_loading: threading.Thread | None = None
+"""The thread loading numba while the input is read (:mod:`lcfact.kernels.preload`)."""
+
+
+def numba_loaded() -> bool:
+    """Whether numba is imported in this process, and not still loading on a thread (a step
+    deciding meanwhile takes it as not loaded: the numpy path, while the load goes on)."""
+    return "numba" in sys.modules and not loading()
+
+
+def loading() -> bool:
+    """Whether a thread is loading numba now."""
+    return loading_thread() is not None
+
+
+def loading_thread() -> threading.Thread | None:
+    """The thread loading numba now, if any."""
+    return _loading if _loading is not None and _loading.is_alive() else None
+
+
+def loading_on(thread: threading.Thread) -> None:
+    """Tell that ``thread`` loads numba now."""
+    global _loading
+    _loading = thread
 
 
 @functools.cache

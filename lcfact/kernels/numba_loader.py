@@ -29,7 +29,7 @@ if not numba.config.CACHE_DIR:  # type: ignore[attr-defined]
     # source; the kernels are decorated after this, so they take the per-user folder
     numba.config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]  # type: ignore[attr-defined]
 
-__all__ = ["announce", "numba", "prange"]
+__all__ = ["announce", "numba", "prange", "warm"]
 
 
 def cached(kernel: Any) -> bool:
@@ -66,3 +66,14 @@ def announce(kernel: Any) -> None:
         _TOLD.add(module)
         note(f"compiling the numba kernels of {module} for this CPU (once: later runs load "
              f"them from {_cache()})")
+
+
+@numba.njit(cache=True)
+def _first(x: float) -> float:
+    return x + 1.0
+
+
+def warm() -> None:
+    """Build numba's typing and target registries now (0.36 s, once per process: the first
+    kernel loaded pays it), by loading a kernel of one line."""
+    _first(0.0)

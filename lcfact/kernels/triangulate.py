@@ -16,7 +16,7 @@ from lcfact.geometry.linalg import on_threads, per_core
 from lcfact.geometry.rays import view_geometry
 from lcfact.geometry.refine import Refinement, refine_packed, refine_points
 from lcfact.geometry.symmedian import STATUSES, track_chunks
-from lcfact.kernels import dispatch
+from lcfact.kernels import dispatch, preload
 from lcfact.kernels.angles import triangulation_angles
 from lcfact.kernels.observations import (
     BLOCK,
@@ -123,9 +123,10 @@ def triangulate(
     track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
     if jit is None and dispatch.enabled() and dispatch.worth_loading(
             _compiled_work(scene, refine)):
-        # the steps' kernels together pay for loading numba: loaded now, each step's kernel
-        # then pays for itself
-        from lcfact.kernels import numba_loader  # noqa: F401
+        # the steps' kernels together pay for loading numba: loaded now (or the thread
+        # loading it since before reading has finished), each step's kernel then pays for
+        # itself
+        preload.finish()
     say("undistorting and triangulating symmedian points (observations)", len(track))
     geometry = view_geometry(factors)
 
@@ -176,13 +177,24 @@ def triangulate(
 
 
 def _compiled_work(scene: Scene, refine: bool) -> dict[str, int]:
+    """The work of :func:`triangulate` on ``scene`` that compiled kernels can do."""
+    return compiled_work(scene.num_observations, refine=refine,
+                         points=scene.points is not None,
+                         camera_models=packed_models(scene) is not None,
+                         distortion=has_distortion(scene))
+
+
+def compiled_work(observations: int, *, refine: bool, points: bool = True,
+                  camera_models: bool = True, distortion: bool = True) -> dict[str, int]:
     """The work of :func:`triangulate` that compiled kernels can do (``{work: items}``, as
-    :data:`lcfact.kernels.dispatch.GAIN_US` counts it)."""
-    m = scene.num_observations
+    :data:`lcfact.kernels.dispatch.GAIN_US` counts it) for ``observations``: with the
+    input's own ``points`` (a second reprojection), every view's ``camera_models`` written
+    out (the compiled undistortion, reprojection and refinement), ``distortion``. The
+    defaults are a COLMAP model's, for an estimate before reading it."""
+    m = observations
     work = {"symmedian": m, "angles": m}
-    if packed_models(scene) is not None:  # every view's camera model written out
-        passes = 1 + (scene.points is not None) + refine + has_distortion(scene)
-        work["camera_models"] = passes * m
+    if camera_models:
+        work["camera_models"] = (1 + points + refine + distortion) * m
         if refine:
             work["refine"] = m
     return work

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from lcfact import conventions
 from lcfact.conventions import TRIANGULATION_SCHEMA, VERSION
 from lcfact.geometry.factorize import Factorization, class_counts
+from lcfact.geometry.linalg import on_threads
 from lcfact.geometry.symmedian import DEGENERATE_COND, STATUSES
 from lcfact.kernels.robust import Consensus
 from lcfact.kernels.triangulate import Triangulation, track_mean
@@ -928,17 +929,26 @@ def build_report(
         colmap = _nanmean(track_mean(track, e, scene.num_tracks, per_track)[triangulated])
         return SetReprojection(error_statistics(e, observed), colmap)
 
-    stored_error = stored_error_currency(scene, triangulation.original_error)
+    # the parts that pass over every observation or point, on every core (numpy's loops
+    # release the GIL): each set's errors, the stored errors, displacement, refinement
+    parts: list[Callable[[], Any]] = [
+        lambda: stored_error_currency(scene, triangulation.original_error),
+        lambda: _displacement(scene, triangulation, triangulated),
+        lambda: (_refinement(scene, triangulation, triangulated)
+                 if triangulation.refined is not None else None),
+        *(lambda e=e: reprojection_of(e) for _, e in sets.items())]
+    stored_error, displacement, refinement, *of_sets = on_threads(lambda part: part(), parts)
+    done = dict(zip((name for name, _ in sets.items()), of_sets, strict=True))
+    reprojection = PointSets(done["symmedian"], done.get("original"), done.get("refined"))
     return Report(
         path=scene.path,
         format=scene.format,
         conventions=TriangulationConventions(conventions.PIXEL_ORIGIN[scene.format]),
         counts=_counts(scene, factors, triangulation, triangulated, robust is not None),
-        reprojection=Reprojection(sets.map(reprojection_of), stored_error),
-        displacement=_displacement(scene, triangulation, triangulated),
+        reprojection=Reprojection(reprojection, stored_error),
+        displacement=displacement,
         problems=_problems(scene, triangulation),
-        refinement=(_refinement(scene, triangulation, triangulated)
-                    if triangulation.refined is not None else None),
+        refinement=refinement,
         per_image=_per_image(scene, sets, observed, angle_deg) if per_image else None,
         worst=_worst(scene, triangulation, sets, worst, worst_by) if worst else None,
         conversion=conversion,

@@ -191,9 +191,9 @@ def header() -> str:
     compiled = compile_bytecode()
     return (f"# {datetime.date.today()} | {platform.machine()} {platform.processor() or ''} | "
             f"{os.cpu_count()} cores | python {platform.python_version()} | "
-            + " ".join(f"{p} {version(p)}" for p in ("lcfact", "numpy", "pycolmap", "numba")
-                       if _installed(p))
-            + f"\n# {' '.join(sys.argv)}"
+            + " ".join(f"{p} {version(p)}" for p in ("lcfact", "numpy", "pycolmap", "numba",
+                                                     "scipy") if _installed(p))
+            + f"\n# {sys.executable} {' '.join(sys.argv)}"
             + f"\n# lcfact's bytecode compiled before timing ({compiled}; "
             f"PYTHONDONTWRITEBYTECODE={os.environ.get('PYTHONDONTWRITEBYTECODE', '')!r})")
 

@@ -53,6 +53,12 @@ POINT_XYZ, POINT_RGB, POINT_ERROR, POINT_LENGTH = (
 """Byte offsets in a point3D record (its head is 51 bytes: xyz at 8, rgb 32, error 35,
 track length 43)."""
 
+BYTES_PER_OBSERVATION = {".bin": 20, ".txt": 25}
+"""About how many bytes of a points3D file each observation takes (a track element, and its
+share of the point's head; 18-21 in binary and 23-29 in text on the benchmark corpus and the
+fixtures, tracks of 3-7 observations): the size of the work before the file is read."""
+
+
 SENSOR_NAMES = {-1: "INVALID", 0: "CAMERA", 1: "IMU"}
 """Sensor types of rigs and frames, as the text files name them."""
 SENSOR_IDS = {v: k for k, v in SENSOR_NAMES.items()}
