@@ -165,11 +165,15 @@ def test_symmedian_kernel_equals_numpy(rng):
     assert np.isnan(a.xyz[-1]).all()
 
 
-def test_angles_kernel_equals_numpy(rng):
+def test_angles_kernel_equals_numpy(rng, monkeypatch):
     """Triangulation angles, compiled and numpy: pinhole and parallel views, a view with
-    neither, a ray of zero length, tracks of 0, 1 and many observations, NaN points."""
+    neither, a ray of zero length, tracks of 0, 1 and many observations, NaN points; the
+    kernel in chunks of whole tracks."""
     from lcfact.geometry.angles import triangulation_angles as numpy_angles
+    from lcfact.kernels import numba_angles
     from lcfact.kernels.angles import triangulation_angles
+
+    monkeypatch.setattr(numba_angles, "CHUNK_OBS", 1000)  # about 20 chunks
 
     sizes = rng.integers(0, 9, 5000)
     offsets = np.concatenate([[0], np.cumsum(sizes)])

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from lcfact.geometry.symmedian import track_chunks
 from lcfact.kernels.numba_loader import announce, numba, prange
 from lcfact.types import F64
 
@@ -48,6 +49,10 @@ def _kernel(offsets: np.ndarray, view: np.ndarray, xyz: F64, centre: F64, direct
         out[t] = math.acos(smallest) if not math.isnan(smallest) else math.nan
 
 
+CHUNK_OBS = 1 << 20
+"""Observations per call: bounds the unit rays held at once (32 bytes each)."""
+
+
 def triangulation_angles(offsets: np.ndarray, view: np.ndarray, xyz: F64, centre: F64,
                          direction: F64, pinhole: np.ndarray) -> F64:
     """Largest triangulation angle of every track (T,), NaN where there is none; the
@@ -55,6 +60,9 @@ def triangulation_angles(offsets: np.ndarray, view: np.ndarray, xyz: F64, centre
     ``pinhole`` (V,) the views with a centre."""
     out = np.full(len(offsets) - 1, np.nan)
     announce(_kernel)
-    _kernel(offsets, np.ascontiguousarray(view), np.ascontiguousarray(xyz), centre,
-            direction, pinhole, np.empty((len(view), 4)), out)
+    view, xyz = np.ascontiguousarray(view), np.ascontiguousarray(xyz)
+    for t0, t1 in track_chunks(offsets, len(view), CHUNK_OBS):
+        o0, o1 = int(offsets[t0]), int(offsets[t1])
+        _kernel(offsets[t0:t1 + 1] - o0, view[o0:o1], xyz[t0:t1], centre, direction, pinhole,
+                np.empty((o1 - o0, 4)), out[t0:t1])
     return out

@@ -891,23 +891,35 @@ class ColmapSource(Source):
 def _views(cameras: list[tuple[int, int, int, int, F64, str]], image_id: I64,
            image_camera_id: I64, qvec: F64, tvec: F64, path: str | Path,
            ) -> tuple[F64, tuple[CameraModel, ...], F64]:
-    """Linear cameras ``K [R | t]`` (N, 3, 4), camera models and ``[R | t]`` of images."""
+    """Linear cameras ``K [R | t]`` (N, 3, 4), camera models and ``[R | t]`` of images.
+
+    Each camera's K and model are made once, then gathered for its images (one camera per
+    image, COLMAP's default, makes as many as there are images: no work per image beyond a
+    lookup)."""
     cam_index = {c[0]: i for i, c in enumerate(cameras)}
-    ks, models = [], []
-    for i, cid in enumerate(image_camera_id):
-        _, model_id, width, height, params, _ = cameras[cam_index[int(cid)]]
+    focal = np.zeros((len(cameras), 4))  # fx, fy, cx, cy
+    linear = np.zeros(len(cameras), dtype=bool)  # the model has a focal length
+    models = []
+    for c, (cid, model_id, width, height, params, _) in enumerate(cameras):
         info = camera_models.model_by_id(model_id)
         assert info is not None  # checked when parsing
         k = camera_models.intrinsics(info, params)
-        if k is None:
-            raise InputError(path, f"image {image_id[i]}: camera model {info.name} has no "
-                             "focal length, so no linear camera")
-        ks.append(k)
-        models.append(CameraModel(info.name, width, height, tuple(float(x) for x in params),
-                                  int(cid)))
+        if k is not None:
+            focal[c], linear[c] = (k[0, 0], k[1, 1], k[0, 2], k[1, 2]), True
+        models.append(CameraModel(info.name, width, height, tuple(params.tolist()), cid))
+    which = np.array([cam_index[c] for c in image_camera_id.tolist()], dtype=np.int64)
+    fx, fy, cx, cy = focal[which].T
+    lacking = np.flatnonzero(~linear[which])
+    if len(lacking):
+        i = int(lacking[0])
+        name = models[int(which[i])].model
+        raise InputError(path, f"image {image_id[i]}: camera model {name} has no "
+                         "focal length, so no linear camera")
+    k = np.zeros((len(which), 3, 3))
+    k[:, 0, 0], k[:, 1, 1], k[:, 0, 2], k[:, 1, 2], k[:, 2, 2] = fx, fy, cx, cy, 1.0
     rot = rotation_from_quaternion(qvec)
     rt = np.concatenate([rot, tvec[:, :, None]], axis=2)
-    return np.array(ks).reshape(-1, 3, 3) @ rt, tuple(models), rt
+    return k @ rt, tuple(models[c] for c in which.tolist()), rt
 
 
 def _cameras_of(m: ColmapModel) -> list[tuple[int, int, int, int, F64, str]]:
