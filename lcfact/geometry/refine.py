@@ -99,6 +99,7 @@ def refine_points(
     cost_start = cost.copy()
     lam = np.full(t_count, 1e-3)
     converged = ~live
+    accepted = np.ones(t_count, dtype=bool)  # the point's last step was kept
     iterations = 0
     for iterations in range(1, max_iterations + 1):
         active = ~converged
@@ -123,6 +124,13 @@ def refine_points(
         delta = np.zeros_like(x)
         if good.any():
             delta[good] = -np.linalg.solve(damped[good], grad[good][:, :, None])[:, :, 0]
+        # at the optimum without moving: the step's predicted decrease is below rtol of the
+        # cost after a kept step (predicted_decrease)
+        upper = hess[:, [0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]].T.astype(np.float64)
+        early = good & accepted & (predicted_decrease(tuple(upper), tuple(grad.T), delta.T)
+                                   <= rtol * np.maximum(cost, 1e-300))
+        converged |= early
+        good &= ~early
         cand = np.where(good[:, None], x + delta, x)
         r_new, cost_new = cost_of(cand)
         better = good & (cost_new < cost)
@@ -132,10 +140,28 @@ def refine_points(
         obs_better = better[track]
         r[obs_better] = r_new[obs_better]
         lam = np.where(better, lam * 0.1, lam * 10.0)
+        accepted = np.where(good, better, accepted)
         # a step that moves the cost by less than rtol, kept or not, ends at the optimum
-        converged |= active & (small | flat | (~better & (lam > 1e12)))
+        converged |= good & (small | flat | (~better & (lam > 1e12)))
         cost = np.where(better, cost_new, cost)
     return Refinement(x, cost_start, cost, np.asarray(converged & live), iterations)
+
+
+def predicted_decrease(h: tuple[F64, ...], g: tuple[F64, ...], e: tuple[F64, ...] | F64,
+                       ) -> F64:
+    """How much the Gauss-Newton model says a step ``e`` lowers a point's cost ``sum r^2``:
+    ``-(2 g.e + e.H.e)``, with ``g = J^T r`` and ``H = J^T J`` (the upper triangle ``h00 h01
+    h02 h11 h12 h22``), each entry an array over points. Near the optimum, after a kept step
+    (small damping), it equals the actual decrease to second order: where it is below
+    ``rtol`` of the cost, the step would be ``flat`` and the point stops without the step's
+    projection (the compiled kernel has the same rule)."""
+    h00, h01, h02, h11, h12, h22 = h
+    g0, g1, g2 = g
+    e0, e1, e2 = e
+    quad = (h00 * e0 * e0 + h11 * e1 * e1 + h22 * e2 * e2
+            + 2.0 * (h01 * e0 * e1 + h02 * e0 * e2 + h12 * e1 * e2))
+    out: F64 = -(2.0 * (g0 * e0 + g1 * e1 + g2 * e2) + quad)
+    return out
 
 
 def project_packed(models: Packed, view: NDArray[np.int64], x: F64, *,
@@ -516,6 +542,7 @@ def refine_packed(models: Packed, offsets: NDArray[np.int64], view: NDArray[np.i
     cost_start = c.copy()
     lam = np.full(t_count, 1e-3)
     converged = np.zeros(t_count, dtype=bool)
+    accepted = np.ones(t_count, dtype=bool)  # the point's last step was kept
     iterations = 0
     while iterations < max_iterations and len(act):
         iterations += 1
@@ -547,12 +574,29 @@ def refine_packed(models: Packed, offsets: NDArray[np.int64], view: NDArray[np.i
             e = -np.stack([c00 * g0 + c01 * g1 + c02 * g2, c01 * g0 + c11 * g1 + c12 * g2,
                            c02 * g0 + c12 * g1 + c22 * g2], axis=1) * inv[:, None]
         e[~solvable] = 0.0
+        # at the optimum without projecting again: the step's predicted decrease is below rtol
+        # of the cost after a kept step (predicted_decrease)
+        early = solvable & accepted[act] & (
+            predicted_decrease((h00, h01, h02, h11, h12, h22), (g0, g1, g2), e.T)
+            <= rtol * np.maximum(c[act], 1e-300))
+        if early.any():
+            converged[act[early]] = True
+            if done is not None:
+                done(int(early.sum()))
+            keep, kept_obs = ~early, ~early[tr]
+            act, obs, r, jac, e = act[keep], obs[kept_obs], r[kept_obs], jac[kept_obs], e[keep]
+            la, solvable = la[keep], solvable[keep]
+            tr = (np.cumsum(keep) - 1)[tr[kept_obs]]
+            n = len(act)
+            if not n:
+                break
         xa = x[act]
         cand = xa + e
         p, jac_new = project_packed(models, view[obs], cand[tr])
         assert jac_new is not None
         r_new = p - observed[obs]
-        new = total(r_new[:, 0] * r_new[:, 0] + r_new[:, 1] * r_new[:, 1])
+        new = np.bincount(tr, r_new[:, 0] * r_new[:, 0] + r_new[:, 1] * r_new[:, 1],
+                          minlength=n).astype(np.float64)
         old = c[act]
         small = np.linalg.norm(e, axis=1) <= rtol * (np.linalg.norm(xa, axis=1) + 1e-300)
         flat = np.abs(old - new) <= rtol * np.maximum(old, 1e-300)
@@ -561,6 +605,7 @@ def refine_packed(models: Packed, offsets: NDArray[np.int64], view: NDArray[np.i
         c[act[better]] = new[better]
         la = np.where(better, la * 0.1, la * 10.0)
         lam[act] = la
+        accepted[act] = better
         stop = small | flat | (~better & (la > 1e12))
         converged[act] = stop & solvable
         moved = better[tr]

@@ -284,6 +284,7 @@ def _kernel(first_obs: np.ndarray, view: np.ndarray, ox: F64, oy: F64, code: np.
         cost_start[t] = cost
         lam = 1e-3
         done = False
+        accepted = True  # the last step was kept
         it = 0
         while it < max_iterations and not done:
             it += 1
@@ -314,12 +315,21 @@ def _kernel(first_obs: np.ndarray, view: np.ndarray, ox: F64, oy: F64, code: np.
             e0 = -(c00 * g0 + c01 * g1 + c02 * g2) / det
             e1 = -(c01 * g0 + c11 * g1 + c12 * g2) / det
             e2 = -(c02 * g0 + c12 * g1 + c22 * g2) / det
+            # geometry.refine.predicted_decrease: below rtol of the cost after a kept step,
+            # the point is at its optimum without projecting again
+            pred = -(2.0 * (g0 * e0 + g1 * e1 + g2 * e2)
+                     + h00 * e0 * e0 + h11 * e1 * e1 + h22 * e2 * e2
+                     + 2.0 * (h01 * e0 * e1 + h02 * e0 * e2 + h12 * e1 * e2))
+            if accepted and pred <= rtol * max(cost, 1e-300):
+                done = True
+                break
             n0, n1, n2 = x0 + e0, x1 + e1, x2 + e2
             new = _cost(a, b, view, ox, oy, code, intr, mats, n0, n1, n2)
             small = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) <= rtol * (
                 math.sqrt(x0 * x0 + x1 * x1 + x2 * x2) + 1e-300)
             flat = abs(cost - new) <= rtol * max(cost, 1e-300)
-            if new < cost:
+            accepted = new < cost
+            if accepted:
                 x0, x1, x2, cost = n0, n1, n2, new
                 lam *= 0.1
                 done = small or flat
