@@ -46,6 +46,11 @@ class _Group(click.Group):
             where = f"{exc.filename}: " if exc.filename else ""
             click.echo(f"Error: {where}{exc.strerror or exc}", err=True)
             ctx.exit(2)
+        finally:
+            dispatch = sys.modules.get("lcfact.kernels.dispatch")
+            if dispatch is not None and dispatch.broken() is not None:
+                click.echo(f"Warning: numba does not import ({dispatch.broken()}); every step "
+                           "ran in numpy", err=True)
 
 
 def _input_options(func: F) -> F:

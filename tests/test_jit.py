@@ -415,3 +415,47 @@ def test_observations_are_estimated_before_reading():
         assert n / 2 <= estimated_observations(FIXTURES / model) <= 2 * n, model
     assert estimated_observations(FIXTURES / "vgg-house") == 0
     assert estimated_observations(FIXTURES / "no-such-model") == 0
+
+
+def test_a_numba_that_does_not_import_leaves_numpy_the_work(tmp_path):
+    """An installed numba that refuses to import (as one built for another numpy does) costs
+    nothing but a warning: every step runs in numpy, the results are the numpy path's, and
+    the CLI says why on stderr, once."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from conftest import FIXTURES, ROOT
+
+    fake = tmp_path / "site" / "numba"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text(
+        'raise ImportError("Numba needs NumPy 2.3 or less. Got NumPy 2.4.")\n')
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path / 'site'}{os.pathsep}{ROOT}"}
+    code = """
+import sys
+from lcfact.kernels import dispatch, preload
+assert dispatch.AVAILABLE and not dispatch.use_compiled("refine", 10**8)
+assert "Numba needs NumPy" in dispatch.broken()
+assert not preload.start({"refine": 10**8}) or not dispatch._loading.join()
+preload.finish()
+print("ok")
+"""
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+    # the CLI on a model, compiled kernels asked for by a tiny cost of loading them
+    cli = ("import sys; from lcfact.kernels import dispatch; dispatch.COLD_SECONDS = 0.0;"
+           "dispatch.WARM_SECONDS = dispatch.SCIPY_SECONDS = 0.0;"
+           "from lcfact.cli import main; main(sys.argv[1:])")
+    model = str(FIXTURES / "colmap-bartoszek")
+    run = subprocess.run([sys.executable, "-c", cli, "triangulate", model, "--json", "--refine"],
+                         env=env, capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert run.stderr.count("Warning: numba does not import (ImportError: Numba needs NumPy") == 1
+    assert "Traceback" not in run.stderr
+    numpy_only = subprocess.run(
+        [sys.executable, "-m", "lcfact", "triangulate", model, "--json", "--refine"],
+        env={**os.environ, "LCFACT_NO_JIT": "1"}, capture_output=True, text=True, check=True)
+    got, want = json.loads(run.stdout), json.loads(numpy_only.stdout)
+    assert got["reprojection"] == want["reprojection"]

@@ -21,6 +21,7 @@ import sys
 import threading
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 AVAILABLE = importlib.util.find_spec("numba") is not None
 """Whether numba is installed."""
@@ -145,6 +146,42 @@ def enabled() -> bool:
     return AVAILABLE and os.environ.get("LCFACT_NO_JIT", "") != "1"
 
 
+_broken: str | None = None
+"""Why numba did not import in this process (then every step runs in numpy)."""
+
+
+def import_numba() -> Any:
+    """numba, imported with its kernel cache in :func:`cache_dir` (unless ``NUMBA_CACHE_DIR``
+    is set); an installed numba that does not import (one built for another numpy, say)
+    raises ImportError, and :func:`usable` says no from then on."""
+    global _broken
+    os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_dir()))
+    try:
+        import numba
+    except Exception as exc:  # numba's own checks raise ImportError; a broken build, others
+        _broken = f"{type(exc).__name__}: {exc}"
+        raise ImportError(_broken) from exc
+    return numba
+
+
+def usable() -> bool:
+    """Whether numba imports in this process (importing it, if no step has yet): asked once
+    a step's compiled kernel pays, so that a numba that does not import leaves the numpy
+    paths to do the work (:func:`broken` says why)."""
+    if _broken is not None:
+        return False
+    try:
+        import_numba()
+    except ImportError:
+        return False
+    return True
+
+
+def broken() -> str | None:
+    """Why numba did not import in this process, if it did not."""
+    return _broken
+
+
 def use_compiled(work: str, size: int, jit: bool | None = None) -> bool:
     """Whether ``size`` items of ``work`` run compiled.
 
@@ -160,4 +197,4 @@ def use_compiled(work: str, size: int, jit: bool | None = None) -> bool:
         return jit and AVAILABLE
     if not enabled():
         return False
-    return pays(work, size)
+    return pays(work, size) and usable()

@@ -16,12 +16,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from lcfact.kernels.dispatch import cache_dir
+from lcfact.kernels.dispatch import import_numba
 from lcfact.progress import note
 
-os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_dir()))
+import_numba()  # its cache folder set first; raises ImportError where numba does not import
 
-import numba  # noqa: E402  (after its cache folder is set)
+import numba  # noqa: E402
 from numba import prange  # noqa: E402
 
 if not numba.config.CACHE_DIR:  # type: ignore[attr-defined]

@@ -19,8 +19,8 @@ def start(work: Mapping[str, int]) -> bool:
     and it is neither loaded nor loading; whether it started.
 
     Steps that decide while it loads take the numpy path (:func:`dispatch.numba_loaded`);
-    the first that imports a compiled kernel waits for the load to end. A load that fails
-    is left to fail again, with its message, where a kernel is imported."""
+    the first that imports a compiled kernel waits for the load to end. Where numba does not
+    import, nothing is compiled (:func:`lcfact.kernels.dispatch.broken` says why)."""
     if not dispatch.enabled() or "numba" in sys.modules or dispatch.loading() or \
             not dispatch.worth_loading(work):
         return False
@@ -32,19 +32,19 @@ def start(work: Mapping[str, int]) -> bool:
 
 
 def _load() -> None:
-    try:
+    if dispatch.usable():  # a numba that does not import: dispatch.broken() says why
         from lcfact.kernels import numba_loader
 
         numba_loader.warm()
-    except Exception:  # noqa: S110  (raised again where a kernel is imported)
-        pass
 
 
 def finish() -> None:
-    """Load numba now: wait for the thread loading it, or load it in this thread."""
+    """Load numba now (wait for the thread loading it, or load it in this thread), unless it
+    does not import: then the steps run in numpy (:func:`lcfact.kernels.dispatch.usable`)."""
     thread = dispatch.loading_thread()
     if thread is not None:
         thread.join()
-    from lcfact.kernels import numba_loader
+    if dispatch.usable():
+        from lcfact.kernels import numba_loader
 
-    numba_loader.warm()
+        numba_loader.warm()
