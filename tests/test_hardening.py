@@ -171,3 +171,31 @@ def test_plain_output_when_not_a_terminal(env):
                           env={**os.environ, **env, "TERM": "xterm-256color"})
     assert proc.returncode == 0
     assert "\x1b[" not in proc.stdout and proc.stderr == ""
+
+
+def test_a_zero_quaternion_and_an_empty_path_are_one_clean_line(tmp_path):
+    """A zero quaternion in images.txt names the image (no numpy warning before it); an
+    empty INPUT says so instead of ': unrecognised input folder'."""
+    import shutil
+
+    from conftest import FIXTURES
+
+    model = tmp_path / "m"
+    shutil.copytree(FIXTURES / "colmap-hexgp" / "colmap_text", model)
+    lines = (model / "images.txt").read_text().split("\n")
+    first = next(i for i, ln in enumerate(lines) if ln and not ln.startswith("#"))
+    tok = lines[first].split()
+    tok[1:5] = ["0", "0", "0", "0"]
+    lines[first] = " ".join(tok)
+    (model / "images.txt").write_text("\n".join(lines))
+    for args in (["info", str(model)], ["triangulate", ""]):
+        out = subprocess.run([sys.executable, "-m", "lcfact", *args], capture_output=True,
+                             text=True)
+        assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
+    out = subprocess.run([sys.executable, "-m", "lcfact", "info", str(model)],
+                         capture_output=True, text=True)
+    assert out.stderr == (f"Error: {model}: image {tok[0]}: its quaternion QW QX QY QZ is "
+                          "zero, which is no rotation\n")
+    out = subprocess.run([sys.executable, "-m", "lcfact", "triangulate", ""],
+                         capture_output=True, text=True)
+    assert out.stderr.startswith("Error: the input is an empty path")

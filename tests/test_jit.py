@@ -382,18 +382,21 @@ def test_numba_loads_on_a_thread_while_the_input_is_read():
     import sys
 
     code = """
-import sys
+import sys, threading
 from lcfact.kernels import dispatch, preload
 assert "numba" not in sys.modules
 assert not preload.start({"symmedian": 1000})  # does not pay
 assert not dispatch.numba_loaded()
 assert preload.start({"refine": 10**7})
 assert not preload.start({"refine": 10**7})  # loading already
-assert not dispatch.numba_loaded()  # while loading
-assert not dispatch.use_compiled("factorize", 10**5)  # the numpy path meanwhile
+dispatch.loading_thread().join()  # loaded, but not yet waited for by a step:
+assert "numba" in sys.modules and not dispatch.numba_loaded()
+# 1e6 cameras pay once numba is loaded, not before: decided as before the load
+assert not dispatch.use_compiled("factorize", 10**6)
 preload.finish()  # waits for the thread
-assert not dispatch.loading() and dispatch.numba_loaded()
-assert dispatch.use_compiled("factorize", 10**5)
+assert dispatch.loading_thread() is None and dispatch.numba_loaded()
+assert dispatch.use_compiled("factorize", 10**6)
+assert threading.active_count() == 1 or all(t.daemon for t in threading.enumerate()[1:])
 print("ok")
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
@@ -438,7 +441,7 @@ import sys
 from lcfact.kernels import dispatch, preload
 assert dispatch.AVAILABLE and not dispatch.use_compiled("refine", 10**8)
 assert "Numba needs NumPy" in dispatch.broken()
-assert not preload.start({"refine": 10**8}) or not dispatch._loading.join()
+assert not preload.start({"refine": 10**8}) or not dispatch.loading_thread().join()
 preload.finish()
 print("ok")
 """
@@ -459,3 +462,35 @@ print("ok")
         env={**os.environ, "LCFACT_NO_JIT": "1"}, capture_output=True, text=True, check=True)
     got, want = json.loads(run.stdout), json.loads(numpy_only.stdout)
     assert got["reprojection"] == want["reprojection"]
+
+
+def test_an_error_while_numba_loads_on_a_thread_is_one_clean_line(tmp_path):
+    """A model whose points3D file is large starts loading numba while it is read; an error
+    in images.bin then is the usual one line and exit 2 (the loading thread, a daemon, is
+    not waited for)."""
+    import shutil
+    import subprocess
+    import sys
+
+    from conftest import FIXTURES
+
+    from lcfact.io import estimated_observations
+    from lcfact.kernels import dispatch
+    from lcfact.kernels.triangulate import compiled_work
+
+    model = tmp_path / "m"
+    model.mkdir()
+    src = FIXTURES / "colmap-bartoszek" / "sparse" / "0"
+    shutil.copy(src / "cameras.bin", model)
+    (model / "images.bin").write_bytes((src / "images.bin").read_bytes()[:5000])
+    with open(model / "points3D.bin", "wb") as f:
+        f.truncate(40 << 20)  # 40 MiB: about 2e6 observations by its size
+    env = {k: v for k, v in __import__("os").environ.items() if k != "LCFACT_NO_JIT"}
+    work = compiled_work(estimated_observations(model), refine=True)
+    cold = dispatch.COLD_SECONDS + dispatch.SCIPY_SECONDS + dispatch.WARM_SECONDS * len(work)
+    assert sum(dispatch.GAIN_US[k] * n for k, n in work.items()) * 1e-6 > cold  # it starts
+    out = subprocess.run([sys.executable, "-m", "lcfact", "triangulate", str(model), "--refine",
+                          "--json"], capture_output=True, text=True, env=env)
+    assert out.returncode == 2
+    assert out.stderr.startswith("Error: ") and out.stderr.count("\n") == 1, out.stderr
+    assert "images.bin" in out.stderr and out.stdout == ""

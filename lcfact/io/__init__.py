@@ -59,6 +59,9 @@ def detect(path: str | Path) -> str:
     InputError
         For a missing path or an input none of the readers recognises.
     """
+    if not str(path):
+        raise LcfactError("the input is an empty path: give a file, a folder, a VGG prefix "
+                          "or - (standard input)")
     p = Path(path)
     if str(path) == STDIN:
         return "camlist"

@@ -26,14 +26,15 @@ from typing import Any
 AVAILABLE = importlib.util.find_spec("numba") is not None
 """Whether numba is installed."""
 
-COLD_SECONDS = 0.64
-"""Importing numba (0.28 s) and loading the first cached (parallel) kernel in a process
-(0.36 s: numba builds its typing and target registries then)."""
+COLD_SECONDS = 0.66
+"""Importing numba (0.30 s) and warming it (0.36 s: its typing and target registries and its
+threading layer, which the first parallel kernel of a process builds;
+``lcfact.kernels.numba_loader.warm``)."""
 SCIPY_SECONDS = 0.2
-"""What that first load costs more where scipy is installed but not imported: numba then
+"""What warming numba costs more where scipy is installed but not imported: numba then
 imports ``scipy.linalg`` to find a BLAS (``numba.np.linalg.ensure_blas``)."""
 WARM_SECONDS = 0.03
-"""Loading one more cached kernel once numba is loaded."""
+"""Loading one cached kernel once numba is warm."""
 
 GAIN_US = {
     "factorize": 0.37,
@@ -74,8 +75,8 @@ def pays(work: str, size: int) -> bool:
 
 def worth_loading(work: Mapping[str, int]) -> bool:
     """Whether compiled kernels for these items of work (``{work: size}``), together, save
-    more than loading them costs in this process: numba and a first kernel, unless numba is
-    loaded already, then one more kernel each.
+    more than loading them costs in this process: importing and warming numba, unless it is
+    loaded already, and each kernel.
 
     A run that will do several steps asks this once for all of them: where it pays, it
     loads numba first (:mod:`lcfact.kernels.numba_loader`) and each step then pays for its own
@@ -87,33 +88,38 @@ def load_seconds(kernels: int) -> float:
     """What loading ``kernels`` compiled kernels costs in this process now (seconds)."""
     if numba_loaded():
         return WARM_SECONDS * kernels
-    return COLD_SECONDS + WARM_SECONDS * (kernels - 1) + _scipy_seconds()
+    return COLD_SECONDS + _scipy_seconds() + WARM_SECONDS * kernels
 
 
 _loading: threading.Thread | None = None
-"""The thread loading numba while the input is read (:mod:`lcfact.kernels.preload`)."""
+"""The thread started to load numba while the input is read (:mod:`lcfact.kernels.preload`)."""
+_joined = False
+"""Whether that thread has been waited for (:func:`loaded_by`)."""
 
 
 def numba_loaded() -> bool:
-    """Whether numba is imported in this process, and not still loading on a thread (a step
-    deciding meanwhile takes it as not loaded: the numpy path, while the load goes on)."""
-    return "numba" in sys.modules and not loading()
-
-
-def loading() -> bool:
-    """Whether a thread is loading numba now."""
-    return loading_thread() is not None
+    """Whether numba is imported in this process, counting a load started on a thread only
+    once it has been waited for: until then every step decides as if it were not loaded,
+    however far the thread has got, so that the same input takes the same paths run after
+    run."""
+    return "numba" in sys.modules and (_loading is None or _joined)
 
 
 def loading_thread() -> threading.Thread | None:
-    """The thread loading numba now, if any."""
-    return _loading if _loading is not None and _loading.is_alive() else None
+    """The thread started to load numba and not yet waited for, if any."""
+    return _loading if not _joined else None
 
 
 def loading_on(thread: threading.Thread) -> None:
     """Tell that ``thread`` loads numba now."""
-    global _loading
-    _loading = thread
+    global _loading, _joined
+    _loading, _joined = thread, False
+
+
+def loaded_by(thread: threading.Thread) -> None:
+    """Tell that ``thread``, which loaded numba, has been waited for."""
+    global _joined
+    _joined = thread is _loading
 
 
 @functools.cache

@@ -16,6 +16,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from lcfact.kernels.dispatch import import_numba
 from lcfact.progress import note
 
@@ -68,12 +70,16 @@ def announce(kernel: Any) -> None:
              f"them from {_cache()})")
 
 
-@numba.njit(cache=True)
-def _first(x: float) -> float:
-    return x + 1.0
+@numba.njit(parallel=True, cache=True)
+def _first(x: np.ndarray) -> float:
+    total = 0.0
+    for i in prange(len(x)):
+        total += x[i]
+    return total
 
 
 def warm() -> None:
-    """Build numba's typing and target registries now (0.36 s, once per process: the first
-    kernel loaded pays it), by loading a kernel of one line."""
-    _first(0.0)
+    """Build numba's typing and target registries and start its threading layer now (0.4 s,
+    once per process: the first parallel kernel loaded pays it), with a kernel of a few
+    lines."""
+    _first(np.ones(2))

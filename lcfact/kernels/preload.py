@@ -18,16 +18,19 @@ def start(work: Mapping[str, int]) -> bool:
     items}``, estimated before reading) pay for it (:func:`lcfact.kernels.dispatch.worth_loading`)
     and it is neither loaded nor loading; whether it started.
 
-    Steps that decide while it loads take the numpy path (:func:`dispatch.numba_loaded`);
-    the first that imports a compiled kernel waits for the load to end. Where numba does not
-    import, nothing is compiled (:func:`lcfact.kernels.dispatch.broken` says why)."""
-    if not dispatch.enabled() or "numba" in sys.modules or dispatch.loading() or \
-            not dispatch.worth_loading(work):
+    Until :func:`finish` waits for it, every step decides as if numba were not loaded
+    (:func:`lcfact.kernels.dispatch.numba_loaded`), however far the thread has got, so the
+    same input takes the same paths run after run. Where numba does not import, nothing is
+    compiled (:func:`lcfact.kernels.dispatch.broken` says why)."""
+    if not dispatch.enabled() or "numba" in sys.modules or \
+            dispatch.loading_thread() is not None or not dispatch.worth_loading(work):
         return False
+    # a daemon: an error or an interrupt before the steps that wait for it ends the process
+    # at once, without waiting for the load
     thread = threading.Thread(target=contextvars.copy_context().run, args=(_load,),
-                              name="lcfact: loading numba")
-    thread.start()
+                              name="lcfact: loading numba", daemon=True)
     dispatch.loading_on(thread)
+    thread.start()
     return True
 
 
@@ -44,6 +47,7 @@ def finish() -> None:
     thread = dispatch.loading_thread()
     if thread is not None:
         thread.join()
+        dispatch.loaded_by(thread)
     if dispatch.usable():
         from lcfact.kernels import numba_loader
 

@@ -121,10 +121,11 @@ def triangulate(
     """
     say: Step = step or Quiet()
     track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
-    if jit is None and dispatch.enabled() and dispatch.worth_loading(
-            _compiled_work(scene, refine)):
-        # the steps' kernels together pay for loading numba: loaded now (or the thread
-        # loading it since before reading has finished), each step's kernel then pays for
+    if jit is None and dispatch.enabled() and (dispatch.loading_thread() is not None or
+                                               dispatch.worth_loading(_compiled_work(scene,
+                                                                                     refine))):
+        # the steps' kernels together pay for loading numba (or a thread has loaded it since
+        # before reading, as the estimate said): loaded now, each step's kernel then pays for
         # itself
         preload.finish()
     say("undistorting and triangulating symmedian points (observations)", len(track))

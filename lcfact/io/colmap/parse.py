@@ -917,6 +917,10 @@ def _views(cameras: list[tuple[int, int, int, int, F64, str]], image_id: I64,
                          "focal length, so no linear camera")
     k = np.zeros((len(which), 3, 3))
     k[:, 0, 0], k[:, 1, 1], k[:, 0, 2], k[:, 1, 2], k[:, 2, 2] = fx, fy, cx, cy, 1.0
+    zero = np.flatnonzero((qvec == 0).all(axis=1))
+    if len(zero):
+        raise InputError(path, f"image {image_id[int(zero[0])]}: its quaternion QW QX QY QZ "
+                         "is zero, which is no rotation")
     rot = rotation_from_quaternion(qvec)
     rt = np.concatenate([rot, tvec[:, :, None]], axis=2)
     return k @ rt, tuple(models[c] for c in which.tolist()), rt
