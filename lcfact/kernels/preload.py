@@ -5,6 +5,7 @@ instead of following it.
 
 from __future__ import annotations
 
+import contextlib
 import contextvars
 import sys
 import threading
@@ -35,9 +36,11 @@ def start(work: Mapping[str, int]) -> bool:
 
 
 def _load() -> None:
-    if dispatch.usable():  # a numba that does not import: dispatch.broken() says why
-        from lcfact.kernels import numba_loader
+    if not dispatch.usable():  # a numba that does not import: dispatch.broken() says why
+        return
+    from lcfact.kernels import numba_loader
 
+    with contextlib.suppress(Exception):  # finish() warms it again, where it is raised
         numba_loader.warm()
 
 
