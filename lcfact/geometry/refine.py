@@ -142,7 +142,7 @@ def refine_points(
         lam = np.where(better, lam * 0.1, lam * 10.0)
         accepted = np.where(good, better, accepted)
         # a step that moves the cost by less than rtol, kept or not, ends at the optimum
-        converged |= good & (small | flat | (~better & (lam > 1e12)))
+        converged |= active & (small | flat | (~better & (lam > 1e12)))
         cost = np.where(better, cost_new, cost)
     return Refinement(x, cost_start, cost, np.asarray(converged & live), iterations)
 
