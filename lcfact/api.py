@@ -641,7 +641,7 @@ def factorize(
         Sign of the oriented focal length of pinhole cameras (the paper's default:
         negative).
     jit : bool, optional
-        Use the compiled kernel (``lcfact[fast]``); default: where the batch pays for it.
+        Use the compiled kernel (numba); default: where the batch pays for it.
         Both paths give the same numbers within roundoff.
 
     Returns

@@ -36,7 +36,7 @@ def factorize(
     f_sign : FSign or {"negative", "positive"}
         Sign of the oriented focal length of pinhole cameras.
     jit : bool, optional
-        Use the compiled pinhole kernel (``lcfact[fast]``, numba). Default: when numba is
+        Use the compiled pinhole kernel (numba). Default: when numba is
         installed, ``LCFACT_NO_JIT`` is not 1 and the batch pays for the kernel (see
         :mod:`lcfact.kernels.dispatch`). The numpy path gives the same numbers within
         roundoff.

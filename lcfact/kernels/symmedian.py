@@ -39,7 +39,7 @@ def triangulate_observations(
     by_track : Groups, optional
         The observations grouped by track (``Scene.by_track``), if known.
     jit : bool, optional
-        Use the compiled kernel (numba, ``lcfact[fast]``); default: where it pays
+        Use the compiled kernel (numba); default: where it pays
         (:mod:`lcfact.kernels.dispatch`). Both give the same points within roundoff.
     """
     groups = by_track if by_track is not None else Groups.of(track, num_tracks)
