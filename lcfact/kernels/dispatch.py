@@ -79,8 +79,9 @@ def worth_loading(work: Mapping[str, int]) -> bool:
     loaded already, and each kernel.
 
     A run that will do several steps asks this once for all of them: where it pays, it
-    loads numba first (:mod:`lcfact.kernels.numba_loader`) and each step then pays for its own
-    kernel only (:func:`pays`)."""
+    loads numba first (:func:`lcfact.kernels.preload.finish`, or on a thread while reading:
+    :func:`lcfact.kernels.preload.start`) and each step then pays for its own kernel only
+    (:func:`pays`)."""
     return sum(GAIN_US[k] * n for k, n in work.items()) * 1e-6 > load_seconds(len(work))
 
 
