@@ -396,7 +396,8 @@ def triangulate(
         defaults.min_track_length if min_track_length is None else min_track_length)
     with _steps() as step:
         # a large model's compiled steps will pay for numba: it loads while the model is read
-        preload.start(compiled_work(estimated_observations(input, fmt), refine=refine))
+        observations, text = estimated_observations(input, fmt)
+        preload.start(compiled_work(observations, refine=refine, text=text))
         scene = read_scene(input, fmt, step)
         if scene.num_observations == 0:
             from lcfact.io.vgg import without_tracks

@@ -406,7 +406,8 @@ print("ok")
 
 def test_observations_are_estimated_before_reading():
     """The estimate of a COLMAP model's observations from its points3D file is within 2x
-    of the count (binary and text); other inputs and unreadable paths give 0."""
+    of the count (binary and text), a text model's characters of numbers are its images.txt
+    and points3D.txt; other inputs and unreadable paths give 0."""
     from conftest import FIXTURES
 
     from lcfact import read_scene
@@ -415,9 +416,12 @@ def test_observations_are_estimated_before_reading():
     for model in ("colmap-bartoszek/sparse/0", "colmap-hexgp/colmap_sparse/0",
                   "colmap-hexgp/colmap_text"):
         n = read_scene(str(FIXTURES / model)).num_observations
-        assert n / 2 <= estimated_observations(FIXTURES / model) <= 2 * n, model
-    assert estimated_observations(FIXTURES / "vgg-house") == 0
-    assert estimated_observations(FIXTURES / "no-such-model") == 0
+        observations, text = estimated_observations(FIXTURES / model)
+        assert n / 2 <= observations <= 2 * n, model
+        files = [FIXTURES / model / f for f in ("images.txt", "points3D.txt")]
+        assert text == sum(f.stat().st_size for f in files if f.is_file()), model
+    assert estimated_observations(FIXTURES / "vgg-house") == (0, 0)
+    assert estimated_observations(FIXTURES / "no-such-model") == (0, 0)
 
 
 def test_a_numba_that_does_not_import_leaves_numpy_the_work(tmp_path):
@@ -486,7 +490,7 @@ def test_an_error_while_numba_loads_on_a_thread_is_one_clean_line(tmp_path):
     with open(model / "points3D.bin", "wb") as f:
         f.truncate(40 << 20)  # 40 MiB: about 2e6 observations by its size
     env = {k: v for k, v in __import__("os").environ.items() if k != "LCFACT_NO_JIT"}
-    work = compiled_work(estimated_observations(model), refine=True)
+    work = compiled_work(estimated_observations(model)[0], refine=True)
     cold = dispatch.COLD_SECONDS + dispatch.SCIPY_SECONDS + dispatch.WARM_SECONDS * len(work)
     assert sum(dispatch.GAIN_US[k] * n for k, n in work.items()) * 1e-6 > cold  # it starts
     out = subprocess.run([sys.executable, "-m", "lcfact", "triangulate", str(model), "--refine",
@@ -494,3 +498,102 @@ def test_an_error_while_numba_loads_on_a_thread_is_one_clean_line(tmp_path):
     assert out.returncode == 2
     assert out.stderr.startswith("Error: ") and out.stderr.count("\n") == 1, out.stderr
     assert "images.bin" in out.stderr and out.stdout == ""
+
+
+def _decimal_tokens(rng) -> list[str]:
+    """Decimal spellings that test correct rounding: the shortest and the 17-digit spellings
+    of random bit patterns (subnormals included) and of pixel-like values, 6 significant
+    digits, random 1-19 digit mantissas with exponents across the whole range (zero and
+    infinity included), integers halfway between two doubles and their neighbours (ties to
+    even), decimals within 1e-18 of a halfway point, and spellings float() reads that the
+    kernel leaves to it."""
+    import decimal
+
+    bits = rng.integers(0, 2**63, 20_000, dtype=np.uint64).view(np.float64)
+    bits = bits[np.isfinite(bits)]
+    subnormal = rng.integers(1, 2**52, 2_000, dtype=np.uint64).view(np.float64)
+    pixels = rng.uniform(-3000, 3000, 20_000)
+    tokens = [repr(float(x)) for x in bits] + [f"{x:.17g}" for x in -bits[:5000]]
+    tokens += [f"{x:.17g}" for x in subnormal] + [repr(float(x)) for x in pixels]
+    tokens += [f"{x:.17g}" for x in pixels] + [f"{x:.6g}" for x in pixels]
+    for _ in range(20_000):
+        digits = "".join(map(str, rng.integers(0, 10, int(rng.integers(1, 20)))))
+        tokens.append(f"{digits}e{int(rng.integers(-360, 330))}")
+    for x in rng.integers(2**53, 2**63, 5_000).astype(np.float64):
+        n = int(x)
+        mid = (n + int(np.nextafter(x, np.inf))) // 2
+        tokens += [str(mid), str(mid - 1), str(mid + 1), f"{mid}.0", f"{mid // 10}.{mid % 10}e1"]
+    decimal.getcontext().prec = 60
+    for x in rng.uniform(1, 2**20, 5_000):
+        mid = (decimal.Decimal(float(x)) + decimal.Decimal(float(np.nextafter(x, np.inf)))) / 2
+        tokens.append(f"{mid:.18e}")
+    tokens += ["4.9406564584124654e-324", "2.4703282292062327e-324",
+               "2.4703282292062328e-324", "1.7976931348623157e308", "1.7976931348623158e308",
+               "1.7976931348623159e308", "2.2250738585072011e-308", "2.2250738585072014e-308",
+               "0", "-0", "0.0", "-0.0", "0e5", "1e400", "-1e400", "1e-400", "1.", ".5", "-.5",
+               "+3", "1E+05", "1e-0", "0000000000000000000000000001", "9007199254740993",
+               "9007199254740993.0000000000", "1234567890123456789012345", "nan", "-inf",
+               "Infinity", "1_000", "0.000000000000000000000000000001234567890123456789"]
+    return tokens
+
+
+def test_decimals_are_the_doubles_float_gives():
+    """The compiled decimal parser (Eisel-Lemire) gives every token's double bit for bit as
+    Python's float() does, on spellings chosen to test rounding; the powers of five table
+    starts and centres where the algorithm's published table does."""
+    from lcfact.kernels.numba_decimals import POWERS, numbers
+
+    assert (int(POWERS[0, 0]), int(POWERS[0, 1])) == (0xEEF453D6923BD65A, 0x113FAA2906A13B3F)
+    assert (int(POWERS[342, 0]), int(POWERS[342, 1])) == (1 << 63, 0)  # 5^0
+    tokens = _decimal_tokens(np.random.default_rng(7))
+    order = np.random.default_rng(8).permutation(len(tokens))  # lines of mixed tokens
+    tokens = [tokens[i] for i in order]
+    lines = [" ".join(tokens[a:a + 9]) for a in range(0, len(tokens), 9)]
+    parsed = numbers(lines)
+    assert parsed is not None
+    flat, counts = parsed
+    expected = np.array([float(t) for t in tokens])
+    assert counts.tolist() == [len(ln.split(" ")) for ln in lines]
+    wrong = np.flatnonzero(flat.view(np.uint64) != expected.view(np.uint64))
+    assert not len(wrong), [(tokens[i], flat[i], expected[i]) for i in wrong[:5]]
+
+
+@pytest.mark.parametrize("lines", [
+    ["1 2  3"], [" 1"], ["1 x"], ["1\t2"], ["1 2", "3 4 5 ", "", "6"], ["-1 0.5e3 7"],
+    ["1e", "2"], ["."], ["+"], ["1 2", "3 nan"], [], ["1\n2"], [""],
+])
+def test_bulk_numbers_compiled_and_numpy_agree(lines):
+    """Where the spacing is off or a token is not a number both paths give None, and else
+    the same numbers and counts."""
+    from lcfact.io.colmap.parse import bulk_numbers
+
+    compiled, plain = bulk_numbers(lines, jit=True), bulk_numbers(lines, jit=False)
+    assert (compiled is None) == (plain is None)
+    if compiled is not None and plain is not None:
+        assert compiled[1].tolist() == plain[1].tolist()
+        np.testing.assert_array_equal(compiled[0], plain[0])
+
+
+def test_text_models_read_the_same_compiled(monkeypatch):
+    """A COLMAP text model read with the compiled number parser (made to pay here) is the
+    one the numpy parser reads, bit for bit; the decision is the dispatch module's."""
+    from conftest import FIXTURES
+
+    from lcfact import read_scene
+    from lcfact.io.colmap import parse
+
+    calls = []
+    real = parse.bulk_numbers
+
+    def spy(lines, jit=None):
+        calls.append(dispatch.use_compiled("decimals", sum(map(len, lines)), jit))
+        return real(lines, jit)
+
+    monkeypatch.setattr(parse, "bulk_numbers", spy)
+    model = FIXTURES / "colmap-hexgp" / "colmap_text"
+    plain = read_scene(str(model))
+    monkeypatch.setitem(dispatch.GAIN_US, "decimals", 1e6)
+    compiled = read_scene(str(model))
+    assert calls == [False, False, True, True]
+    for name in ("obs_xy", "obs_track", "obs_view", "points", "cam_from_world", "cameras"):
+        np.testing.assert_array_equal(getattr(compiled, name), getattr(plain, name), name)

@@ -143,18 +143,23 @@ def input_paths(path: str | Path, fmt: str | None = None) -> tuple[tuple[Path, .
     return (Path(path),), ()
 
 
-def estimated_observations(path: str | Path, fmt: str | None = None) -> int:
+def estimated_observations(path: str | Path, fmt: str | None = None) -> tuple[int, int]:
     """About how many observations reading ``path`` will give, from the sizes of its files
-    (COLMAP models: the points3D file, :data:`~lcfact.io.colmap.format.BYTES_PER_OBSERVATION`);
-    0 for other inputs, or where nothing is known (standard input, an unreadable path)."""
+    (COLMAP models: the points3D file, :data:`~lcfact.io.colmap.format.BYTES_PER_OBSERVATION`),
+    and how many characters of numbers it will parse (a COLMAP text model's images.txt and
+    points3D.txt: ``kernels.dispatch.GAIN_US["decimals"]``); 0 for other inputs, or where
+    nothing is known (standard input, an unreadable path)."""
+    observations = text = 0
     try:
         files, _ = input_paths(path, fmt)
         for f in files:
             if f.stem == "points3D" and f.suffix in BYTES_PER_OBSERVATION:
-                return f.stat().st_size // BYTES_PER_OBSERVATION[f.suffix]
+                observations = f.stat().st_size // BYTES_PER_OBSERVATION[f.suffix]
+            if f.suffix == ".txt" and f.stem in ("images", "points3D"):
+                text += f.stat().st_size
     except (LcfactError, OSError):  # the reading that follows says what is wrong
         pass
-    return 0
+    return observations, text
 
 
 def _regular(fd: int) -> bool:

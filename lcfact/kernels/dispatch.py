@@ -43,6 +43,7 @@ GAIN_US = {
     "angles": 0.13,
     "refine": 1.6,
     "colmap_records": 0.5,
+    "decimals": 0.027,
 }
 """Microseconds the compiled kernel saves per item, the smallest gain measured in process on
 the benchmark corpus (1e5-2e6 observations, one camera per image or shared, SIMPLE_RADIAL,

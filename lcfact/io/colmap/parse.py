@@ -57,6 +57,7 @@ from lcfact.io.colmap.stream import (
     walk_records,
 )
 from lcfact.io.text import decode, lines, read_bytes
+from lcfact.kernels import dispatch
 from lcfact.progress import Quiet, Step
 from lcfact.scene import CameraModel, Scene, Source
 from lcfact.types import F64, I64
@@ -498,11 +499,18 @@ def _read_cameras_txt(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
     return out
 
 
-def _bulk_numbers(lines: list[str]) -> tuple[F64, I64] | None:
+def bulk_numbers(lines: list[str], jit: bool | None = None) -> tuple[F64, I64] | None:
     """The numbers of lines whose tokens are separated by single spaces (as COLMAP writes
     them; one trailing space allowed, as pycolmap writes keypoint lines), parsed in one call,
     and the count per line; None where the spacing differs or a token is not a number (the
-    caller then parses line by line and names the bad one)."""
+    caller then parses line by line and names the bad one).
+
+    Compiled (:mod:`lcfact.kernels.numba_decimals`: the same doubles as ``float`` gives, bit
+    for bit) where ``jit`` or, by default, where the text is long enough to pay for it."""
+    if dispatch.use_compiled("decimals", sum(map(len, lines)), jit):
+        from lcfact.kernels.numba_decimals import numbers
+
+        return numbers(lines)
     counts = np.array([ln.count(" ") + 1 - ln.endswith(" ") if ln else 0 for ln in lines],
                       dtype=np.int64)
     try:
@@ -546,7 +554,7 @@ def _read_images_txt_fast(path: Path, raw: list[str],
         i += 1
         records.append((ids[0], tuple(vals[:4]), tuple(vals[4:7]), ids[1], tok[9],
                         f"line {i - 1}"))
-    bulk = _bulk_numbers(point_lines)
+    bulk = bulk_numbers(point_lines)
     if bulk is None:
         return None
     flat, counts = bulk
@@ -610,7 +618,7 @@ def _read_points_txt_fast(path: Path) -> tuple[np.ndarray, np.ndarray, I64] | No
                      dtype=np.int64)
     if not len(where):
         return None
-    bulk = _bulk_numbers([lines[n - 1] for n in where.tolist()])
+    bulk = bulk_numbers([lines[n - 1] for n in where.tolist()])
     if bulk is None:
         return None
     flat, ntok = bulk
