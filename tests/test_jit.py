@@ -331,7 +331,7 @@ def test_compiled_projection_equals_numpy_centre_wide_and_behind(model, rng):
 
     packed = in_camera_frame(synthetic(model, 500))
     x = directions(rng, 1000)
-    pixel, jac = project_packed(packed, np.zeros(len(x), dtype=np.int64), x)
+    pixel, jac, _ = project_packed(packed, np.zeros(len(x), dtype=np.int64), x)
     assert jac is not None
     q, m = packed.intrinsics[0], packed.transform[0]
     got = np.array([_project(int(packed.code[0]), q, m, *p) for p in x])

@@ -40,7 +40,7 @@ def test_projection_equals_pycolmap_and_jacobian_differences(model):
     assert packed is not None
     tri = triangulate(scene, factorize(scene.cameras), jit=False)
     x = tri.xyz[scene.obs_track]
-    pixel, jac = project_packed(packed, scene.obs_view, x)
+    pixel, jac, _ = project_packed(packed, scene.obs_view, x)
     ref = reproject(scene, tri.xyz, scene.obs_track, scene.obs_view)[0]  # through pycolmap
     assert np.abs(pixel - ref).max() < 1e-9
     h = 1e-6 * np.maximum(1.0, np.abs(x).max(axis=1))
@@ -77,17 +77,24 @@ def in_camera_frame(scene) -> Packed:
 
 @pytest.mark.parametrize("model", MODELS)
 def test_projection_equals_pycolmap_centre_wide_and_behind(model, rng):
-    """pycolmap's ``img_from_cam`` (no cheirality check) to 1e-9 px within 10^3 px of the
-    principal point (the image), to 1e-12 relative beyond (behind the camera the division
-    model's ``z + sqrt(...)`` cancels in pycolmap's formula as in ours); NaN exactly where it
-    gives NaN; the Jacobian equals central differences there too."""
+    """pycolmap's ``img_from_cam`` (no cheirality check), with and without the Jacobian, to
+    1e-9 px within 10^3 px of the principal point (the image), to 1e-12 relative beyond
+    (behind the camera the division model's ``z + sqrt(...)`` cancels in pycolmap's formula
+    as in ours); NaN exactly where it gives NaN; the Jacobian equals central differences
+    there too."""
     from lcfact.kernels import pycolmap
 
     scene = synthetic(model, 500)
     packed = in_camera_frame(scene)
     x = directions(rng)
     view = np.zeros(len(x), dtype=np.int64)
-    pixel, jac = project_packed(packed, view, x)
+    pixel, jac, depth = project_packed(packed, view, x)
+    # without the Jacobian, the same pixels bit for bit, and the depth either way
+    alone, none, depth_alone = project_packed(packed, view, x, jacobian=False)
+    assert none is None
+    np.testing.assert_array_equal(alone, pixel)
+    np.testing.assert_array_equal(depth, x[:, 2])
+    np.testing.assert_array_equal(depth_alone, x[:, 2])
     ref = pycolmap.project(scene.camera_models[0], x)
     np.testing.assert_array_equal(np.isnan(pixel), np.isnan(ref))
     ok = ~np.isnan(ref).any(axis=1)

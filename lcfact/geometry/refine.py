@@ -165,7 +165,7 @@ def predicted_decrease(h: tuple[F64, ...], g: tuple[F64, ...], e: tuple[F64, ...
 
 
 def project_packed(models: Packed, view: NDArray[np.int64], x: F64, *,
-                   jacobian: bool = True) -> tuple[F64, F64 | None]:
+                   jacobian: bool = True) -> tuple[F64, F64 | None, F64]:
     """Pixels of world points through packed camera models, and their analytic Jacobians.
 
     COLMAP's formulas (``src/colmap/sensor/models.h``), the same as the compiled kernel's
@@ -191,6 +191,8 @@ def project_packed(models: Packed, view: NDArray[np.int64], x: F64, *,
     -------
     pixel : ndarray, shape (M, 2)
     jacobian : ndarray, shape (M, 2, 3), or None
+    depth : ndarray, shape (M,)
+        The third row of ``transform`` applied to ``x``: the camera-frame z of COLMAP views.
     """
     t = models.transform
     m = [t[:, k][view] for k in range(12)]  # contiguous per-entry gathers
@@ -212,7 +214,8 @@ def project_packed(models: Packed, view: NDArray[np.int64], x: F64, *,
     with np.errstate(invalid="ignore"):  # 0 * inf: a point on the axis, z = 0
         u, v = c0 * iz, c1 * iz
     # d(ud, vd)/d(u, v): the identity for linear views
-    a, b, c, d = np.ones_like(u), np.zeros_like(u), np.zeros_like(u), np.ones_like(u)
+    derivatives = [np.ones_like(u), np.zeros_like(u), np.zeros_like(u), np.ones_like(u)] \
+        if jacobian else []
     out_x, out_y = u, v
     if not (len(codes) == 1 and codes[0] == LINEAR):
         q = models.intrinsics
@@ -225,8 +228,9 @@ def project_packed(models: Packed, view: NDArray[np.int64], x: F64, *,
             coeff = q[:, 4:][models.code == kind]
             used = np.flatnonzero((coeff != 0).any(axis=0)) + 4
             k = {int(i): q[:, i][vw] for i in used}
-            part = FAMILIES[int(kind)](k, u[at], v[at], c2[at])
-            for arr, val in zip((ud, vd, a, b, c, d), part, strict=True):
+            part = FAMILIES[int(kind)](k, u[at], v[at], c2[at], jacobian)
+            for arr, val in zip([ud, vd, *derivatives], part[:2 + len(derivatives)],
+                                strict=True):
                 arr[at] = val
         if code is None:
             fx, fy, cx, cy = (q[:, i][view] for i in range(4))
@@ -235,10 +239,13 @@ def project_packed(models: Packed, view: NDArray[np.int64], x: F64, *,
             fx, fy, cx, cy = (np.where(lin, e, q[:, i][view])
                               for i, e in enumerate((1.0, 1.0, 0.0, 0.0)))
         out_x, out_y = fx * ud + cx, fy * vd + cy
-        a, b, c, d = fx * a, fx * b, fy * c, fy * d
+        if jacobian:
+            a, b, c, d = derivatives
+            derivatives = [fx * a, fx * b, fy * c, fy * d]
     pixel = np.stack([out_x, out_y], axis=1)
     if not jacobian:
-        return pixel, None
+        return pixel, None, c2
+    a, b, c, d = derivatives
     # chain through u = c0 / c2, v = c1 / c2 and c = M X + t
     r0, r1, r2 = a * iz, b * iz, -(a * u + b * v) * iz
     s0, s1, s2 = c * iz, d * iz, -(c * u + d * v) * iz
@@ -246,15 +253,17 @@ def project_packed(models: Packed, view: NDArray[np.int64], x: F64, *,
     for j in range(3):
         jac[:, 0, j] = r0 * m[j] + r1 * m[4 + j] + r2 * m[8 + j]
         jac[:, 1, j] = s0 * m[j] + s1 * m[4 + j] + s2 * m[8 + j]
-    return pixel, jac
+    return pixel, jac, c2
 
 
 Parts = tuple[F64, F64, F64, F64, F64, F64]
 """Distorted (ud, vd) and their derivatives (dud/du, dud/dv, dvd/du, dvd/dv)."""
-Family = Callable[[dict[int, F64], F64, F64, F64], Parts]
-"""``(k, u, v, z) -> Parts``: ``k`` the intrinsics columns (4..15) of the family's views that
-are not all zero, (u, v) = (x/z, y/z) and z the camera-frame depth of each observation (used
-by the models that see behind the image plane, DIVISION and EUCM)."""
+Family = Callable[[dict[int, F64], F64, F64, F64, bool], Parts]
+"""``(k, u, v, z, jacobian) -> Parts``: ``k`` the intrinsics columns (4..15) of the family's
+views that are not all zero, (u, v) = (x/z, y/z) and z the camera-frame depth of each
+observation (used by the models that see behind the image plane, DIVISION and EUCM). Without
+``jacobian`` a family may skip its derivatives (the identity stands in for them): the
+radial-tangential and fisheye ones do, for reprojection."""
 EPS = float(np.finfo(np.float64).eps)
 """COLMAP's ``std::numeric_limits<double>::epsilon()``."""
 
@@ -273,10 +282,11 @@ def _radial(u: F64, v: F64, s: F64 | float, g: F64 | float,
     return s * u, s * v, s + g * u * u, b, s + g * v * v
 
 
-def _equidistant(cs: tuple[F64 | float, ...], r2: F64) -> tuple[F64, F64]:
+def _equidistant(cs: tuple[F64 | float, ...], r2: F64, jacobian: bool = True,
+                 ) -> tuple[F64, F64 | float]:
     """The equidistant fisheye's radial scale ``s = theta (1 + c1 theta^2 + c2 theta^4 +
-    ...) / r`` (``theta = atan(r)``) and ``g = s'(r) / r``; the centre, r < 1e-12, is left
-    undistorted as COLMAP does (``FisheyeFromNormal``)."""
+    ...) / r`` (``theta = atan(r)``) and ``g = s'(r) / r`` (0 without ``jacobian``); the
+    centre, r < 1e-12, is left undistorted as COLMAP does (``FisheyeFromNormal``)."""
     r = np.sqrt(r2)
     centre = r < 1e-12
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -286,13 +296,17 @@ def _equidistant(cs: tuple[F64 | float, ...], r2: F64) -> tuple[F64, F64]:
         dpoly: F64 | float = 0.0
         for i in range(len(cs), 0, -1):
             poly = t2 * (cs[i - 1] + poly)
-            dpoly = t2 * ((2 * i + 1) * cs[i - 1] + dpoly)
+            if jacobian:
+                dpoly = t2 * ((2 * i + 1) * cs[i - 1] + dpoly)
         s = np.where(centre, 1.0, t * (1.0 + poly) / r)
+        if not jacobian:
+            return s, 0.0
         g = np.where(centre, 0.0, ((1.0 + dpoly) / (1.0 + r2) - s) / r2)
     return s, g
 
 
-def _radial_tangential(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
+def _radial_tangential(k: dict[int, F64], u: F64, v: F64, z: F64, jacobian: bool = True,
+                       ) -> Parts:
     """FULL_OPENCV's distortion (the simpler models: its terms with zero coefficients);
     ``k``: intrinsics columns 4..11 (k1 k2 p1 p2 k3 k4 k5 k6) that are not all zero."""
     r2 = u * u + v * v
@@ -301,22 +315,28 @@ def _radial_tangential(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
     if 4 in k or 5 in k or 8 in k:
         k1, k2, k3 = (k.get(i, 0.0) for i in (4, 5, 8))
         rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        drad = 2.0 * (k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2))
+        if jacobian:
+            drad = 2.0 * (k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2))
     if 9 in k or 10 in k or 11 in k:
         k4, k5, k6 = (k.get(i, 0.0) for i in (9, 10, 11))
         den = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6))
-        dden = 2.0 * (k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2))
-        drad = (drad * den - rad * dden) / (den * den)
+        if jacobian:
+            dden = 2.0 * (k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2))
+            drad = (drad * den - rad * dden) / (den * den)
         rad = rad / den
     ud, vd = u * rad, v * rad
+    tangential = 6 in k or 7 in k
+    p1, p2 = k.get(6, 0.0), k.get(7, 0.0)
+    if tangential:
+        ud = ud + 2.0 * p1 * u * v + p2 * (r2 + 2.0 * u * u)
+        vd = vd + p1 * (r2 + 2.0 * v * v) + 2.0 * p2 * u * v
+    if not jacobian:
+        return _shaped(u, ud, vd, 1.0, 0.0, 0.0, 1.0)
     a = rad + u * u * drad
     b = u * v * drad
     c = b
     d = rad + v * v * drad
-    if 6 in k or 7 in k:
-        p1, p2 = k.get(6, 0.0), k.get(7, 0.0)
-        ud = ud + 2.0 * p1 * u * v + p2 * (r2 + 2.0 * u * u)
-        vd = vd + p1 * (r2 + 2.0 * v * v) + 2.0 * p2 * u * v
+    if tangential:
         a = a + 2.0 * p1 * v + 6.0 * p2 * u
         b = b + 2.0 * p1 * u + 2.0 * p2 * v
         c = c + 2.0 * p1 * u + 2.0 * p2 * v
@@ -324,7 +344,7 @@ def _radial_tangential(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
     return _shaped(u, ud, vd, a, b, c, d)
 
 
-def _fisheye(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
+def _fisheye(k: dict[int, F64], u: F64, v: F64, z: F64, jacobian: bool = True) -> Parts:
     """THIN_PRISM_FISHEYE's distortion (OPENCV_FISHEYE and the fisheyes with fewer
     coefficients: its terms with zero coefficients). ``k``: columns 4..11, ``k1 k2 p1 p2 k3
     k4 sx1 sy1``: the equidistant point (uu, vv) = atan(r) (u, v) / r gets the radial
@@ -332,16 +352,18 @@ def _fisheye(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
     sx1 theta^2, sy1 theta^2 (COLMAP's ``ThinPrismFisheyeCameraModel::Distortion``)."""
     r2 = u * u + v * v
     cs = tuple(k.get(i, 0.0) for i in (4, 5, 8, 9))
-    s, g = _equidistant(cs, r2)
-    ud, vd, a, b, d = _radial(u, v, s, g)
-    c: F64 = b
+    s, g = _equidistant(cs, r2, jacobian)
+    ud, vd, a, b, d = _radial(u, v, s, g) if jacobian else (s * u, s * v, 1.0, 0.0, 1.0)
+    c: F64 | float = b
     if any(i in k for i in (6, 7, 10, 11)):
         p1, p2, sx, sy = (k.get(i, 0.0) for i in (6, 7, 10, 11))
-        e, h = _equidistant((), r2)
+        e, h = _equidistant((), r2, jacobian)
         uu, vv, ea, eb, ed = _radial(u, v, e, h)  # (uu, vv) and d(uu, vv)/d(u, v)
         t2 = uu * uu + vv * vv
         ud = ud + 2.0 * p1 * uu * vv + p2 * (t2 + 2.0 * uu * uu) + sx * t2
         vd = vd + 2.0 * p2 * uu * vv + p1 * (t2 + 2.0 * vv * vv) + sy * t2
+        if not jacobian:
+            return _shaped(u, ud, vd, a, b, c, d)
         # d(tangential + prism)/d(uu, vv), then through d(uu, vv)/d(u, v)
         ta = 2.0 * p1 * vv + 6.0 * p2 * uu + 2.0 * sx * uu
         tb = 2.0 * p1 * uu + 2.0 * p2 * vv + 2.0 * sx * vv
@@ -352,7 +374,7 @@ def _fisheye(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
     return _shaped(u, ud, vd, a, b, c, d)
 
 
-def _fisheye624(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
+def _fisheye624(k: dict[int, F64], u: F64, v: F64, z: F64, jacobian: bool = True) -> Parts:
     """RAD_TAN_THIN_PRISM_FISHEYE's distortion (``k``: columns 4..15, ``k0..k5 p0 p1 s0..s3``):
     the equidistant fisheye with radial k0..k5 gives (x, y); then tangential ``2 p1 x y + p0
     (r^2 + 2 x^2)``, ``2 p0 x y + p1 (r^2 + 2 y^2)`` and thin prism ``s0 r^2 + s1 r^4``,
@@ -376,7 +398,7 @@ def _fisheye624(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
                    cc * b + cd * d)
 
 
-def _fov(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
+def _fov(k: dict[int, F64], u: F64, v: F64, z: F64, jacobian: bool = True) -> Parts:
     """FOV's distortion ``(u, v) atan(2 r tan(omega / 2)) / (r omega)`` (``k``: omega in
     column 4), with COLMAP's second-order Taylor factors where omega^2 < 1e-4 or else
     r^2 < 1e-4 (``FOVCameraModel::Distortion``), each differentiated as it is."""
@@ -397,7 +419,7 @@ def _fov(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
     return _shaped(u, ud, vd, a, b, b, d)
 
 
-def _division(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
+def _division(k: dict[int, F64], u: F64, v: F64, z: F64, jacobian: bool = True) -> Parts:
     """Fitzgibbon's division model (``k`` in column 4) as COLMAP projects it: the camera
     point ``X`` goes to ``2 (x, y) / (z + sqrt(z^2 - 4 k (x^2 + y^2)))``, i.e. ``2 (u, v) /
     (1 + sign(z) sqrt(1 - 4 k r^2))``, also behind the camera (``DivisionCameraModel::
@@ -415,7 +437,7 @@ def _division(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
     return _shaped(u, ud, vd, a, b, b, d)
 
 
-def _eucm(k: dict[int, F64], u: F64, v: F64, z: F64) -> Parts:
+def _eucm(k: dict[int, F64], u: F64, v: F64, z: F64, jacobian: bool = True) -> Parts:
     """The enhanced unified camera model (``k``: alpha, beta in columns 4, 5) as COLMAP
     projects it: ``(x, y) / (alpha rho + (1 - alpha) z)``, ``rho = sqrt(beta (x^2 + y^2) +
     z^2)``, i.e. ``(u, v) / (alpha sign(z) sqrt(beta r^2 + 1) + 1 - alpha)``, also behind
@@ -482,7 +504,8 @@ def undistort_packed(models: Packed, view: NDArray[np.int64], xy: F64) -> F64:
                 break
             k = {int(i): q[:, i][view[live]] for i in used}
             ul, wl = u[live], w[live]
-            ud, vd, j00, j01, j10, j11 = FAMILIES[int(kind)](k, ul, wl, np.ones_like(ul))
+            ud, vd, j00, j01, j10, j11 = FAMILIES[int(kind)](k, ul, wl, np.ones_like(ul),
+                                                             True)
             f0, f1 = ud - u0[live], vd - v0[live]
             det = j00 * j11 - j01 * j10
             bad = (det == 0) | ~np.isfinite(det)
@@ -534,7 +557,7 @@ def refine_packed(models: Packed, offsets: NDArray[np.int64], view: NDArray[np.i
     obs = np.arange(int(sizes[act].sum())) + np.repeat(
         offsets[act] - (np.cumsum(sizes[act]) - sizes[act]), sizes[act])
     tr = np.repeat(np.arange(len(act)), sizes[act])
-    p, jac = project_packed(models, view[obs], x[act][tr])
+    p, jac, _ = project_packed(models, view[obs], x[act][tr])
     assert jac is not None
     r = p - observed[obs]
     c = np.zeros(t_count)
@@ -592,7 +615,7 @@ def refine_packed(models: Packed, offsets: NDArray[np.int64], view: NDArray[np.i
                 break
         xa = x[act]
         cand = xa + e
-        p, jac_new = project_packed(models, view[obs], cand[tr])
+        p, jac_new, _ = project_packed(models, view[obs], cand[tr])
         assert jac_new is not None
         r_new = p - observed[obs]
         new = np.bincount(tr, r_new[:, 0] * r_new[:, 0] + r_new[:, 1] * r_new[:, 1],

@@ -231,10 +231,7 @@ def _reproject_block(
     numpy_models = _numpy_models(scene)
     if numpy_models is not None:
         assert scene.cam_from_world is not None
-        pred, _ = project_packed(numpy_models, view, x, jacobian=False)
-        row = scene.cam_from_world[:, 2]
-        z: F64 = (row[:, 0][view] * x[:, 0] + row[:, 1][view] * x[:, 1]
-                  + row[:, 2][view] * x[:, 2] + row[:, 3][view])
+        pred, _, z = project_packed(numpy_models, view, x, jacobian=False)
         return pred, z
     if scene.cam_from_world is not None and scene.camera_models is not None:
         from lcfact.kernels import pycolmap
