@@ -395,9 +395,15 @@ def triangulate(
         defaults.min_tri_angle if min_tri_angle is None else min_tri_angle,
         defaults.min_track_length if min_track_length is None else min_track_length)
     with _steps() as step:
-        # a large model's compiled steps will pay for numba: it loads while the model is read
+        # where a large model's compiled steps will pay for numba, it loads while a binary
+        # model is read, or before a text model is read (whose reading holds the GIL, and
+        # whose numbers then parse compiled too)
         observations, text = estimated_observations(input, fmt)
-        preload.start(compiled_work(observations, refine=refine, text=text))
+        work = compiled_work(observations, refine=refine)
+        if text:
+            preload.now({**work, "decimals": text})
+        else:
+            preload.start(work)
         scene = read_scene(input, fmt, step)
         if scene.num_observations == 0:
             from lcfact.io.vgg import without_tracks

@@ -468,6 +468,44 @@ print("ok")
     assert got["reprojection"] == want["reprojection"]
 
 
+def test_numba_loads_before_a_text_models_reading(monkeypatch):
+    """``triangulate`` loads numba on a thread beside a binary model's reading, but before a
+    text model's reading (which holds the GIL, which the thread would slow), weighing the
+    text's numbers too; ``preload.now`` loads only where that pays."""
+    import subprocess
+    import sys
+
+    from click.testing import CliRunner
+    from conftest import FIXTURES
+
+    from lcfact.cli import cli
+    from lcfact.kernels import preload
+
+    started, loaded = [], []
+    monkeypatch.setattr(preload, "start", lambda work: started.append(work) or False)
+    monkeypatch.setattr(preload, "now", lambda work: loaded.append(work) or False)
+    for model in ("colmap_sparse/0", "colmap_text"):
+        result = CliRunner().invoke(cli, ["triangulate", str(FIXTURES / "colmap-hexgp" / model),
+                                          "--json"])
+        assert result.exit_code == 0, result.output
+    assert len(started) == 1 and "decimals" not in started[0]  # the binary model
+    text = FIXTURES / "colmap-hexgp" / "colmap_text"
+    assert len(loaded) == 1 and loaded[0]["decimals"] == sum(
+        (text / f).stat().st_size for f in ("images.txt", "points3D.txt"))
+    code = """
+import sys
+from lcfact.kernels import dispatch, preload
+assert not preload.now({"decimals": 1000}) and "numba" not in sys.modules  # does not pay
+assert preload.now({"decimals": 10**9}) and dispatch.numba_loaded()
+assert dispatch.loading_thread() is None and not preload.now({"decimals": 10**9})
+print("ok")
+"""
+    env = {k: v for k, v in __import__("os").environ.items() if k != "LCFACT_NO_JIT"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
+
+
 def test_an_error_while_numba_loads_on_a_thread_is_one_clean_line(tmp_path):
     """A model whose points3D file is large starts loading numba while it is read; an error
     in images.bin then is the usual one line and exit 2 (the loading thread, a daemon, is

@@ -146,9 +146,8 @@ def input_paths(path: str | Path, fmt: str | None = None) -> tuple[tuple[Path, .
 def estimated_observations(path: str | Path, fmt: str | None = None) -> tuple[int, int]:
     """About how many observations reading ``path`` will give, from the sizes of its files
     (COLMAP models: the points3D file, :data:`~lcfact.io.colmap.format.BYTES_PER_OBSERVATION`),
-    and how many characters of numbers it will parse (a COLMAP text model's images.txt and
-    points3D.txt: ``kernels.dispatch.GAIN_US["decimals"]``); 0 for other inputs, or where
-    nothing is known (standard input, an unreadable path)."""
+    and the bytes of text it will parse (a COLMAP text model's images.txt and points3D.txt);
+    0 for other inputs, or where nothing is known (standard input, an unreadable path)."""
     observations = text = 0
     try:
         files, _ = input_paths(path, fmt)

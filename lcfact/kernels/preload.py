@@ -35,6 +35,17 @@ def start(work: Mapping[str, int]) -> bool:
     return True
 
 
+def now(work: Mapping[str, int]) -> bool:
+    """Load numba in this thread, now, if the compiled kernels for ``work`` pay for it and it
+    is not loaded; whether it loaded. For the run that reads a text model first: its
+    reading holds the GIL, and a thread loading numba beside it slowed the reading of 10^6
+    observations by 1 s (``corpus-2026-12-16-f.md``), where loading first costs only the load."""
+    if not dispatch.enabled() or dispatch.numba_loaded() or not dispatch.worth_loading(work):
+        return False
+    finish()
+    return dispatch.usable()
+
+
 def _load() -> None:
     if not dispatch.usable():  # a numba that does not import: dispatch.broken() says why
         return

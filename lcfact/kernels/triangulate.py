@@ -186,18 +186,14 @@ def _compiled_work(scene: Scene, refine: bool) -> dict[str, int]:
 
 
 def compiled_work(observations: int, *, refine: bool, points: bool = True,
-                  camera_models: bool = True, distortion: bool = True, text: int = 0,
-                  ) -> dict[str, int]:
+                  camera_models: bool = True, distortion: bool = True) -> dict[str, int]:
     """The work of :func:`triangulate` that compiled kernels can do (``{work: items}``, as
     :data:`lcfact.kernels.dispatch.GAIN_US` counts it) for ``observations``: with the
     input's own ``points`` (a second reprojection), every view's ``camera_models`` written
-    out (the compiled undistortion, reprojection and refinement), ``distortion``; and the
-    ``text`` characters of numbers to read first (a COLMAP text model). The defaults are a
-    binary COLMAP model's, for an estimate before reading it."""
+    out (the compiled undistortion, reprojection and refinement), ``distortion``. The
+    defaults are a COLMAP model's, for an estimate before reading it."""
     m = observations
     work = {"symmedian": m, "angles": m}
-    if text:
-        work["decimals"] = text
     if camera_models:
         work["camera_models"] = (1 + points + refine + distortion) * m
         if refine:
