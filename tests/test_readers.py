@@ -494,3 +494,50 @@ def test_rigs_and_frames_are_read_whole(tmp_path):
     with pytest.raises(InputError, match=r"frames.txt:\d+: expected 16 tokens for this frame, "
                                          r"found 12"):
         read_scene(model)
+
+
+def _cameras_bin(records: list[tuple[int, int, int, int, list[float]]]) -> bytes:
+    out = struct.pack("<Q", len(records))
+    for cid, model, width, height, params in records:
+        out += struct.pack("<IiQQ", cid, model, width, height) + struct.pack(
+            f"<{len(params)}d", *params)
+    return out
+
+
+@pytest.mark.parametrize("records, alike", [
+    ([(1, 2, 640, 480, [500.0, 320, 240, 0.1]), (7, 2, 800, 600, [510.0, 400, 300, -0.2])],
+     True),  # one model: read as one array
+    ([(1, 2, 640, 480, [500.0, 320, 240, 0.1]), (2, 4, 640, 480, [1.0] * 8)], False),
+    ([(1, 2, 640, 480, [500.0, 320, 240, 0.1]), (2, 2, 2**40, 480, [1.0] * 4)], False),
+    ([(1, 99, 640, 480, [1.0] * 4)], False),
+])
+def test_cameras_of_one_model_read_as_one_array(tmp_path, monkeypatch, records, alike):
+    """A cameras.bin whose cameras share a model is read as one array, the same records as
+    the record-by-record reader gives (also on the real models); mixed models, an
+    implausible size or an unknown model go record by record (which names the bad one)."""
+    from lcfact.io.colmap import parse
+
+    path = tmp_path / "cameras.bin"
+    path.write_bytes(_cameras_bin(records))
+    assert (parse._cameras_alike(path.read_bytes(), len(records)) is not None) == alike
+    if not alike:
+        return
+    files = [path, BARTOSZEK / "cameras.bin", HEXGP_BIN / "cameras.bin"]
+    fast = [parse._read_cameras_bin(f) for f in files]
+    monkeypatch.setattr(parse, "_cameras_alike", lambda data, n: None)
+    for got, f in zip(fast, files, strict=True):
+        slow = parse._read_cameras_bin(f)
+        assert [r[:4] + r[5:] for r in got] == [r[:4] + r[5:] for r in slow], f
+        for a, b in zip(got, slow, strict=True):
+            np.testing.assert_array_equal(a[4], b[4])
+
+
+def test_a_bad_camera_record_is_named_after_alike_ones(tmp_path):
+    """Cameras alike but one with an implausible size: the record-by-record reader names it."""
+    path = tmp_path / "cameras.bin"
+    path.write_bytes(_cameras_bin([(1, 2, 640, 480, [500.0, 320, 240, 0.1]),
+                                   (2, 2, 2**40, 480, [1.0] * 4)]))
+    from lcfact.io.colmap import parse
+
+    with pytest.raises(InputError, match=r"camera 2: implausible image size"):
+        parse._read_cameras_bin(path)

@@ -84,12 +84,19 @@ def intrinsics(info: ModelInfo, params: F64) -> F64 | None:
     info : ModelInfo
     params : ndarray, shape (info.num_params,)
     """
+    columns = linear_columns(info)
+    if columns is None:
+        return None
+    fx, fy, cx, cy = (params[i] for i in columns)
+    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+
+def linear_columns(info: ModelInfo) -> tuple[int, int, int, int] | None:
+    """Which of a model's parameters are its linear camera's ``fx fy cx cy`` (one focal
+    length serves as both), or None if it has no focal length."""
     if not info.focal_idxs or len(info.pp_idxs) != 2:
         return None
-    fx = params[info.focal_idxs[0]]
-    fy = params[info.focal_idxs[-1]]
-    cx, cy = params[info.pp_idxs[0]], params[info.pp_idxs[1]]
-    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    return info.focal_idxs[0], info.focal_idxs[-1], info.pp_idxs[0], info.pp_idxs[1]
 
 
 LINEAR, PINHOLE, RADIAL, OPENCV, FISHEYE, FULL_OPENCV = 0, 1, 2, 3, 4, 5

@@ -329,8 +329,11 @@ class _Bin:
 
 def _read_cameras_bin(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
     b = _Bin(path, read_bytes(path))
-    out = []
     n = b.count("cameras", CAMERA_HEADER.size, singular="camera")
+    alike = _cameras_alike(b.data, n)
+    if alike is not None:
+        return alike
+    out = []
     for i in range(n):
         at = b.pos
         cam_id, model_id, width, height = b.unpack(CAMERA_HEADER.format,
@@ -347,6 +350,30 @@ def _read_cameras_bin(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
                     f"byte {at}"))
     b.end()
     return out
+
+
+def _cameras_alike(data: bytes, n: int) -> list[tuple[int, int, int, int, F64, str]] | None:
+    """The records of a cameras.bin whose ``n`` cameras all have one known model (COLMAP's
+    one camera per image, say) and plausible sizes, read as one array; None otherwise (the
+    record-by-record reader then reads it, and names what is wrong)."""
+    if n == 0 or len(data) < 8 + CAMERA_HEADER.size:
+        return None
+    info = camera_models.model_by_id(CAMERA_HEADER.unpack_from(data, 8)[1])
+    if info is None:
+        return None
+    record = np.dtype([("id", "<u4"), ("model", "<i4"), ("width", "<u8"), ("height", "<u8"),
+                       ("params", "<f8", (info.num_params,))])
+    if len(data) != 8 + n * record.itemsize:
+        return None
+    rows = np.frombuffer(data, dtype=record, count=n, offset=8)
+    if not ((rows["model"] == info.model_id).all() and (rows["width"] <= 2**31 - 1).all()
+            and (rows["height"] <= 2**31 - 1).all()):
+        return None
+    params = rows["params"].reshape(n, info.num_params).copy()
+    at = 8 + record.itemsize * np.arange(n)
+    return [(cid, info.model_id, w, h, p, f"byte {a}") for cid, w, h, p, a in zip(
+        rows["id"].tolist(), rows["width"].tolist(), rows["height"].tolist(), params,
+        at.tolist(), strict=True)]
 
 
 def _split(data: bytes, starts: I64, sizes: I64) -> tuple[np.ndarray, np.ndarray]:
@@ -905,16 +932,19 @@ def _views(cameras: list[tuple[int, int, int, int, F64, str]], image_id: I64,
     image, COLMAP's default, makes as many as there are images: no work per image beyond a
     lookup)."""
     cam_index = {c[0]: i for i, c in enumerate(cameras)}
-    focal = np.zeros((len(cameras), 4))  # fx, fy, cx, cy
-    linear = np.zeros(len(cameras), dtype=bool)  # the model has a focal length
+    rows = []  # fx, fy, cx, cy of each camera
+    has_focal = []  # the model has a focal length
     models = []
-    for c, (cid, model_id, width, height, params, _) in enumerate(cameras):
+    for cid, model_id, width, height, params, _ in cameras:
         info = camera_models.model_by_id(model_id)
         assert info is not None  # checked when parsing
-        k = camera_models.intrinsics(info, params)
-        if k is not None:
-            focal[c], linear[c] = (k[0, 0], k[1, 1], k[0, 2], k[1, 2]), True
-        models.append(CameraModel(info.name, width, height, tuple(params.tolist()), cid))
+        values = params.tolist()
+        columns = camera_models.linear_columns(info)
+        rows.append([0.0] * 4 if columns is None else [values[i] for i in columns])
+        has_focal.append(columns is not None)
+        models.append(CameraModel(info.name, width, height, tuple(values), cid))
+    focal = np.array(rows, dtype=np.float64).reshape(-1, 4)
+    linear = np.array(has_focal, dtype=bool)
     which = np.array([cam_index[c] for c in image_camera_id.tolist()], dtype=np.int64)
     fx, fy, cx, cy = focal[which].T
     lacking = np.flatnonzero(~linear[which])
