@@ -376,7 +376,7 @@ def test_jit_false_runs_no_compiled_kernel():
 
 def test_numba_loads_on_a_thread_while_the_input_is_read():
     """``preload.start`` loads numba on a thread where the work pays for it, once; steps
-    deciding meanwhile take numpy (numba is not loaded for them until the thread ends); a
+    deciding meanwhile count their own kernel only, whatever the thread's progress; a
     small run starts nothing (a fresh process: numba not imported yet)."""
     import subprocess
     import sys
@@ -389,10 +389,13 @@ assert not preload.start({"symmedian": 1000})  # does not pay
 assert not dispatch.numba_loaded()
 assert preload.start({"refine": 10**7})
 assert not preload.start({"refine": 10**7})  # loading already
+# a step deciding while the thread loads counts its own kernel only, however far the
+# thread has got (the run paid for the load): 1e6 cameras pay, a few do not
+assert dispatch.load_seconds(1) == dispatch.WARM_SECONDS
+assert not dispatch.use_compiled("factorize", 10)
+assert dispatch.use_compiled("factorize", 10**6)  # imports numba, once the thread has
 dispatch.loading_thread().join()  # loaded, but not yet waited for by a step:
 assert "numba" in sys.modules and not dispatch.numba_loaded()
-# 1e6 cameras pay once numba is loaded, not before: decided as before the load
-assert not dispatch.use_compiled("factorize", 10**6)
 preload.finish()  # waits for the thread
 assert dispatch.loading_thread() is None and dispatch.numba_loaded()
 assert dispatch.use_compiled("factorize", 10**6)

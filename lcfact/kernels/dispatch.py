@@ -87,8 +87,11 @@ def worth_loading(work: Mapping[str, int]) -> bool:
 
 
 def load_seconds(kernels: int) -> float:
-    """What loading ``kernels`` compiled kernels costs in this process now (seconds)."""
-    if numba_loaded():
+    """What loading ``kernels`` compiled kernels costs in this process now (seconds): each
+    kernel alone once numba is loaded, or once a thread loads it (the run paid for loading
+    numba when it started the thread, so every step decides the same however far the thread
+    has got: the same input takes the same paths run after run)."""
+    if numba_loaded() or _loading is not None:
         return WARM_SECONDS * kernels
     return COLD_SECONDS + _scipy_seconds() + WARM_SECONDS * kernels
 
@@ -101,9 +104,7 @@ _joined = False
 
 def numba_loaded() -> bool:
     """Whether numba is imported in this process, counting a load started on a thread only
-    once it has been waited for: until then every step decides as if it were not loaded,
-    however far the thread has got, so that the same input takes the same paths run after
-    run."""
+    once it has been waited for (:func:`load_seconds` counts that thread from its start)."""
     return "numba" in sys.modules and (_loading is None or _joined)
 
 

@@ -19,10 +19,11 @@ def start(work: Mapping[str, int]) -> bool:
     items}``, estimated before reading) pay for it (:func:`lcfact.kernels.dispatch.worth_loading`)
     and it is neither loaded nor loading; whether it started.
 
-    Until :func:`finish` waits for it, every step decides as if numba were not loaded
-    (:func:`lcfact.kernels.dispatch.numba_loaded`), however far the thread has got, so the
-    same input takes the same paths run after run. Where numba does not import, nothing is
-    compiled (:func:`lcfact.kernels.dispatch.broken` says why)."""
+    From then on every step decides as if numba were loaded, counting its own kernel only
+    (:func:`lcfact.kernels.dispatch.load_seconds`), however far the thread has got, so the
+    same input takes the same paths run after run; a step whose kernel pays waits for the
+    thread's import. Where numba does not import, nothing is compiled
+    (:func:`lcfact.kernels.dispatch.broken` says why)."""
     if not dispatch.enabled() or "numba" in sys.modules or \
             dispatch.loading_thread() is not None or not dispatch.worth_loading(work):
         return False
