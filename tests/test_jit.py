@@ -393,11 +393,10 @@ assert not preload.start({"refine": 10**7})  # loading already
 # thread has got (the run paid for the load): 1e6 cameras pay, a few do not
 assert dispatch.load_seconds(1) == dispatch.WARM_SECONDS
 assert not dispatch.use_compiled("factorize", 10)
-assert dispatch.use_compiled("factorize", 10**6)  # imports numba, once the thread has
-dispatch.loading_thread().join()  # loaded, but not yet waited for by a step:
-assert "numba" in sys.modules and not dispatch.numba_loaded()
-preload.finish()  # waits for the thread
-assert dispatch.loading_thread() is None and dispatch.numba_loaded()
+assert dispatch.loading_thread() is not None  # not waited for: no compiled kernel runs
+assert dispatch.use_compiled("factorize", 10**6)  # waits for the thread first (no kernel
+assert dispatch.loading_thread() is None and dispatch.numba_loaded()  # beside its warm-up)
+preload.finish()  # loaded: nothing to wait for
 assert dispatch.use_compiled("factorize", 10**6)
 assert threading.active_count() == 1 or all(t.daemon for t in threading.enumerate()[1:])
 print("ok")
@@ -574,7 +573,9 @@ def _decimal_tokens(rng) -> list[str]:
                "0", "-0", "0.0", "-0.0", "0e5", "1e400", "-1e400", "1e-400", "1.", ".5", "-.5",
                "+3", "1E+05", "1e-0", "0000000000000000000000000001", "9007199254740993",
                "9007199254740993.0000000000", "1234567890123456789012345", "nan", "-inf",
-               "Infinity", "1_000", "0.000000000000000000000000000001234567890123456789"]
+               "Infinity", "1_000", "0.000000000000000000000000000001234567890123456789",
+               "1e100000", "1e-100000", "0." + "0" * 150_000 + "1e150005",
+               "0." + "0" * 1000 + "1e1005", "1" + "0" * 30 + "e-30"]
     return tokens
 
 
@@ -602,10 +603,12 @@ def test_decimals_are_the_doubles_float_gives():
 @pytest.mark.parametrize("lines", [
     ["1 2  3"], [" 1"], ["1 x"], ["1\t2"], ["1 2", "3 4 5 ", "", "6"], ["-1 0.5e3 7"],
     ["1e", "2"], ["."], ["+"], ["1 2", "3 nan"], [], ["1\n2"], [""],
+    ["1  2", "3\t4"], ["1 2 ", "", "3"], ["\t3 4"], [" "], ["1 2  "], ["", ""],
 ])
 def test_bulk_numbers_compiled_and_numpy_agree(lines):
     """Where the spacing is off or a token is not a number both paths give None, and else
-    the same numbers and counts."""
+    the same numbers and counts (line by line: two spaces on one line and a tab on another
+    are refused, not counted as one token moved between lines)."""
     from lcfact.io.colmap.parse import bulk_numbers
 
     compiled, plain = bulk_numbers(lines, jit=True), bulk_numbers(lines, jit=False)
@@ -613,6 +616,31 @@ def test_bulk_numbers_compiled_and_numpy_agree(lines):
     if compiled is not None and plain is not None:
         assert compiled[1].tolist() == plain[1].tolist()
         np.testing.assert_array_equal(compiled[0], plain[0])
+
+
+def test_text_models_spaced_otherwise_read_the_same(monkeypatch, tmp_path):
+    """Keypoint lines with runs of spaces and tabs (which pycolmap reads) are read line by
+    line, the same as the model as COLMAP spaces it, on both paths."""
+    import shutil
+
+    from conftest import FIXTURES
+
+    from lcfact import read_scene
+
+    source = FIXTURES / "colmap-hexgp" / "colmap_text"
+    model = tmp_path / "m"
+    shutil.copytree(source, model)
+    lines = (source / "images.txt").read_text().split("\n")
+    keypoints = [i + 1 for i, ln in enumerate(lines) if ln and ln[0] != "#"][0::2]
+    lines[keypoints[0]] = lines[keypoints[0]].replace(" ", "    ", 1)
+    lines[keypoints[1]] = lines[keypoints[1]].replace(" ", "\t", 3)
+    (model / "images.txt").write_text("\n".join(lines))
+    plain = read_scene(str(source))
+    for gain in (dispatch.GAIN_US["decimals"], 1e6):  # numpy, then compiled
+        monkeypatch.setitem(dispatch.GAIN_US, "decimals", gain)
+        spaced = read_scene(str(model))
+        for name in ("obs_xy", "obs_track", "obs_view", "points", "cam_from_world"):
+            np.testing.assert_array_equal(getattr(spaced, name), getattr(plain, name), name)
 
 
 def test_text_models_read_the_same_compiled(monkeypatch):

@@ -358,7 +358,10 @@ def _fisheye(k: dict[int, F64], u: F64, v: F64, z: F64, jacobian: bool = True) -
     if any(i in k for i in (6, 7, 10, 11)):
         p1, p2, sx, sy = (k.get(i, 0.0) for i in (6, 7, 10, 11))
         e, h = _equidistant((), r2, jacobian)
-        uu, vv, ea, eb, ed = _radial(u, v, e, h)  # (uu, vv) and d(uu, vv)/d(u, v)
+        if jacobian:
+            uu, vv, ea, eb, ed = _radial(u, v, e, h)  # (uu, vv) and d(uu, vv)/d(u, v)
+        else:
+            uu, vv = e * u, e * v
         t2 = uu * uu + vv * vv
         ud = ud + 2.0 * p1 * uu * vv + p2 * (t2 + 2.0 * uu * uu) + sx * t2
         vd = vd + 2.0 * p2 * uu * vv + p1 * (t2 + 2.0 * vv * vv) + sy * t2

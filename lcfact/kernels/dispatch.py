@@ -82,7 +82,8 @@ def worth_loading(work: Mapping[str, int]) -> bool:
     loaded already, and each kernel.
 
     A run that will do several steps asks this once for all of them: where it pays, it
-    loads numba first (:func:`lcfact.kernels.preload.finish`, or on a thread while reading:
+    loads numba first (:func:`lcfact.kernels.preload.finish`; before reading a text model:
+    :func:`lcfact.kernels.preload.now`; on a thread while reading a binary one:
     :func:`lcfact.kernels.preload.start`) and each step then pays for its own kernel only
     (:func:`pays`)."""
     return sum(GAIN_US[k] * n for k, n in work.items()) * 1e-6 > load_seconds(len(work))
@@ -206,6 +207,17 @@ def use_compiled(work: str, size: int, jit: bool | None = None) -> bool:
     """
     if jit is not None:
         return jit and AVAILABLE
-    if not enabled():
+    if not enabled() or not pays(work, size):
         return False
-    return pays(work, size) and usable()
+    wait_for_loading()
+    return usable()
+
+
+def wait_for_loading() -> None:
+    """Wait for the thread loading numba, if one is (:mod:`lcfact.kernels.preload`): a step
+    runs no compiled kernel beside it, as the thread launches numba's threading layer, which
+    two threads may not launch at once (the workqueue layer aborts the process)."""
+    thread = loading_thread()
+    if thread is not None:
+        thread.join()
+        loaded_by(thread)

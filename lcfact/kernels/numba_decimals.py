@@ -166,8 +166,9 @@ def _token(data: np.ndarray, a: int, b: int, powers: np.ndarray) -> tuple[bool, 
             return False, 0.0
         e = 0
         while i < b and 48 <= data[i] <= 57:
-            if e < 100000:
-                e = e * 10 + int(data[i] - 48)
+            e = e * 10 + int(data[i] - 48)
+            if e >= 100000:  # Python's float decides (leading zeros may offset it)
+                return False, 0.0
             i += 1
         exponent += sign * e
     if i != b:
@@ -231,7 +232,7 @@ def numbers(lines: list[str]) -> tuple[F64, I64] | None:
     None where the spacing differs or a token is not a number."""
     if not lines:
         return np.zeros(0), np.zeros(0, dtype=np.int64)
-    data = np.frombuffer("\n".join(lines).encode(), dtype=np.uint8)
+    data = np.frombuffer("\n".join(lines).encode("utf-8", "surrogatepass"), dtype=np.uint8)
     breaks = np.flatnonzero(data == 10)
     if len(breaks) != len(lines) - 1:  # a line break inside a line: not one of COLMAP's
         return None

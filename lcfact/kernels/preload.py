@@ -22,8 +22,8 @@ def start(work: Mapping[str, int]) -> bool:
     From then on every step decides as if numba were loaded, counting its own kernel only
     (:func:`lcfact.kernels.dispatch.load_seconds`), however far the thread has got, so the
     same input takes the same paths run after run; a step whose kernel pays waits for the
-    thread's import. Where numba does not import, nothing is compiled
-    (:func:`lcfact.kernels.dispatch.broken` says why)."""
+    thread to finish (:func:`lcfact.kernels.dispatch.wait_for_loading`). Where numba does not
+    import, nothing is compiled (:func:`lcfact.kernels.dispatch.broken` says why)."""
     if not dispatch.enabled() or "numba" in sys.modules or \
             dispatch.loading_thread() is not None or not dispatch.worth_loading(work):
         return False
@@ -59,10 +59,7 @@ def _load() -> None:
 def finish() -> None:
     """Load numba now (wait for the thread loading it, or load it in this thread), unless it
     does not import: then the steps run in numpy (:func:`lcfact.kernels.dispatch.usable`)."""
-    thread = dispatch.loading_thread()
-    if thread is not None:
-        thread.join()
-        dispatch.loaded_by(thread)
+    dispatch.wait_for_loading()
     if dispatch.usable():
         from lcfact.kernels import numba_loader
 

@@ -540,8 +540,12 @@ def bulk_numbers(lines: list[str], jit: bool | None = None) -> tuple[F64, I64] |
         return numbers(lines)
     counts = np.array([ln.count(" ") + 1 - ln.endswith(" ") if ln else 0 for ln in lines],
                       dtype=np.int64)
+    # tokens are what single spaces separate, as counted: another space or other whitespace
+    # makes a token float() refuses ("", "1\t2"), never a token more on one line and one
+    # fewer on another
+    text = " ".join(ln[:-1] if ln.endswith(" ") else ln for ln in lines if ln)
     try:
-        flat = np.array(" ".join(lines).split(), dtype=np.float64)
+        flat = np.array(text.split(" ") if text else [], dtype=np.float64)
     except ValueError:
         return None
     if len(flat) != int(counts.sum()):
