@@ -206,6 +206,8 @@ def use_compiled(work: str, size: int, jit: bool | None = None) -> bool:
         True or False: the caller's choice (True needs numba installed). None: where it pays.
     """
     if jit is not None:
+        if jit and AVAILABLE:
+            wait_for_loading()
         return jit and AVAILABLE
     if not enabled() or not pays(work, size):
         return False
