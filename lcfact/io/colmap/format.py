@@ -29,6 +29,15 @@ MAX_ID32 = 2**32 - 1
 
 CAMERA_HEADER = struct.Struct("<IiQQ")
 """cameras.bin record head: camera id, model id, width, height; the parameters (f8) follow."""
+MAX_IMAGE_SIDE = 2**31 - 1
+"""The largest plausible width or height of a camera (COLMAP keeps them as int)."""
+
+
+def camera_record(num_params: int) -> np.dtype:
+    """A whole cameras.bin record of a model with ``num_params`` parameters, as a numpy dtype
+    (:data:`CAMERA_HEADER`'s fields, then the parameters)."""
+    return np.dtype([("id", "<u4"), ("model", "<i4"), ("width", "<u8"), ("height", "<u8"),
+                     ("params", "<f8", (num_params,))])
 IMAGE_HEADER = struct.Struct("<I7dI")
 """images.bin record head: image id, qvec (w x y z), tvec, camera id; then the NUL-terminated
 name, the keypoint count (u64) and the keypoints."""

@@ -38,6 +38,7 @@ from lcfact.io.colmap.format import (
     INVALID_ID_U64,
     KEYPOINT,
     MAX_ID32,
+    MAX_IMAGE_SIDE,
     MODEL_FILES,
     PARTS,
     POINT_HEADER,
@@ -45,6 +46,7 @@ from lcfact.io.colmap.format import (
     POINT_RECORD,
     TRACK_ELEMENT,
     CutShort,
+    camera_record,
     frames_from_bin,
     rig_frame_fields,
     rigs_from_bin,
@@ -338,7 +340,7 @@ def _read_cameras_bin(path: Path) -> list[tuple[int, int, int, int, F64, str]]:
         at = b.pos
         cam_id, model_id, width, height = b.unpack(CAMERA_HEADER.format,
                                                    f"camera record {i + 1} of {n}")
-        if width > 2**31 - 1 or height > 2**31 - 1:
+        if width > MAX_IMAGE_SIDE or height > MAX_IMAGE_SIDE:
             raise InputError(path, f"camera {cam_id}: implausible image size {width} x "
                              f"{height}", record=f"byte {at}")
         info = camera_models.model_by_id(int(model_id))
@@ -361,13 +363,12 @@ def _cameras_alike(data: bytes, n: int) -> list[tuple[int, int, int, int, F64, s
     info = camera_models.model_by_id(CAMERA_HEADER.unpack_from(data, 8)[1])
     if info is None:
         return None
-    record = np.dtype([("id", "<u4"), ("model", "<i4"), ("width", "<u8"), ("height", "<u8"),
-                       ("params", "<f8", (info.num_params,))])
+    record = camera_record(info.num_params)
     if len(data) != 8 + n * record.itemsize:
         return None
     rows = np.frombuffer(data, dtype=record, count=n, offset=8)
-    if not ((rows["model"] == info.model_id).all() and (rows["width"] <= 2**31 - 1).all()
-            and (rows["height"] <= 2**31 - 1).all()):
+    if not ((rows["model"] == info.model_id).all() and (rows["width"] <= MAX_IMAGE_SIDE).all()
+            and (rows["height"] <= MAX_IMAGE_SIDE).all()):
         return None
     params = rows["params"].reshape(n, info.num_params).copy()
     at = 8 + record.itemsize * np.arange(n)
