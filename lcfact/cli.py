@@ -49,8 +49,8 @@ class _Group(click.Group):
         finally:
             dispatch = sys.modules.get("lcfact.kernels.dispatch")
             if dispatch is not None and dispatch.broken() is not None:
-                click.echo(f"Warning: numba does not import ({dispatch.broken()}); every step "
-                           "ran in numpy", err=True)
+                click.echo(f"Warning: the compiled kernels do not load ({dispatch.broken()}); "
+                           "every step ran in numpy", err=True)
 
 
 def _input_options(func: F) -> F:
@@ -395,15 +395,11 @@ def triangulate(
         defaults.min_tri_angle if min_tri_angle is None else min_tri_angle,
         defaults.min_track_length if min_track_length is None else min_track_length)
     with _steps() as step:
-        # where a large model's compiled steps will pay for numba, it loads while a binary
-        # model is read, or before a text model is read (whose reading holds the GIL, and
-        # whose numbers then parse compiled too)
+        # where a large model's compiled steps (its reading included) will pay for the
+        # compiled kernels, they load before it is read
         observations, text = estimated_observations(input, fmt)
         work = compiled_work(observations, refine=refine)
-        if text:
-            preload.now({**work, "decimals": text})
-        else:
-            preload.start(work)
+        preload.now({**work, "decimals": text} if text else work)
         scene = read_scene(input, fmt, step)
         if scene.num_observations == 0:
             from lcfact.io.vgg import without_tracks

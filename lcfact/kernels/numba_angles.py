@@ -2,7 +2,8 @@
 track's unit rays, then the smallest ``|cos|`` over its pairs, one track per loop iteration
 on all cores, without the numpy path's pair arrays.
 
-Importing this module loads numba: only :mod:`lcfact.kernels.angles` does, when it pays.
+Compiled ahead of its use (:mod:`lcfact.kernels.native`): only :mod:`lcfact.kernels.angles`
+calls it, when it pays.
 """
 
 from __future__ import annotations
@@ -12,14 +13,14 @@ import math
 import numpy as np
 
 from lcfact.geometry.symmedian import track_chunks
-from lcfact.kernels.numba_loader import announce, numba, prange
+from lcfact.kernels.native import kernel
 from lcfact.types import F64
 
 
-@numba.njit(parallel=True, cache=True)
-def _kernel(offsets: np.ndarray, view: np.ndarray, xyz: F64, centre: F64, direction: F64,
-            pinhole: np.ndarray, ray: F64, out: F64) -> None:
-    for t in prange(len(offsets) - 1):
+@kernel("i8[:] i8[:] f8[:,:] f8[:,:] f8[:,:] b1[:] f8[:,:]! f8[:]!")
+def _kernel(start: int, stop: int, offsets: np.ndarray, view: np.ndarray, xyz: F64,
+            centre: F64, direction: F64, pinhole: np.ndarray, ray: F64, out: F64) -> None:
+    for t in range(start, stop):
         a, b = offsets[t], offsets[t + 1]
         x0, x1, x2 = xyz[t, 0], xyz[t, 1], xyz[t, 2]
         if b - a < 2 or not (math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x2)):
@@ -59,10 +60,9 @@ def triangulation_angles(offsets: np.ndarray, view: np.ndarray, xyz: F64, centre
     arguments as :func:`lcfact.geometry.angles.triangulation_angles` takes them, with
     ``pinhole`` (V,) the views with a centre."""
     out = np.full(len(offsets) - 1, np.nan)
-    announce(_kernel)
     view, xyz = np.ascontiguousarray(view), np.ascontiguousarray(xyz)
     for t0, t1 in track_chunks(offsets, len(view), CHUNK_OBS):
         o0, o1 = int(offsets[t0]), int(offsets[t1])
-        _kernel(offsets[t0:t1 + 1] - o0, view[o0:o1], xyz[t0:t1], centre, direction, pinhole,
-                np.empty((o1 - o0, 4)), out[t0:t1])
+        _kernel(t1 - t0, offsets[t0:t1 + 1] - o0, view[o0:o1], xyz[t0:t1], centre, direction,
+                pinhole, np.empty((o1 - o0, 4)), out[t0:t1])
     return out

@@ -28,7 +28,7 @@ from lcfact.geometry.camera_models import (
     Packed,
 )
 from lcfact.geometry.cheirality import Cheirality
-from lcfact.kernels.numba_loader import announce, numba, prange
+from lcfact.kernels.native import helper, kernel
 from lcfact.types import F64
 
 EPS = 2.220446049250313e-16
@@ -36,7 +36,7 @@ EPS = 2.220446049250313e-16
 NAN6 = (math.nan, math.nan, math.nan, math.nan, math.nan, math.nan)
 
 
-@numba.njit(cache=True, inline="always")
+@helper(inline=True)
 def _equidistant(r2: float, c1: float, c2: float, c3: float, c4: float, c5: float,
                  c6: float) -> tuple[float, float, float, float]:
     """The equidistant fisheye's radial scales (as :func:`lcfact.geometry.refine._equidistant`):
@@ -55,7 +55,7 @@ def _equidistant(r2: float, c1: float, c2: float, c3: float, c4: float, c5: floa
     return s, ((1.0 + dpoly) / (1.0 + r2) - s) / r2, e, (1.0 / (1.0 + r2) - e) / r2
 
 
-@numba.njit(cache=True, inline="always")
+@helper(inline=True)
 def _distort(code: int, q: F64, u: float, v: float, z: float,
              ) -> tuple[float, float, float, float, float, float]:
     """Distorted normalized coordinates and their Jacobian, COLMAP's formulas for each model
@@ -157,7 +157,7 @@ def _distort(code: int, q: F64, u: float, v: float, z: float,
     return ud, vd, du_u, du_v, dv_u, dv_v
 
 
-@numba.njit(cache=True, inline="always")
+@helper(inline=True)
 def _lift(code: int, q: F64, u0: float, v0: float) -> tuple[float, float]:
     """COLMAP's closed-form ``CamFromImg`` of FOV, DIVISION and EUCM on normalized
     coordinates (NaN where it fails); FOV's Taylor branches are not the exact inverses of
@@ -193,13 +193,13 @@ def _lift(code: int, q: F64, u0: float, v0: float) -> tuple[float, float]:
     return u0 / helper, v0 / helper
 
 
-@numba.njit(parallel=True, cache=True)
-def _undistort_kernel(view: np.ndarray, code: np.ndarray, intr: F64, xy: F64,
-                      out: F64) -> None:
+@kernel("i8[:] i8[:] f8[:,:] f8[:,:] f8[:,:]!")
+def _undistort_kernel(start: int, stop: int, view: np.ndarray, code: np.ndarray, intr: F64,
+                      xy: F64, out: F64) -> None:
     """Observed pixels -> pixels of K alone: closed forms where COLMAP has them
     (:func:`_lift`), else inverting the distortion as COLMAP does (Newton, exact Jacobian,
     trust region max(0.1 |x|, 0.1)), to roundoff: |step|^2 < 1e-20."""
-    for o in prange(len(view)):
+    for o in range(start, stop):
         v = view[o]
         q = intr[v]
         u0 = (xy[o, 0] - q[2]) / q[0]
@@ -228,7 +228,7 @@ def _undistort_kernel(view: np.ndarray, code: np.ndarray, intr: F64, xy: F64,
         out[o, 1] = q[1] * w + q[3]
 
 
-@numba.njit(cache=True, inline="always")
+@helper(inline=True)
 def _project(code: int, q: F64, m: F64, x0: float, x1: float, x2: float,
              ) -> tuple[float, float, float, float, float, float, float, float]:
     """Pixel (px, py) of a world point and its 2x3 Jacobian (row-major)."""
@@ -259,7 +259,7 @@ def _project(code: int, q: F64, m: F64, x0: float, x1: float, x2: float,
     return px, py, j0, j1, j2, j3, j4, j5
 
 
-@numba.njit(cache=True)
+@helper()
 def _cost(first: int, last: int, view: np.ndarray, ox: F64, oy: F64, code: np.ndarray,
           intr: F64, mats: F64, x0: float, x1: float, x2: float) -> float:
     s = 0.0
@@ -270,11 +270,13 @@ def _cost(first: int, last: int, view: np.ndarray, ox: F64, oy: F64, code: np.nd
     return s
 
 
-@numba.njit(parallel=True, cache=True)
-def _kernel(first_obs: np.ndarray, view: np.ndarray, ox: F64, oy: F64, code: np.ndarray,
-            intr: F64, mats: F64, start: F64, max_iterations: int, rtol: float, xyz: F64,
-            cost_start: F64, cost_out: F64, converged: np.ndarray, used: np.ndarray) -> None:
-    for t in prange(len(first_obs) - 1):
+@kernel("i8[:] i8[:] f8[:] f8[:] i8[:] f8[:,:] f8[:,:] f8[:,:] i8 f8 f8[:,:]! f8[:]! f8[:]! "
+        "b1[:]! i8[:]!")
+def _kernel(t0: int, t1: int, first_obs: np.ndarray, view: np.ndarray, ox: F64, oy: F64,
+            code: np.ndarray, intr: F64, mats: F64, start: F64, max_iterations: int,
+            rtol: float, xyz: F64, cost_start: F64, cost_out: F64, converged: np.ndarray,
+            used: np.ndarray) -> None:
+    for t in range(t0, t1):
         a, b = first_obs[t], first_obs[t + 1]
         x0, x1, x2 = start[t, 0], start[t, 1], start[t, 2]
         xyz[t, 0], xyz[t, 1], xyz[t, 2] = x0, x1, x2
@@ -342,14 +344,15 @@ def _kernel(first_obs: np.ndarray, view: np.ndarray, ox: F64, oy: F64, code: np.
         used[t] = it
 
 
-@numba.njit(parallel=True, cache=True)
-def _error_kernel(track: np.ndarray, view: np.ndarray, code: np.ndarray, intr: F64,
-                  mats: F64, xyz: F64, observed: F64, err: F64, test: bool, front: float,
-                  pinhole: np.ndarray, view_size: F64, point_size: F64,
-                  behind: np.ndarray) -> None:
+@kernel("i8[:] i8[:] i8[:] f8[:,:] f8[:,:] f8[:,:] f8[:,:] f8[:]! b1 f8 b1[:] f8[:] f8[:] "
+        "b1[:]!")
+def _error_kernel(start: int, stop: int, track: np.ndarray, view: np.ndarray,
+                  code: np.ndarray, intr: F64, mats: F64, xyz: F64, observed: F64, err: F64,
+                  test: bool, front: float, pinhole: np.ndarray, view_size: F64,
+                  point_size: F64, behind: np.ndarray) -> None:
     """Reprojection error per observation (as :func:`lcfact.kernels.observations.errors`) and, if
     ``test``, the at-or-behind flag of :class:`lcfact.kernels.observations.Cheirality`."""
-    for o in prange(len(track)):
+    for o in range(start, stop):
         v = view[o]
         t = track[o]
         x0, x1, x2 = xyz[t, 0], xyz[t, 1], xyz[t, 2]
@@ -371,9 +374,7 @@ def undistort_observations(view: np.ndarray, xy: F64, models: Packed,
     """Pixels of each view's K (distortion removed), shape (M, 2)."""
     out = np.empty_like(xy)
     code, intr, _ = models
-    announce(_undistort_kernel)
-    _undistort_kernel(np.ascontiguousarray(view), code, intr,
-                             np.ascontiguousarray(xy), out)
+    _undistort_kernel(len(view), view, code, intr, xy, out)
     return out
 
 
@@ -388,11 +389,9 @@ def reprojection_errors(track: np.ndarray, view: np.ndarray, xyz: F64, observed:
     test = cheirality is not None
     behind = np.empty(m if test else 0, dtype=np.bool_)
     none = np.zeros(0)
-    announce(_error_kernel)
     _error_kernel(
-        np.ascontiguousarray(track), np.ascontiguousarray(view), code, intr,
-        np.ascontiguousarray(mats), np.ascontiguousarray(xyz), np.ascontiguousarray(observed),
-        err, test, float(cheirality.front or 1.0) if cheirality else 1.0,
+        m, track, view, code, intr, mats, xyz, observed, err, test,
+        float(cheirality.front or 1.0) if cheirality else 1.0,
         cheirality.pinhole if cheirality else np.zeros(0, dtype=np.bool_),
         cheirality.view_size if cheirality else none,
         cheirality.point_size if cheirality else none, behind)
@@ -410,9 +409,6 @@ def refine_tracks(first_obs: np.ndarray, view: np.ndarray, observed: F64, start:
     converged = np.zeros(t, dtype=np.bool_)
     used = np.zeros(t, dtype=np.int64)
     code, intr, mats = models
-    announce(_kernel)
-    _kernel(first_obs, np.ascontiguousarray(view), np.ascontiguousarray(observed[:, 0]),
-                np.ascontiguousarray(observed[:, 1]), code, intr, np.ascontiguousarray(mats),
-                np.ascontiguousarray(start), max_iterations, rtol, xyz, cost_start, cost,
-                converged, used)
+    _kernel(t, first_obs, view, observed[:, 0], observed[:, 1], code, intr, mats, start,
+            max_iterations, rtol, xyz, cost_start, cost, converged, used)
     return xyz, cost_start, cost, converged, int(used.max(initial=0))

@@ -11,31 +11,37 @@ from __future__ import annotations
 
 import numpy as np
 
-from lcfact.kernels.numba_loader import numba, prange
+from lcfact.kernels.native import helper, kernel
 
 
-@numba.njit(cache=True)
-def walk(data: np.ndarray, n: int, header: int, starts: np.ndarray) -> tuple[int, int]:
-    """Fill ``starts`` (n,) with record offsets from byte 8 of ``data`` (uint8).
+@kernel("u1[:] i8 i8[:]! i8[:]!", serial=True)
+def walk(start: int, n: int, data: np.ndarray, header: int, starts: np.ndarray,
+         out: np.ndarray) -> None:
+    """Fill ``starts`` (n,) with record offsets from byte 8 of ``data`` (uint8), records
+    ``start`` (0: the walk is one pass) to ``n``.
 
-    Returns the records walked and the offset after the last (on a stop: of the record
-    whose header does not fit or whose track is longer than the rest of the file)."""
+    Sets ``out`` (2,) to the records walked and the offset after the last (on a stop: of
+    the record whose header does not fit or whose track is longer than the rest of the
+    file)."""
     size = len(data)
     pos = 8
-    for k in range(n):
+    out[0] = n
+    for k in range(start, n):
         if pos + header > size:
-            return k, pos
+            out[0] = k
+            break
         starts[k] = pos
         length = np.int64(0)
         for b in range(8):
             length |= np.int64(data[pos + header - 8 + b]) << (8 * b)
         if length < 0 or length > (size - pos) // 8:
-            return k, pos
+            out[0] = k
+            break
         pos += header + 8 * int(length)
-    return n, pos
+    out[1] = pos
 
 
-@numba.njit(cache=True)
+@helper()
 def _u64(data: np.ndarray, at: int) -> np.uint64:
     out = np.uint64(0)
     for b in range(8):
@@ -43,34 +49,35 @@ def _u64(data: np.ndarray, at: int) -> np.uint64:
     return out
 
 
-@numba.njit(cache=True)
+@helper()
 def _f64(data: np.ndarray, at: int) -> float:
     bits: float = np.uint64(_u64(data, at)).view(np.float64)
     return bits
 
 
-@numba.njit(cache=True)
+@helper()
 def _u32(data: np.ndarray, at: int) -> np.int64:
     return (np.int64(data[at]) | (np.int64(data[at + 1]) << 8)
             | (np.int64(data[at + 2]) << 16) | (np.int64(data[at + 3]) << 24))
 
 
-@numba.njit(parallel=True, cache=True)
-def parse_points(data: np.ndarray, starts: np.ndarray, layout: tuple[int, int, int, int, int],
-                 point_table: np.ndarray,
-                  lengths: np.ndarray, track_first: np.ndarray, image_table: np.ndarray,
-                  file_pos: np.ndarray, kp_first: np.ndarray, slot: np.ndarray,
-                  pid: np.ndarray, xy_in: np.ndarray, xyz: np.ndarray, rgb: np.ndarray,
-                  err: np.ndarray, obs_image: np.ndarray, obs_xy: np.ndarray,
-                  seen: np.ndarray, bad: np.ndarray) -> None:
+@kernel("u1[:] i8[:] i8[:] i8[:] i8[:] i8[:] i8[:] i8[:] i8[:] i4[:] u4[:] f8[:,:] f8[:,:]! "
+        "u1[:,:]! f8[:]! i8[:]! f8[:,:]! b1[:]! b1[:]!")
+def parse_points(k0: int, k1: int, data: np.ndarray, starts: np.ndarray, layout: np.ndarray,
+                 point_table: np.ndarray, lengths: np.ndarray, track_first: np.ndarray,
+                 image_table: np.ndarray, file_pos: np.ndarray, kp_first: np.ndarray,
+                 slot: np.ndarray, pid: np.ndarray, xy_in: np.ndarray, xyz: np.ndarray,
+                 rgb: np.ndarray, err: np.ndarray, obs_image: np.ndarray, obs_xy: np.ndarray,
+                 seen: np.ndarray, bad: np.ndarray) -> None:
     """The loop of :func:`lcfact.io.colmap.stream._points`, one record per iteration.
 
-    ``layout``: byte offsets of xyz, rgb, error and track length in a record, and its head
-    size (:mod:`lcfact.io.colmap.format`). ``point_table``/``image_table``: dense id -> index
-    tables (the count where absent); sets
-    ``bad[0]`` where a record disagrees with the keypoints (the caller falls back)."""
-    at_xyz, at_rgb, at_error, at_length, header = layout
-    for k in prange(len(starts)):
+    ``layout`` (5,): byte offsets of xyz, rgb, error and track length in a record, and its
+    head size (:mod:`lcfact.io.colmap.format`). ``point_table``/``image_table``: dense
+    id -> index tables (the count where absent); sets ``bad[0]`` where a record disagrees
+    with the keypoints (the caller falls back)."""
+    at_xyz, at_rgb, at_error, at_length, header = (layout[0], layout[1], layout[2],
+                                                   layout[3], layout[4])
+    for k in range(k0, k1):
         s = starts[k]
         point = _u64(data, s)
         t = point_table[point] if point < np.uint64(len(point_table)) else len(lengths)

@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from lcfact.kernels.numba_loader import announce, numba, prange
+from lcfact.kernels.native import helper, kernel
 from lcfact.types import F64, I64
 
 SMALLEST_POWER = -342
@@ -54,7 +54,7 @@ TENS = np.array([10.0 ** k for k in range(23)])
 """10^0..10^22: exact doubles."""
 
 
-@numba.njit(cache=True, inline="always")
+@helper(inline=True)
 def _multiply(a: np.uint64, b: np.uint64) -> tuple[np.uint64, np.uint64]:
     """The 128-bit product of two 64-bit words: (low, high)."""
     s32 = np.uint64(32)
@@ -71,7 +71,7 @@ def _multiply(a: np.uint64, b: np.uint64) -> tuple[np.uint64, np.uint64]:
     return low, high
 
 
-@numba.njit(cache=True, inline="always")
+@helper(inline=True)
 def _leading_zeros(w: np.uint64) -> int:
     n = 0
     for shift in (32, 16, 8, 4, 2, 1):
@@ -81,7 +81,7 @@ def _leading_zeros(w: np.uint64) -> int:
     return n
 
 
-@numba.njit(cache=True, inline="always")
+@helper(inline=True)
 def _nearest(q: int, w: np.uint64, powers: np.ndarray) -> tuple[bool, float]:
     """The double nearest ``w 10^q`` (ties to even), w > 0; False where the 128-bit product
     cannot decide (never, by Mushtak and Lemire's proof; kept as the fallback Rust's
@@ -128,7 +128,7 @@ def _nearest(q: int, w: np.uint64, powers: np.ndarray) -> tuple[bool, float]:
     return True, math.ldexp(float(mantissa), power2 - 1075)
 
 
-@numba.njit(cache=True, inline="always")
+@helper(inline=True)
 def _token(data: np.ndarray, a: int, b: int, powers: np.ndarray) -> tuple[bool, float]:
     """The double that ``data[a:b]`` spells, if it is
     ``[+-]digits[.digits][(e|E)[+-]digits]`` with at most 19 significant digits."""
@@ -181,13 +181,13 @@ def _token(data: np.ndarray, a: int, b: int, powers: np.ndarray) -> tuple[bool, 
     return True, -value if negative else value
 
 
-@numba.njit(cache=True, parallel=True)
-def _counts(data: np.ndarray, starts: np.ndarray, ends: np.ndarray, counts: np.ndarray,
-            ) -> bool:
-    """Tokens of each line (``data[starts[l]:ends[l]]``) into ``counts``; False where a line
-    has a space before its first token or two spaces in a row."""
+@kernel("u1[:] i8[:] i8[:] i8[:]!", returns="i8")
+def _counts(start: int, stop: int, data: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+            counts: np.ndarray) -> int:
+    """Tokens of each line (``data[starts[l]:ends[l]]``) into ``counts``; returns how many
+    lines have a space before their first token or two spaces in a row."""
     bad = 0
-    for line in prange(len(starts)):
+    for line in range(start, stop):
         a, b = starts[line], ends[line]
         n = 0
         gap = True  # at a line's start, or after a space
@@ -201,15 +201,16 @@ def _counts(data: np.ndarray, starts: np.ndarray, ends: np.ndarray, counts: np.n
                 gap = False
                 n += 1
         counts[line] = n
-    return bad == 0
+    return bad
 
 
-@numba.njit(cache=True, parallel=True)
-def _parse(data: np.ndarray, starts: np.ndarray, ends: np.ndarray, offsets: np.ndarray,
-           powers: np.ndarray, out: np.ndarray, unresolved: np.ndarray) -> None:
+@kernel("u1[:] i8[:] i8[:] i8[:] u8[:,:] f8[:]! b1[:]!")
+def _parse(start: int, stop: int, data: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+           offsets: np.ndarray, powers: np.ndarray, out: np.ndarray,
+           unresolved: np.ndarray) -> None:
     """Each line's tokens into ``out[offsets[l]:offsets[l + 1]]``; ``unresolved[l]`` set
     where a token of line l is not one :func:`_token` reads."""
-    for line in prange(len(starts)):
+    for line in range(start, stop):
         a, b = starts[line], ends[line]
         k = offsets[line]
         i = a
@@ -239,14 +240,12 @@ def numbers(lines: list[str]) -> tuple[F64, I64] | None:
     starts = np.concatenate([[0], breaks + 1]).astype(np.int64)
     ends = np.concatenate([breaks, [len(data)]]).astype(np.int64)
     counts = np.empty(len(starts), dtype=np.int64)
-    announce(_counts)
-    if not _counts(data, starts, ends, counts):
+    if _counts(len(starts), data, starts, ends, counts):
         return None
     offsets = np.concatenate([[0], np.cumsum(counts)])
     out = np.empty(int(offsets[-1]), dtype=np.float64)
     unresolved = np.zeros(len(starts), dtype=np.bool_)
-    announce(_parse)
-    _parse(data, starts, ends, offsets, POWERS, out, unresolved)
+    _parse(len(starts), data, starts, ends, offsets, POWERS, out, unresolved)
     for line in np.flatnonzero(unresolved).tolist():
         try:
             out[offsets[line]:offsets[line + 1]] = [float(t) for t in lines[line].split(" ")

@@ -2,8 +2,9 @@
 
 The same formulas as the numpy path (classification, direct construction, closed-form
 composition, residual), one camera per loop iteration, on all cores. Cameras that are not
-pinhole are left to the numpy path. Importing this module loads numba: only
-:mod:`lcfact.kernels.factorize` does, when :mod:`lcfact.kernels.dispatch` says it pays.
+pinhole are left to the numpy path. Compiled ahead of its use (:mod:`lcfact.kernels.native`):
+only :mod:`lcfact.kernels.factorize` calls it, when :mod:`lcfact.kernels.dispatch` says it
+pays.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import math
 
 import numpy as np
 
-from lcfact.kernels.numba_loader import announce, numba, prange
+from lcfact.kernels.native import helper, kernel
 from lcfact.types import F64
 
 OUT_NAMES = ("f", "sigma", "tau", "u", "v", "alpha", "x_s", "y_s", "z_s", "r", "theta", "c",
@@ -21,7 +22,7 @@ OUT_NAMES = ("f", "sigma", "tau", "u", "v", "alpha", "x_s", "y_s", "z_s", "r", "
 2 not a pinhole camera (left to the numpy path)."""
 
 
-@numba.njit(cache=True)
+@helper()
 def _hyp(a: float, b: float) -> float:
     m = max(abs(a), abs(b))
     if m == 0.0:
@@ -29,11 +30,12 @@ def _hyp(a: float, b: float) -> float:
     return m * math.sqrt((a / m) ** 2 + (b / m) ** 2)
 
 
-@numba.njit(parallel=True, cache=True)
-def _kernel(p: F64, plus: bool, negative: bool, tol: float, out: F64) -> None:  # noqa: C901
-    """Factor every pinhole camera of ``p`` (N, 12) into ``out`` (columns OUT_NAMES, N)."""
-    scaled = np.empty_like(p)
-    for i in prange(p.shape[0]):
+@kernel("f8[:,:] b1 b1 f8 f8[:,:]! f8[:,:]!")
+def _kernel(start: int, stop: int, p: F64, plus: bool, negative: bool, tol: float,  # noqa: C901
+            out: F64, scaled: F64) -> None:
+    """Factor every pinhole camera of ``p`` (N, 12) into ``out`` (columns OUT_NAMES, N);
+    ``scaled`` (N, 12): room for each camera divided by its largest entry."""
+    for i in range(start, stop):
         out[18, i] = 2.0
         finite = True
         big = 0.0
@@ -169,7 +171,7 @@ def _kernel(p: F64, plus: bool, negative: bool, tol: float, out: F64) -> None:  
         out[18, i] = 1.0 if (not plus and r == 0 and d != 0) else 0.0
 
 
-@numba.njit(cache=True)
+@helper()
 def sum_sq9(x: F64) -> float:
     t = 0.0
     for k in (0, 1, 2, 4, 5, 6, 8, 9, 10):
@@ -177,7 +179,7 @@ def sum_sq9(x: F64) -> float:
     return t
 
 
-@numba.njit(cache=True)
+@helper()
 def _q(r: float, ct: float, st: float, c: float, plus: bool) -> tuple[float, ...]:
     """The reflection block Q (row-major), as lcfact.geometry.factorize._reflection."""
     nx, ny = r * ct, r * st
@@ -193,7 +195,6 @@ def _q(r: float, ct: float, st: float, c: float, plus: bool) -> tuple[float, ...
 def pinhole_factors(p: F64, plus: bool, negative: bool, tol: float) -> F64:
     """Run the kernel on a (N, 3, 4) stack; returns (len(OUT_NAMES), N), NaN where unset."""
     out = np.full((len(OUT_NAMES), len(p)), np.nan)
-    announce(_kernel)
-    _kernel(np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 12), plus, negative, tol,
-            out)
+    p = np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 12)
+    _kernel(len(p), p, plus, negative, tol, out, np.empty_like(p))
     return out

@@ -1,8 +1,9 @@
 """The compiled twin (numba) of :func:`lcfact.geometry.symmedian.symmedian_chunks`: rays from
 two2three, normal sums, 3x3 solve, one track per loop iteration on all cores.
 
-Needs observations grouped by track (``first_obs`` gives each track's range). Importing this
-module loads numba: only :mod:`lcfact.kernels.symmedian` does, when it pays.
+Needs observations grouped by track (``first_obs`` gives each track's range). Compiled ahead
+of its use (:mod:`lcfact.kernels.native`): only :mod:`lcfact.kernels.symmedian` calls it,
+when it pays.
 """
 
 from __future__ import annotations
@@ -11,11 +12,11 @@ import math
 
 import numpy as np
 
-from lcfact.kernels.numba_loader import announce, numba, prange
+from lcfact.kernels.native import helper, kernel
 from lcfact.types import F64
 
 
-@numba.njit(cache=True)
+@helper()
 def _eig_extremes(a11: float, a12: float, a13: float, a22: float, a23: float,
                   a33: float) -> tuple[float, float]:
     q = (a11 + a22 + a33) / 3.0
@@ -32,11 +33,11 @@ def _eig_extremes(a11: float, a12: float, a13: float, a22: float, a23: float,
     return q + 2.0 * p * math.cos(phi), q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
 
 
-@numba.njit(parallel=True, cache=True)
-def _kernel(first_obs: np.ndarray, view: np.ndarray, xy: F64, two: F64,
-            centre: F64, direction: F64, pinhole: np.ndarray, max_cond: float,
+@kernel("i8[:] i8[:] f8[:,:] f8[:,:] f8[:,:] f8[:,:] b1[:] f8 f8[:,:]! i8[:]! f8[:]!")
+def _kernel(start: int, stop: int, first_obs: np.ndarray, view: np.ndarray, xy: F64,
+            two: F64, centre: F64, direction: F64, pinhole: np.ndarray, max_cond: float,
             xyz: F64, views: np.ndarray, cond: F64) -> None:
-    for t in prange(len(first_obs) - 1):
+    for t in range(start, stop):
         n = 0
         s1 = s2 = s3 = s4 = s5 = s6 = b0 = b1 = b2 = 0.0
         for o in range(first_obs[t], first_obs[t + 1]):
@@ -102,9 +103,6 @@ def symmedian_tracks(first_obs: np.ndarray, view: np.ndarray, xy: F64, two: F64,
     xyz = np.full((t, 3), np.nan)
     views = np.zeros(t, dtype=np.int64)
     cond = np.full(t, np.inf)
-    announce(_kernel)
-    _kernel(first_obs, view, np.ascontiguousarray(xy),
-                np.ascontiguousarray(two.reshape(-1, 12)),
-                np.nan_to_num(centre), np.nan_to_num(direction), pinhole, max_cond, xyz,
-                views, cond)
+    _kernel(t, first_obs, view, xy, two.reshape(-1, 12), np.nan_to_num(centre),
+            np.nan_to_num(direction), pinhole, max_cond, xyz, views, cond)
     return xyz, views, cond

@@ -121,13 +121,10 @@ def triangulate(
     """
     say: Step = step or Quiet()
     track, view, observed = scene.obs_track, scene.obs_view, scene.obs_xy
-    if jit is None and dispatch.enabled() and (dispatch.loading_thread() is not None or
-                                               dispatch.worth_loading(_compiled_work(scene,
-                                                                                     refine))):
-        # the steps' kernels together pay for loading numba (or a thread has loaded it since
-        # before reading, as the estimate said): loaded now, each step's kernel then pays for
-        # itself
-        preload.finish()
+    if jit is None:
+        # where the steps' kernels together pay for loading the library, it loads now, and
+        # each step's kernel then pays for itself
+        preload.now(_compiled_work(scene, refine))
     say("undistorting and triangulating symmedian points (observations)", len(track))
     geometry = view_geometry(factors)
 

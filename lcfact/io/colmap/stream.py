@@ -212,12 +212,10 @@ def walk_records(buf: bytes | mmap.mmap, n: int, jit: bool | None = None,
     starts = np.empty(n, dtype=np.int64)
     if dispatch.use_compiled("colmap_records", n, jit):
         from lcfact.kernels.numba_colmap_records import walk
-        from lcfact.kernels.numba_loader import announce
 
-        announce(walk)
-        walked, end = walk(np.frombuffer(buf, dtype=np.uint8), n, POINT_HEADER,
-                                      starts)
-        return starts, int(walked), int(end)
+        out = np.zeros(2, dtype=np.int64)
+        walk(n, np.frombuffer(buf, dtype=np.uint8), POINT_HEADER, starts, out)
+        return starts, int(out[0]), int(out[1])
     length_at = struct.Struct("<Q").unpack_from
     size, end = len(buf), 8
     for k in range(n):
@@ -300,19 +298,18 @@ def _points(path: Path, ids: I64, lengths: I64, image_id: I64, kp_first: I64,
         raise Fallback
     track_first = np.concatenate([[0], np.cumsum(lengths)])
     point_index, image_index = IdIndex(ids), IdIndex(sorted_id)
-    if use_jit and point_index.table is not None and image_index.table is not None:
+    if use_jit and point_index.table is not None and image_index.table is not None and \
+            slot.dtype == np.int32:  # 2^31 keypoints or more: the numpy path
         from lcfact.kernels.numba_colmap_records import parse_points
-        from lcfact.kernels.numba_loader import announce
-
-        announce(parse_points)
 
         bad = np.zeros(1, dtype=bool)
+        layout = np.array(LAYOUT, dtype=np.int64)
         data = np.frombuffer(f.mm, dtype=np.uint8)
         for a in range(0, n_points, 4 * BLOCK_POINTS):  # blocks: pages are released
             b = min(a + 4 * BLOCK_POINTS, n_points)
-            parse_points(data, starts[a:b], LAYOUT, point_index.table, lengths, track_first,
-                              image_index.table, order, kp_first, slot, pid, xy_in, xyz,
-                              rgb, err, obs_image, obs_xy, seen, bad)
+            parse_points(b - a, data, starts[a:b], layout, point_index.table, lengths,
+                         track_first, image_index.table, order, kp_first, slot, pid, xy_in,
+                         xyz, rgb, err, obs_image, obs_xy, seen, bad)
             f.release(int(starts[b]) if b < n_points else f.size, force=True)
         del data
         if bad[0] or not seen.all():
