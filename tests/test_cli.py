@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -246,65 +245,6 @@ def test_progress_counts_bytes_and_tells_notes(monkeypatch):
     out = buf.getvalue()
     assert "1.0/3.0 MiB" in out and "lcfact: compiling" in out
     progress.note("nobody shows this")  # outside shown(): nothing, no error
-
-
-def test_first_run_says_the_kernels_compile(tmp_path, monkeypatch):
-    """numba's cache is looked up where numba puts it, kernel by kernel: no index (or one
-    older than the source) means the kernel compiles now, and the progress shown is told so,
-    once per module; a cached or loaded kernel says nothing."""
-    import hashlib
-    import os
-    import sys
-
-    pytest.importorskip("numba")
-    from lcfact import progress
-    from lcfact.kernels import numba_loader, numba_symmedian
-
-    monkeypatch.setattr(numba_loader.numba.config, "CACHE_DIR", str(tmp_path))
-    monkeypatch.setattr(numba_loader, "_TOLD", set())
-    class Kernel:  # numba_symmedian._kernel as if not loaded in this process yet
-        signatures: list = []
-        py_func = numba_symmedian._kernel.py_func
-
-    kernel = Kernel()
-    source = Path(numba_symmedian.__file__).resolve()
-    notes: list[str] = []
-
-    class Notes(progress.Quiet):
-        def note(self, text: str) -> None:
-            notes.append(text)
-
-    folder = hashlib.sha1(str(source.parent).encode()).hexdigest()
-    sub = tmp_path / f"{source.parent.name}_{folder}"
-    sub.mkdir()
-    line = kernel.py_func.__code__.co_firstlineno
-    version = f"{sys.version_info[0]}{sys.version_info[1]}"
-    index = sub / f"numba_symmedian._kernel-{line}.py{version}.nbi"
-    with progress.shown(Notes()):
-        numba_loader.announce(kernel)  # no index
-        numba_loader.announce(kernel)  # told once
-        numba_loader._TOLD.clear()
-        index.write_bytes(b"")
-        os.utime(index, (source.stat().st_mtime - 10,) * 2)  # older than the source: stale
-        numba_loader.announce(kernel)
-        os.utime(index, (source.stat().st_mtime + 10,) * 2)
-        numba_loader._TOLD.clear()
-        assert numba_loader.cached(kernel)
-        numba_loader.announce(kernel)  # cached: nothing said
-    assert len(notes) == 2 and "compiling the numba kernels of numba_symmedian" in notes[0]
-    assert str(tmp_path) in notes[0]
-
-
-def test_numba_imported_first_still_caches_per_user(tmp_path):
-    """numba imported before lcfact (without NUMBA_CACHE_DIR) caches lcfact's kernels in the
-    per-user folder, not beside the package."""
-    pytest.importorskip("numba")
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    env["LCFACT_CACHE_DIR"] = str(tmp_path)
-    out = subprocess.run([sys.executable, "-c", "import numba; from lcfact.kernels import "
-                          "numba_loader; print(numba_loader.numba.config.CACHE_DIR)"],
-                         env=env, capture_output=True, text=True, check=True).stdout.strip()
-    assert out == str(tmp_path / "numba")
 
 
 def test_writing_a_model_counts_its_files(tmp_path):

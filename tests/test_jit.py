@@ -6,6 +6,9 @@ differently; see ``assert_within`` and its neighbours in conftest.py for the tol
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 from conftest import (
@@ -18,7 +21,7 @@ from conftest import (
 )
 
 from lcfact.geometry.factorize import PARAM_NAMES, rebuild
-from lcfact.kernels import dispatch
+from lcfact.kernels import dispatch, native
 from lcfact.kernels.factorize import factorize
 
 pytestmark = pytest.mark.skipif(not dispatch.AVAILABLE, reason="numba is not installed")
@@ -112,14 +115,15 @@ def test_default_uses_numpy_for_small_batches(monkeypatch, rng):
     factorize(p)
     assert calls == []
     gain = dispatch.GAIN_US["factorize"] * 1e-6  # seconds saved per camera
-    minimum = int(dispatch.WARM_SECONDS / gain) + 1  # pays once numba is loaded
-    assert dispatch.pays("factorize", minimum)  # this test module has loaded numba
+    minimum = int(dispatch.WARM_SECONDS / gain) + 1  # pays once the library is loaded
+    native.library()
+    assert dispatch.pays("factorize", minimum)
     monkeypatch.setenv("LCFACT_NO_JIT", "1")
     p, *_ = pinhole_cameras(rng, minimum)
     factorize(p)
     assert calls == []
     monkeypatch.delenv("LCFACT_NO_JIT")
-    monkeypatch.delitem(__import__("sys").modules, "numba", raising=False)
+    monkeypatch.setattr(native, "_library", None)  # as in a process that has not loaded it
     assert not dispatch.use_compiled("factorize", minimum)  # cold: not worth loading
     cold = dispatch.load_seconds(1)
     assert cold >= dispatch.COLD_SECONDS
@@ -127,10 +131,11 @@ def test_default_uses_numpy_for_small_batches(monkeypatch, rng):
     assert dispatch.use_compiled("factorize", int(cold / gain) + 1)
 
 
-def test_steps_together_pay_for_loading_numba(monkeypatch):
-    """A run's steps are weighed together: each alone too small to load numba for, all of
-    them enough; once numba is loaded, each step pays for its own kernel only."""
-    monkeypatch.delitem(__import__("sys").modules, "numba", raising=False)
+def test_steps_together_pay_for_loading_the_kernels(monkeypatch):
+    """A run's steps are weighed together: each alone too small to load the compiled
+    kernels for, all of them enough; once they are loaded, each step pays for its own kernel
+    only."""
+    monkeypatch.setattr(native, "_library", None)
     work = {k: int(0.6 * dispatch.load_seconds(4) / (dispatch.GAIN_US[k] * 1e-6 * 4))
             for k in ("symmedian", "angles", "camera_models", "refine")}
     assert not any(dispatch.pays(k, n) for k, n in work.items())
@@ -327,8 +332,10 @@ def test_compiled_projection_equals_numpy_centre_wide_and_behind(model, rng):
     from test_refine import directions, in_camera_frame, synthetic
 
     from lcfact.geometry.refine import project_packed
-    from lcfact.kernels.numba_camera_models import _project
+    from lcfact.kernels import build, numba_camera_models
 
+    build.jit_helpers(numba_camera_models)  # its helpers callable from Python, as numba's
+    _project = numba_camera_models._project
     packed = in_camera_frame(synthetic(model, 500))
     x = directions(rng, 1000)
     pixel, jac, _ = project_packed(packed, np.zeros(len(x), dtype=np.int64), x)
@@ -341,21 +348,68 @@ def test_compiled_projection_equals_numpy_centre_wide_and_behind(model, rng):
     np.testing.assert_allclose(got[ok], want[ok], rtol=1e-12, atol=1e-9)
 
 
-def test_kernel_cache_goes_to_the_user_cache_folder(tmp_path):
+def test_kernels_load_from_the_user_cache_folder_without_numba(tmp_path):
     """Compiled kernels are cached in a per-user folder (here LCFACT_CACHE_DIR), never beside
-    the installed package, which a read-only install cannot write."""
+    the installed package, which a read-only install cannot write; a process that runs them
+    loads them from there and imports no numba."""
     import os
+    import shutil
     import subprocess
     import sys
 
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    env["LCFACT_CACHE_DIR"] = str(tmp_path)
-    code = ("import numpy as np, lcfact; lcfact.factorize(np.random.rand(4, 3, 4), jit=True);"
-            "import os; print(os.environ['NUMBA_CACHE_DIR'])")
+    cached = native.library() and native.cache_file()
+    env = {**os.environ, "LCFACT_CACHE_DIR": str(tmp_path)}
+    (tmp_path / "kernels").mkdir()
+    shutil.copy(cached, tmp_path / "kernels" / cached.name)  # built already: the same key
+    code = ("import sys, numpy as np, lcfact; from lcfact.kernels import native;"
+            "f = lcfact.factorize(np.random.rand(4, 3, 4), jit=True);"
+            "print(native.cache_file(), native.loaded(), 'numba' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         check=True).stdout.strip()
-    assert out == str(tmp_path / "numba")
-    assert any(p.suffix == ".nbi" for p in (tmp_path / "numba").rglob("*"))
+                         check=True).stdout.split()
+    assert out == [str(tmp_path / "kernels" / cached.name), "True", "False"]
+
+
+def test_the_first_run_compiles_once_and_says_so(tmp_path, monkeypatch):
+    """Where the cache has no library for this machine (or one built from other sources),
+    the kernels are compiled once, and the progress shown is told so; a changed source
+    means compiling again; a cache file that is not one is compiled over."""
+    import shutil
+
+    from lcfact import progress
+
+    cached = native.library() and native.cache_file()
+    monkeypatch.setenv("LCFACT_CACHE_DIR", str(tmp_path))
+    builds: list[Path] = []
+
+    def build(path: Path) -> None:  # the real build writes the same file (38 s)
+        builds.append(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(cached, path)
+
+    notes: list[str] = []
+
+    class Notes(progress.Quiet):
+        def note(self, text: str) -> None:
+            notes.append(text)
+
+    monkeypatch.setattr(native, "build", build)
+    with progress.shown(Notes()):
+        for _ in range(2):
+            monkeypatch.setattr(native, "_library", None)
+            assert native.usable()
+    assert len(builds) == 1 and builds[0].parent == tmp_path / "kernels"
+    assert len(notes) == 1 and "compiling lcfact's kernels" in notes[0]
+    assert str(tmp_path / "kernels") in notes[0]
+    index, body = native.read_cache(builds[0])
+    assert set(index["kernels"]) >= {"lcfact.kernels.numba_symmedian._kernel"}
+    source = next(iter(index["sources"]))
+    index["sources"][source] = "0" * 64  # as if that source had changed since
+    builds[0].write_bytes(json.dumps(index).encode() + b"\n" + body)
+    assert native.read_cache(builds[0]) is None
+    builds[0].write_bytes(b"not a library")
+    assert native.read_cache(builds[0]) is None
+    monkeypatch.setattr(native, "_library", None)
+    assert native.usable() and len(builds) == 2
 
 
 def test_jit_false_runs_no_compiled_kernel():
@@ -372,38 +426,6 @@ def test_jit_false_runs_no_compiled_kernel():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
                          text=True, check=True).stdout.strip()
     assert out == "[]"
-
-
-def test_numba_loads_on_a_thread_while_the_input_is_read():
-    """``preload.start`` loads numba on a thread where the work pays for it, once; steps
-    deciding meanwhile count their own kernel only, whatever the thread's progress; a
-    small run starts nothing (a fresh process: numba not imported yet)."""
-    import subprocess
-    import sys
-
-    code = """
-import sys, threading
-from lcfact.kernels import dispatch, preload
-assert "numba" not in sys.modules
-assert not preload.start({"symmedian": 1000})  # does not pay
-assert not dispatch.numba_loaded()
-assert preload.start({"refine": 10**7})
-assert not preload.start({"refine": 10**7})  # loading already
-# a step deciding while the thread loads counts its own kernel only, however far the
-# thread has got (the run paid for the load): 1e6 cameras pay, a few do not
-assert dispatch.load_seconds(1) == dispatch.WARM_SECONDS
-assert not dispatch.use_compiled("factorize", 10)
-assert dispatch.loading_thread() is not None  # not waited for: no compiled kernel runs
-assert dispatch.use_compiled("factorize", 10**6)  # waits for the thread first (no kernel
-assert dispatch.loading_thread() is None and dispatch.numba_loaded()  # beside its warm-up)
-preload.finish()  # loaded: nothing to wait for
-assert dispatch.use_compiled("factorize", 10**6)
-assert threading.active_count() == 1 or all(t.daemon for t in threading.enumerate()[1:])
-print("ok")
-"""
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "ok"
 
 
 def test_observations_are_estimated_before_reading():
@@ -427,9 +449,9 @@ def test_observations_are_estimated_before_reading():
 
 
 def test_a_numba_that_does_not_import_leaves_numpy_the_work(tmp_path):
-    """An installed numba that refuses to import (as one built for another numpy does) costs
-    nothing but a warning: every step runs in numpy, the results are the numpy path's, and
-    the CLI says why on stderr, once."""
+    """An installed numba that refuses to import (as one built for another numpy does), on a
+    machine whose cache has no compiled kernels yet, costs nothing but a warning: every step
+    runs in numpy, the results are the numpy path's, and the CLI says why on stderr, once."""
     import json
     import os
     import subprocess
@@ -441,27 +463,27 @@ def test_a_numba_that_does_not_import_leaves_numpy_the_work(tmp_path):
     fake.mkdir(parents=True)
     (fake / "__init__.py").write_text(
         'raise ImportError("Numba needs NumPy 2.3 or less. Got NumPy 2.4.")\n')
-    env = {**os.environ, "PYTHONPATH": f"{tmp_path / 'site'}{os.pathsep}{ROOT}"}
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path / 'site'}{os.pathsep}{ROOT}",
+           "LCFACT_CACHE_DIR": str(tmp_path / "cache")}
     code = """
 import sys
 from lcfact.kernels import dispatch, preload
 assert dispatch.AVAILABLE and not dispatch.use_compiled("refine", 10**8)
 assert "Numba needs NumPy" in dispatch.broken()
-assert not preload.start({"refine": 10**8}) or not dispatch.loading_thread().join()
-preload.finish()
+assert not preload.now({"refine": 10**8})
 print("ok")
 """
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
     # the CLI on a model, compiled kernels asked for by a tiny cost of loading them
     cli = ("import sys; from lcfact.kernels import dispatch; dispatch.COLD_SECONDS = 0.0;"
-           "dispatch.WARM_SECONDS = dispatch.SCIPY_SECONDS = 0.0;"
-           "from lcfact.cli import main; main(sys.argv[1:])")
+           "dispatch.WARM_SECONDS = 0.0; from lcfact.cli import main; main(sys.argv[1:])")
     model = str(FIXTURES / "colmap-bartoszek")
     run = subprocess.run([sys.executable, "-c", cli, "triangulate", model, "--json", "--refine"],
                          env=env, capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
-    assert run.stderr.count("Warning: numba does not import (ImportError: Numba needs NumPy") == 1
+    assert run.stderr.count("Warning: the compiled kernels do not load (RuntimeError: "
+                            "compiling the kernels failed: ImportError: Numba needs NumPy") == 1
     assert "Traceback" not in run.stderr
     numpy_only = subprocess.run(
         [sys.executable, "-m", "lcfact", "triangulate", model, "--json", "--refine"],
@@ -470,10 +492,9 @@ print("ok")
     assert got["reprojection"] == want["reprojection"]
 
 
-def test_numba_loads_before_a_text_models_reading(monkeypatch):
-    """``triangulate`` loads numba on a thread beside a binary model's reading, but before a
-    text model's reading (which holds the GIL, which the thread would slow), weighing the
-    text's numbers too; ``preload.now`` loads only where that pays."""
+def test_the_kernels_load_before_the_input_is_read(monkeypatch):
+    """``triangulate`` asks once, before reading, whether to load the compiled kernels,
+    weighing a text model's numbers too; ``preload.now`` loads only where that pays."""
     import subprocess
     import sys
 
@@ -483,23 +504,26 @@ def test_numba_loads_before_a_text_models_reading(monkeypatch):
     from lcfact.cli import cli
     from lcfact.kernels import preload
 
-    started, loaded = [], []
-    monkeypatch.setattr(preload, "start", lambda work: started.append(work) or False)
-    monkeypatch.setattr(preload, "now", lambda work: loaded.append(work) or False)
+    asked = []
     for model in ("colmap_sparse/0", "colmap_text"):
+        loaded: list[dict[str, int]] = []
+        monkeypatch.setattr(preload, "now", lambda work, to=loaded: to.append(work) or False)
         result = CliRunner().invoke(cli, ["triangulate", str(FIXTURES / "colmap-hexgp" / model),
                                           "--json"])
         assert result.exit_code == 0, result.output
-    assert len(started) == 1 and "decimals" not in started[0]  # the binary model
-    text = FIXTURES / "colmap-hexgp" / "colmap_text"
-    assert len(loaded) == 1 and loaded[0]["decimals"] == sum(
-        (text / f).stat().st_size for f in ("images.txt", "points3D.txt"))
+        assert len(loaded) == 2  # before reading, then by the triangulation (its real size)
+        asked.append(loaded[0])
+    assert "decimals" not in asked[0]
+    assert asked[1]["decimals"] == sum(
+        (FIXTURES / "colmap-hexgp" / "colmap_text" / f).stat().st_size
+        for f in ("images.txt", "points3D.txt"))
     code = """
 import sys
 from lcfact.kernels import dispatch, preload
-assert not preload.now({"decimals": 1000}) and "numba" not in sys.modules  # does not pay
-assert preload.now({"decimals": 10**9}) and dispatch.numba_loaded()
-assert dispatch.loading_thread() is None and not preload.now({"decimals": 10**9})
+assert not preload.now({"decimals": 1000}) and not dispatch.kernels_loaded()  # does not pay
+assert preload.now({"decimals": 10**9}) and dispatch.kernels_loaded()
+assert preload.now({"decimals": 1000})  # loaded already
+assert "numba" not in sys.modules
 print("ok")
 """
     env = {k: v for k, v in __import__("os").environ.items() if k != "LCFACT_NO_JIT"}
@@ -508,10 +532,9 @@ print("ok")
     assert out.stdout.strip() == "ok"
 
 
-def test_an_error_while_numba_loads_on_a_thread_is_one_clean_line(tmp_path):
-    """A model whose points3D file is large starts loading numba while it is read; an error
-    in images.bin then is the usual one line and exit 2 (the loading thread, a daemon, is
-    not waited for)."""
+def test_an_error_in_a_large_model_is_one_clean_line(tmp_path):
+    """A model whose points3D file is large loads the compiled kernels before it is read; an
+    error in images.bin then is the usual one line and exit 2."""
     import shutil
     import subprocess
     import sys
@@ -531,8 +554,8 @@ def test_an_error_while_numba_loads_on_a_thread_is_one_clean_line(tmp_path):
         f.truncate(40 << 20)  # 40 MiB: about 2e6 observations by its size
     env = {k: v for k, v in __import__("os").environ.items() if k != "LCFACT_NO_JIT"}
     work = compiled_work(estimated_observations(model)[0], refine=True)
-    cold = dispatch.COLD_SECONDS + dispatch.SCIPY_SECONDS + dispatch.WARM_SECONDS * len(work)
-    assert sum(dispatch.GAIN_US[k] * n for k, n in work.items()) * 1e-6 > cold  # it starts
+    cold = dispatch.COLD_SECONDS + dispatch.WARM_SECONDS * len(work)
+    assert sum(dispatch.GAIN_US[k] * n for k, n in work.items()) * 1e-6 > cold  # it loads
     out = subprocess.run([sys.executable, "-m", "lcfact", "triangulate", str(model), "--refine",
                           "--json"], capture_output=True, text=True, env=env)
     assert out.returncode == 2

@@ -20,7 +20,6 @@ import importlib.util
 import os
 import sys
 from collections.abc import Mapping
-from pathlib import Path
 
 AVAILABLE = importlib.util.find_spec("numba") is not None
 """Whether numba is installed (it compiles the kernels; llvmlite, which loads them, comes
@@ -93,21 +92,6 @@ def kernels_loaded() -> bool:
     """Whether the compiled kernels' library is loaded in this process."""
     native = sys.modules.get("lcfact.kernels.native")
     return native is not None and bool(native.loaded())
-
-
-def cache_dir() -> Path:
-    """Where compiled kernels are cached: ``$LCFACT_CACHE_DIR/kernels``, else the platform's
-    per-user cache folder (``$XDG_CACHE_HOME`` or ``~/.cache`` on Linux,
-    ``~/Library/Caches`` on macOS, ``%LOCALAPPDATA%`` on Windows) + ``lcfact/kernels``."""
-    if os.environ.get("LCFACT_CACHE_DIR"):
-        return Path(os.environ["LCFACT_CACHE_DIR"]) / "kernels"
-    if sys.platform == "win32":
-        base = Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
-    elif sys.platform == "darwin":
-        base = Path.home() / "Library" / "Caches"
-    else:
-        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return base / "lcfact" / "kernels"
 
 
 def enabled() -> bool:

@@ -1,0 +1,391 @@
+"""The compiled kernels, loaded as machine code without importing numba.
+
+numba compiles (:mod:`lcfact.kernels.build`, in a child process, once per machine, CPU and
+version) each kernel of the ``numba_*`` modules into a C function over a range of its loop,
+``f(start, stop, <each array: its data pointer and shape>, <each scalar>)``, and the object
+code is kept in the per-user cache folder. A run loads it through llvmlite (numba's own
+LLVM binding; 0.1 s, where importing numba and building its registries takes 0.66 s) and
+calls it through ctypes, which releases the GIL: a kernel's range runs in chunks on all
+cores.
+
+A kernel module marks its functions with :func:`helper` (called from kernels: compiled
+with them) and :func:`kernel` (called from Python with numpy arrays: ``k(n, *args)`` runs
+``range(n)``); it imports neither numba nor llvmlite.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import json
+import os
+import re
+import subprocess
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lcfact.progress import note
+
+KERNEL_MODULES = (
+    "lcfact.kernels.numba_angles",
+    "lcfact.kernels.numba_camera_models",
+    "lcfact.kernels.numba_colmap_records",
+    "lcfact.kernels.numba_decimals",
+    "lcfact.kernels.numba_factorize",
+    "lcfact.kernels.numba_symmedian",
+)
+"""The modules whose :func:`kernel` functions are compiled (all at once, by the build)."""
+
+MIN_CHUNK = 4096
+"""Fewest loop iterations a thread is given: below twice this, a kernel runs in the calling
+thread."""
+
+STUBS = ("NRT_Free", "NRT_MemInfo_call_dtor", "numba_do_raise", "numba_gil_ensure",
+         "numba_gil_release", "numba_runtime_build_excinfo_struct", "numba_unpickle")
+"""numba runtime functions the object code names but never calls: arrays made from
+pointers own no memory (``NRT_*`` run only for arrays that do), and the kernels raise no
+exception (numpy's error model, no bounds checks: the rest handle a raised one). They are
+bound to ``abort``, so a call that should not happen stops the process instead of running
+on."""
+ALIASES = {"numba_ldexp": "ldexp"}
+"""numba's C helpers the kernels call, and the C library function each one is."""
+
+_SCALARS = {"i8": ctypes.c_int64, "f8": ctypes.c_double, "b1": ctypes.c_int64}
+"""Scalar argument codes -> ctypes type (a flag travels as int64)."""
+_DTYPES: dict[str, np.dtype[Any]] = {
+    code: np.dtype(t) for code, t in [("f8", np.float64), ("i8", np.int64), ("i4", np.int32),
+                                      ("u8", np.uint64), ("u4", np.uint32), ("u1", np.uint8),
+                                      ("b1", np.bool_)]}
+"""Array element codes -> dtype."""
+_ARG = re.compile(r"^(?P<code>[a-z][0-9])(?P<dims>\[[:,]*\])?(?P<out>!)?$")
+
+
+@dataclass(frozen=True)
+class Arg:
+    """One argument of a kernel: an array (``ndim`` > 0) or a scalar of element ``code``;
+    ``out``: an array the kernel writes, passed as it is (C-ordered, of its dtype)."""
+
+    code: str
+    ndim: int
+    out: bool
+
+
+def parse_spec(spec: str) -> tuple[Arg, ...]:
+    """A kernel's arguments after ``start, stop``, from e.g. ``"i8[:] f8[:,:] f8 f8[:]!"``:
+    element code (``f8 i8 i4 u8 u4 u1 b1``), ``[:]``/``[:,:]`` for an array of that many
+    dimensions, ``!`` for one the kernel writes."""
+    args = []
+    for word in spec.split():
+        m = _ARG.match(word)
+        if m is None or m["code"] not in _DTYPES:
+            raise ValueError(f"kernel argument {word!r}: expected e.g. f8, i8[:], f8[:,:]!")
+        ndim = m["dims"].count(":") if m["dims"] else 0
+        if ndim == 0 and (m["out"] or m["code"] not in _SCALARS):
+            raise ValueError(f"kernel argument {word!r}: a scalar is f8, i8 or b1")
+        args.append(Arg(m["code"], ndim, bool(m["out"])))
+    return tuple(args)
+
+
+class Helper:
+    """A function that kernels call, compiled with them (numba's ``njit``; ``inline``:
+    ``inline="always"``). Not callable from Python."""
+
+    def __init__(self, func: Callable[..., Any], inline: bool) -> None:
+        self.py_func, self.inline = func, inline
+        functools.update_wrapper(self, func)
+
+    def __call__(self, *args: Any) -> Any:
+        raise TypeError(f"{self.py_func.__qualname__} runs compiled only, inside a kernel")
+
+
+def helper(inline: bool = False) -> Callable[[Callable[..., Any]], Helper]:
+    """Mark a function that kernels call (see :class:`Helper`)."""
+    return lambda func: Helper(func, inline)
+
+
+class Kernel:
+    """A compiled kernel: ``func(start, stop, *args)`` loops over ``range(start, stop)``;
+    ``k(n, *args)`` runs ``range(n)`` on all cores (``serial``: in one call, for a loop whose
+    iterations depend on each other) and returns the sum of the chunks' results for
+    ``returns="i8"`` (None for a kernel that returns nothing)."""
+
+    def __init__(self, func: Callable[..., Any], spec: str, returns: str | None,
+                 serial: bool) -> None:
+        self.py_func, self.args, self.returns, self.serial = func, parse_spec(spec), returns, serial
+        self.name = f"{func.__module__}.{func.__qualname__}"
+        functools.update_wrapper(self, func)
+
+    def __call__(self, n: int, *args: Any) -> int | None:
+        if len(args) != len(self.args):
+            raise TypeError(f"{self.name} takes {len(self.args)} arguments after n, "
+                            f"got {len(args)}")
+        flat: list[Any] = []
+        keep = []  # the converted arrays stay alive for the call
+        for value, arg in zip(args, self.args, strict=True):
+            if arg.ndim == 0:
+                flat.append(value)
+                continue
+            a = _array(value, arg, self.name)
+            keep.append(a)
+            flat.append(a.ctypes.data)
+            flat.extend(a.shape)
+        fn = library().function(self)
+        n = int(n)
+        chunks = _chunks(n) if not self.serial else [(0, n)]
+        if len(chunks) == 1:
+            results = [fn(*chunks[0], *flat)]
+        else:
+            results = list(_pool().map(lambda c: fn(*c, *flat), chunks))
+        del keep
+        return int(sum(results)) if self.returns else None
+
+    def ctypes_signature(self) -> Any:
+        """The C function's type, as ctypes calls it."""
+        types: list[Any] = [ctypes.c_int64, ctypes.c_int64]
+        for arg in self.args:
+            types += ([ctypes.c_void_p] + [ctypes.c_int64] * arg.ndim if arg.ndim
+                      else [_SCALARS[arg.code]])
+        return ctypes.CFUNCTYPE(ctypes.c_int64 if self.returns else None, *types)
+
+
+def kernel(spec: str, returns: str | None = None,
+           serial: bool = False) -> Callable[[Callable[..., Any]], Kernel]:
+    """Mark a kernel: ``func(start, stop, *args)`` with ``args`` as ``spec`` says
+    (:func:`parse_spec`); see :class:`Kernel`."""
+    if returns not in (None, "i8"):
+        raise ValueError("a kernel returns nothing or i8 (summed over the chunks)")
+    return lambda func: Kernel(func, spec, returns, serial)
+
+
+def _array(value: Any, arg: Arg, name: str) -> np.ndarray:
+    dtype = _DTYPES[arg.code]
+    a = np.asarray(value)
+    if a.ndim != arg.ndim:
+        raise TypeError(f"{name}: expected a {arg.ndim}-D array, got shape {a.shape}")
+    if a.dtype == dtype and a.flags.c_contiguous:
+        return a
+    if arg.out:
+        raise TypeError(f"{name}: an output array must be C-contiguous {dtype}, "
+                        f"got {a.dtype} {'C' if a.flags.c_contiguous else 'strided'}")
+    return np.ascontiguousarray(a, dtype=dtype)
+
+
+def _chunks(n: int) -> list[tuple[int, int]]:
+    """``range(n)`` in pieces for the threads: four per thread, of at least MIN_CHUNK."""
+    threads = _threads()
+    if threads < 2 or n < 2 * MIN_CHUNK:
+        return [(0, n)]
+    pieces = max(2, min(4 * threads, n // MIN_CHUNK))
+    edges = [n * k // pieces for k in range(pieces + 1)]
+    return list(zip(edges[:-1], edges[1:], strict=True))
+
+
+@functools.cache
+def _threads() -> int:
+    """Threads the kernels run on: ``NUMBA_NUM_THREADS`` if set, else the cores this process
+    may use."""
+    if os.environ.get("NUMBA_NUM_THREADS", "").isdigit():
+        return max(1, int(os.environ["NUMBA_NUM_THREADS"]))
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+@functools.cache
+def _pool() -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(_threads(), thread_name_prefix="lcfact kernel")
+
+
+# ---- the library: object code cached per machine, loaded through llvmlite ---------------
+
+def cache_dir() -> Path:
+    """Where compiled kernels are cached: ``$LCFACT_CACHE_DIR/kernels``, else the platform's
+    per-user cache folder (``$XDG_CACHE_HOME`` or ``~/.cache`` on Linux,
+    ``~/Library/Caches`` on macOS, ``%LOCALAPPDATA%`` on Windows) + ``lcfact/kernels``."""
+    if os.environ.get("LCFACT_CACHE_DIR"):
+        return Path(os.environ["LCFACT_CACHE_DIR"]) / "kernels"
+    if sys.platform == "win32":
+        base = Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
+    elif sys.platform == "darwin":
+        base = Path.home() / "Library" / "Caches"
+    else:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "lcfact" / "kernels"
+
+
+def cpu() -> dict[str, str]:
+    """What the object code was compiled for: numba's ``NUMBA_CPU_NAME`` /
+    ``NUMBA_CPU_FEATURES`` if set, else this host's CPU and its features (llvmlite's)."""
+    import llvmlite.binding as llvm
+
+    name = os.environ.get("NUMBA_CPU_NAME") or llvm.get_host_cpu_name()
+    features = os.environ.get("NUMBA_CPU_FEATURES")
+    if features is None:
+        features = "" if os.environ.get("NUMBA_CPU_NAME") else \
+            llvm.get_host_cpu_features().flatten()
+    return {"name": name, "features": features}
+
+
+def cache_file() -> Path:
+    """The object code for this Python, llvmlite, lcfact and CPU, in
+    :func:`cache_dir` (the sources it was built from are checked
+    when it loads)."""
+    import llvmlite
+
+    from lcfact.conventions import VERSION
+
+    key = json.dumps({"python": sys.version, "llvmlite": llvmlite.__version__,
+                      "lcfact": VERSION, "cpu": cpu()}, sort_keys=True)
+    digest = hashlib.sha256(key.encode()).hexdigest()[:16]
+    return cache_dir() / f"kernels-{digest}.bin"
+
+
+def read_cache(path: Path) -> tuple[dict[str, Any], bytes] | None:
+    """The index and the object code of a cache file, if it is one and every source it was
+    built from is unchanged."""
+    try:
+        data = path.read_bytes()
+        head, _, body = data.partition(b"\n")
+        index = json.loads(head)
+        for source, digest in index["sources"].items():
+            if hashlib.sha256(Path(source).read_bytes()).hexdigest() != digest:
+                return None
+        return index, body
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+class Library:
+    """The kernels' object code, loaded into one llvmlite execution engine."""
+
+    def __init__(self, index: dict[str, Any], body: bytes) -> None:
+        import llvmlite.binding as llvm
+
+        llvm.initialize_native_target()
+        llvm.initialize_native_asmprinter()
+        libc = ctypes.CDLL(None)
+        for name, target in [*((s, "abort") for s in STUBS), *ALIASES.items()]:
+            llvm.add_symbol(name, ctypes.cast(getattr(libc, target), ctypes.c_void_p).value)
+        missing = sorted({name for _, _, _, imports in index["kernels"].values()
+                          for name in imports
+                          if name not in STUBS and name not in ALIASES and
+                          not hasattr(libc, name)})  # as the loader finds them: dlsym
+        if missing:  # loading code that calls them would abort the process
+            raise RuntimeError(f"the compiled kernels call {', '.join(missing)}, which this "
+                               f"process does not have")
+        machine = llvm.Target.from_default_triple().create_target_machine()
+        self._engine = llvm.create_mcjit_compiler(llvm.parse_assembly(""), machine)
+        self._llvm, self._index, self._body = llvm, index, body
+        self._functions: dict[str, Any] = {}
+        self._lock = threading.Lock()
+
+    def function(self, k: Kernel) -> Any:
+        """The ctypes function of kernel ``k`` (its object code added on first use)."""
+        fn = self._functions.get(k.name)
+        if fn is not None:
+            return fn
+        with self._lock:
+            if k.name not in self._functions:
+                entry = self._index["kernels"].get(k.name)
+                if entry is None:
+                    raise RuntimeError(f"the compiled library has no kernel {k.name}")
+                symbol, start, size, _ = entry
+                obj = self._llvm.ObjectFileRef.from_data(self._body[start:start + size])
+                self._engine.add_object_file(obj)
+                self._engine.finalize_object()
+                self._functions[k.name] = k.ctypes_signature()(
+                    self._engine.get_function_address(symbol))
+        return self._functions[k.name]
+
+
+_library: Library | None = None
+_broken: str | None = None
+_library_lock = threading.Lock()
+
+
+def loaded() -> bool:
+    """Whether the compiled kernels are loaded in this process."""
+    return _library is not None
+
+
+def broken() -> str | None:
+    """Why the compiled kernels could not be built or loaded in this process, if so (then
+    every step runs in numpy)."""
+    return _broken
+
+
+def usable() -> bool:
+    """Whether the compiled kernels load (building them first where the cache has none for
+    this machine); :func:`broken` says why not."""
+    if _broken is not None:
+        return False
+    try:
+        library()
+    except RuntimeError:
+        return False
+    return True
+
+
+def library() -> Library:
+    """The compiled kernels, loaded (once per process) from the cache, built first where the
+    cache has none for this CPU, these versions and these sources.
+
+    Raises
+    ------
+    RuntimeError
+        If they could not be built or loaded (:func:`broken` says why from then on).
+    """
+    global _library, _broken
+    if _library is not None:
+        return _library
+    with _library_lock:
+        if _library is None:
+            if _broken is not None:
+                raise RuntimeError(_broken)
+            try:
+                path = cache_file()
+                cached = read_cache(path)
+                if cached is None:
+                    note(f"compiling lcfact's kernels for this CPU (once: later runs load "
+                         f"them from {path.parent})")
+                    build(path)
+                    cached = read_cache(path)
+                    if cached is None:
+                        raise RuntimeError(f"the kernel build wrote no usable {path}")
+                _library = Library(*cached)
+            except Exception as exc:  # a broken numba or llvmlite, an unwritable cache
+                _broken = f"{type(exc).__name__}: {exc}"
+                raise RuntimeError(_broken) from exc
+    return _library
+
+
+def build(path: Path) -> None:
+    """Compile every kernel into ``path`` in a child process (numba imports there, not in
+    this one), which writes it whole or not at all."""
+    root = str(Path(__file__).resolve().parents[2])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [root, *filter(None, [os.environ.get("PYTHONPATH")])])}
+    done = subprocess.run([sys.executable, "-m", "lcfact.kernels.build", str(path)], env=env,
+                          capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["(no message)"])[-1]
+        raise RuntimeError(f"compiling the kernels failed: {last}")
+
+
+def source_digests(modules: Sequence[str]) -> dict[str, str]:
+    """SHA-256 of the source file of each named module (imported)."""
+    out = {}
+    for name in modules:
+        file = getattr(sys.modules[name], "__file__", None)
+        if file and file.endswith(".py"):
+            out[str(Path(file).resolve())] = hashlib.sha256(Path(file).read_bytes()).hexdigest()
+    return out

@@ -1,0 +1,85 @@
+"""The compiled kernels' loader (:mod:`lcfact.kernels.native`): argument specs, the arrays
+passed, the chunks the threads run; the kernels' numbers are checked in test_jit.py."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lcfact.kernels import dispatch, native
+
+needs_kernels = pytest.mark.skipif(not dispatch.AVAILABLE, reason="numba is not installed")
+
+
+def test_specs_parse_and_bad_ones_are_refused():
+    args = native.parse_spec("i8[:] f8[:,:]! f8 b1 u1[:]")
+    assert [(a.code, a.ndim, a.out) for a in args] == [
+        ("i8", 1, False), ("f8", 2, True), ("f8", 0, False), ("b1", 0, False), ("u1", 1, False)]
+    for bad in ("f4[:]", "f8!", "u1", "f8[:]!!", "x"):
+        with pytest.raises(ValueError, match="kernel argument"):
+            native.parse_spec(bad)
+    with pytest.raises(ValueError, match="returns nothing or i8"):
+        native.kernel("f8[:]", returns="f8")
+
+
+def test_helpers_run_only_inside_kernels():
+    from lcfact.kernels import numba_symmedian
+
+    with pytest.raises(TypeError, match="runs compiled only"):
+        numba_symmedian._eig_extremes(1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
+
+
+@pytest.mark.parametrize("n, threads", [(0, 2), (1, 2), (2 * native.MIN_CHUNK - 1, 2),
+                                        (2 * native.MIN_CHUNK, 2), (10**6 + 7, 2),
+                                        (10**6, 1), (10**6, 64)])
+def test_chunks_cover_the_range_in_order(monkeypatch, n, threads):
+    monkeypatch.setattr(native, "_threads", lambda: threads)
+    chunks = native._chunks(n)
+    assert chunks[0][0] == 0 and chunks[-1][1] == n
+    assert all(a[1] == b[0] for a, b in zip(chunks, chunks[1:], strict=False))
+    assert all(b - a >= native.MIN_CHUNK for a, b in chunks) or len(chunks) == 1
+    assert len(chunks) == 1 if threads == 1 or n < 2 * native.MIN_CHUNK else len(chunks) > 1
+
+
+@needs_kernels
+def test_arrays_are_checked_and_inputs_converted():
+    """Inputs of another dtype or order are converted; an output must be passed as the
+    kernel writes it (else the writes would go to a copy); shapes and counts are checked."""
+    from lcfact.kernels import numba_camera_models as m
+
+    view = np.zeros(3, dtype=np.int32)  # converted to int64
+    code = np.zeros(1, dtype=np.int64)
+    intr = np.zeros((1, 16))
+    intr[0, :2] = 1.0
+    xy = np.asfortranarray(np.arange(6.0).reshape(3, 2))  # converted to C order
+    out = np.zeros((3, 2))
+    m._undistort_kernel(3, view, code, intr, xy, out)  # PINHOLE: the pixels themselves
+    np.testing.assert_array_equal(out, xy)
+    with pytest.raises(TypeError, match="output array must be C-contiguous float64"):
+        m._undistort_kernel(3, view, code, intr, xy, np.zeros((2, 3)).T)
+    with pytest.raises(TypeError, match="expected a 2-D array"):
+        m._undistort_kernel(3, view, code, intr, xy.ravel(), out)
+    with pytest.raises(TypeError, match="takes 5 arguments after n"):
+        m._undistort_kernel(3, view, code, intr, xy)
+
+
+@needs_kernels
+@pytest.mark.parametrize("threads", [1, 2, 7])
+def test_results_do_not_depend_on_the_threads(monkeypatch, rng, threads):
+    """A kernel's range split among threads gives what one call gives, bit for bit (each
+    iteration writes its own items), and summed results add up."""
+    from lcfact.kernels import numba_decimals
+
+    monkeypatch.setattr(native, "_threads", lambda: threads)
+    lines = [" ".join(f"{x:.6g}" for x in rng.normal(size=int(k)))
+             for k in rng.integers(1, 9, 3 * native.MIN_CHUNK)]
+    lines[5] = " 1 2"  # a space first: one bad line
+    lines[-1] = "1  2"  # two in a row: another
+    data = np.frombuffer("\n".join(lines).encode(), dtype=np.uint8)
+    breaks = np.flatnonzero(data == 10)
+    starts = np.concatenate([[0], breaks + 1])
+    ends = np.concatenate([breaks, [len(data)]])
+    counts = np.zeros(len(lines), dtype=np.int64)
+    assert numba_decimals._counts(len(lines), data, starts, ends, counts) == 2
+    ok = [i for i in range(len(lines)) if i not in (5, len(lines) - 1)]
+    assert counts[ok].tolist() == [len(lines[i].split()) for i in ok]
