@@ -259,15 +259,29 @@ def _project(code: int, q: F64, m: F64, x0: float, x1: float, x2: float,
     return px, py, j0, j1, j2, j3, j4, j5
 
 
-@helper()
-def _cost(first: int, last: int, view: np.ndarray, ox: F64, oy: F64, code: np.ndarray,
-          intr: F64, mats: F64, x0: float, x1: float, x2: float) -> float:
-    s = 0.0
+@helper(inline=True)
+def _normal_equations(first: int, last: int, view: np.ndarray, ox: F64, oy: F64,
+                      code: np.ndarray, intr: F64, mats: F64, x0: float, x1: float, x2: float,
+                      ) -> tuple[float, float, float, float, float, float, float, float, float,
+                                 float]:
+    """A track's cost (sum of squared pixel residuals) at a point, and there J^T J (upper
+    triangle h00 h01 h02 h11 h12 h22) and J^T r (g0 g1 g2): one projection per observation."""
+    s = h00 = h01 = h02 = h11 = h12 = h22 = g0 = g1 = g2 = 0.0
     for o in range(first, last):
         v = view[o]
-        px, py, _, _, _, _, _, _ = _project(code[v], intr[v], mats[v], x0, x1, x2)
+        px, py, j0, j1, j2, j3, j4, j5 = _project(code[v], intr[v], mats[v], x0, x1, x2)
+        r0, r1 = px - ox[o], py - oy[o]
         s += (px - ox[o]) ** 2 + (py - oy[o]) ** 2
-    return s
+        h00 += j0 * j0 + j3 * j3
+        h01 += j0 * j1 + j3 * j4
+        h02 += j0 * j2 + j3 * j5
+        h11 += j1 * j1 + j4 * j4
+        h12 += j1 * j2 + j4 * j5
+        h22 += j2 * j2 + j5 * j5
+        g0 += j0 * r0 + j3 * r1
+        g1 += j1 * r0 + j4 * r1
+        g2 += j2 * r0 + j5 * r1
+    return s, h00, h01, h02, h11, h12, h22, g0, g1, g2
 
 
 @kernel("i8[:] i8[:] f8[:] f8[:] i8[:] f8[:,:] f8[:,:] f8[:,:] i8 f8 f8[:,:]! f8[:]! f8[:]! "
@@ -276,13 +290,18 @@ def _kernel(t0: int, t1: int, first_obs: np.ndarray, view: np.ndarray, ox: F64, 
             code: np.ndarray, intr: F64, mats: F64, start: F64, max_iterations: int,
             rtol: float, xyz: F64, cost_start: F64, cost_out: F64, converged: np.ndarray,
             used: np.ndarray) -> None:
+    """The steps of :func:`lcfact.geometry.refine.refine_packed`, one track per iteration.
+    Each trial point is projected once, for its cost and its normal equations together: a
+    kept step's are the next iteration's (the numpy twin projects again for them, with the
+    same numbers), a rejected step's are dropped."""
     for t in range(t0, t1):
         a, b = first_obs[t], first_obs[t + 1]
         x0, x1, x2 = start[t, 0], start[t, 1], start[t, 2]
         xyz[t, 0], xyz[t, 1], xyz[t, 2] = x0, x1, x2
         if not (math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x2)):
             continue
-        cost = _cost(a, b, view, ox, oy, code, intr, mats, x0, x1, x2)
+        cost, h00, h01, h02, h11, h12, h22, g0, g1, g2 = _normal_equations(
+            a, b, view, ox, oy, code, intr, mats, x0, x1, x2)
         cost_start[t] = cost
         lam = 1e-3
         done = False
@@ -290,21 +309,6 @@ def _kernel(t0: int, t1: int, first_obs: np.ndarray, view: np.ndarray, ox: F64, 
         it = 0
         while it < max_iterations and not done:
             it += 1
-            h00 = h01 = h02 = h11 = h12 = h22 = g0 = g1 = g2 = 0.0
-            for o in range(a, b):
-                v = view[o]
-                px, py, j0, j1, j2, j3, j4, j5 = _project(code[v], intr[v], mats[v], x0, x1,
-                                                           x2)
-                r0, r1 = px - ox[o], py - oy[o]
-                h00 += j0 * j0 + j3 * j3
-                h01 += j0 * j1 + j3 * j4
-                h02 += j0 * j2 + j3 * j5
-                h11 += j1 * j1 + j4 * j4
-                h12 += j1 * j2 + j4 * j5
-                h22 += j2 * j2 + j5 * j5
-                g0 += j0 * r0 + j3 * r1
-                g1 += j1 * r0 + j4 * r1
-                g2 += j2 * r0 + j5 * r1
             floor = 1e-12 * max(h00, h11, h22)
             d00 = h00 + lam * max(h00, floor)
             d11 = h11 + lam * max(h11, floor)
@@ -326,13 +330,16 @@ def _kernel(t0: int, t1: int, first_obs: np.ndarray, view: np.ndarray, ox: F64, 
                 done = True
                 break
             n0, n1, n2 = x0 + e0, x1 + e1, x2 + e2
-            new = _cost(a, b, view, ox, oy, code, intr, mats, n0, n1, n2)
+            new, k00, k01, k02, k11, k12, k22, f0, f1, f2 = _normal_equations(
+                a, b, view, ox, oy, code, intr, mats, n0, n1, n2)
             small = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) <= rtol * (
                 math.sqrt(x0 * x0 + x1 * x1 + x2 * x2) + 1e-300)
             flat = abs(cost - new) <= rtol * max(cost, 1e-300)
             accepted = new < cost
             if accepted:
                 x0, x1, x2, cost = n0, n1, n2, new
+                h00, h01, h02, h11, h12, h22, g0, g1, g2 = k00, k01, k02, k11, k12, k22, f0, \
+                    f1, f2
                 lam *= 0.1
                 done = small or flat
             else:
