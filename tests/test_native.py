@@ -33,7 +33,7 @@ def test_helpers_run_only_inside_kernels():
                                         (2 * native.MIN_CHUNK, 2), (10**6 + 7, 2),
                                         (10**6, 1), (10**6, 64)])
 def test_chunks_cover_the_range_in_order(monkeypatch, n, threads):
-    monkeypatch.setattr(native, "_threads", lambda: threads)
+    monkeypatch.setattr(native, "workers", lambda: threads)
     chunks = native._chunks(n)
     assert chunks[0][0] == 0 and chunks[-1][1] == n
     assert all(a[1] == b[0] for a, b in zip(chunks, chunks[1:], strict=False))
@@ -70,7 +70,7 @@ def test_results_do_not_depend_on_the_threads(monkeypatch, rng, threads):
     iteration writes its own items), and summed results add up."""
     from lcfact.kernels import numba_decimals
 
-    monkeypatch.setattr(native, "_threads", lambda: threads)
+    monkeypatch.setattr(native, "workers", lambda: threads)
     lines = [" ".join(f"{x:.6g}" for x in rng.normal(size=int(k)))
              for k in rng.integers(1, 9, 3 * native.MIN_CHUNK)]
     lines[5] = " 1 2"  # a space first: one bad line

@@ -5,7 +5,8 @@ and not in the run. Each kernel module's :func:`~lcfact.kernels.native.helper` f
 become numba ``njit`` functions (in the module's namespace, which the kernels' code reads),
 each :func:`~lcfact.kernels.native.kernel` an ``njit`` function wrapped in a numba
 ``cfunc`` over pointers and shapes; the object code of each goes to FILE after a JSON
-index line (kernel -> symbol, offset, size; source file -> SHA-256), written to a
+index line (the cache key; kernel -> symbol, offset, size, imported symbols; source file
+-> fingerprint; the llvmlite C functions' argument counts), written to a
 temporary file and renamed.
 """
 
@@ -91,7 +92,16 @@ def compile_all() -> tuple[dict[str, Any], bytes]:
             kernels[value.name] = [cf.native_name, len(body), len(obj), _imports(library)]
             body += obj
     lcfact = [name for name in sys.modules if name == "lcfact" or name.startswith("lcfact.")]
-    return {"kernels": kernels, "sources": native.source_digests(lcfact)}, bytes(body)
+    return {"key": native.cache_key(), "kernels": kernels,
+            "sources": native.source_digests(lcfact), "c_api": _c_api()}, bytes(body)
+
+
+def _c_api() -> dict[str, int]:
+    """How many arguments each function of :data:`native.C_API` takes in this llvmlite, as
+    its Python layer declares them."""
+    from llvmlite.binding import ffi
+
+    return {name: len(getattr(ffi.lib, name).argtypes or ()) for name in native.C_API}
 
 
 def main(argv: list[str]) -> int:

@@ -25,11 +25,12 @@ AVAILABLE = importlib.util.find_spec("numba") is not None
 """Whether numba is installed (it compiles the kernels; llvmlite, which loads them, comes
 with it)."""
 
-COLD_SECONDS = 0.09
-"""Loading the compiled kernels' library in a process: importing llvmlite (0.08 s) and
-creating its execution engine (:mod:`lcfact.kernels.native`)."""
-WARM_SECONDS = 0.003
-"""Adding one kernel's object code to the loaded library."""
+COLD_SECONDS = 0.02
+"""Loading the compiled kernels' library in a process: opening llvmlite's C library, making
+an LLVM execution engine, reading the cached object code (:mod:`lcfact.kernels.native`;
+10-20 ms measured, 35 ms with its imports)."""
+WARM_SECONDS = 0.002
+"""Adding one kernel's object code to the loaded library (the first 4 ms, the next 1)."""
 
 GAIN_US = {
     "factorize": 0.37,

@@ -3,10 +3,10 @@
 numba compiles (:mod:`lcfact.kernels.build`, in a child process, once per machine, CPU and
 version) each kernel of the ``numba_*`` modules into a C function over a range of its loop,
 ``f(start, stop, <each array: its data pointer and shape>, <each scalar>)``, and the object
-code is kept in the per-user cache folder. A run loads it through llvmlite (numba's own
-LLVM binding; 0.1 s, where importing numba and building its registries takes 0.66 s) and
-calls it through ctypes, which releases the GIL: a kernel's range runs in chunks on all
-cores.
+code is kept in the per-user cache folder. A run loads it into an LLVM execution engine
+through llvmlite's C library (the LLVM that numba compiles with; 20 ms, where importing
+numba and building its registries takes 0.66 s) and calls it through ctypes, which releases
+the GIL: a kernel's range runs in chunks on all cores.
 
 A kernel module marks its functions with :func:`helper` (called from kernels: compiled
 with them) and :func:`kernel` (called from Python with numpy arrays: ``k(n, *args)`` runs
@@ -17,21 +17,19 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
 import json
 import os
 import re
-import subprocess
 import sys
 import threading
+import zlib
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
+from lcfact.geometry.linalg import on_threads, workers
 from lcfact.progress import note
 
 KERNEL_MODULES = (
@@ -68,8 +66,7 @@ _DTYPES: dict[str, np.dtype[Any]] = {
 _ARG = re.compile(r"^(?P<code>[a-z][0-9])(?P<dims>\[[:,]*\])?(?P<out>!)?$")
 
 
-@dataclass(frozen=True)
-class Arg:
+class Arg(NamedTuple):
     """One argument of a kernel: an array (``ndim`` > 0) or a scalar of element ``code``;
     ``out``: an array the kernel writes, passed as it is (C-ordered, of its dtype)."""
 
@@ -140,10 +137,7 @@ class Kernel:
         fn = library().function(self)
         n = int(n)
         chunks = _chunks(n) if not self.serial else [(0, n)]
-        if len(chunks) == 1:
-            results = [fn(*chunks[0], *flat)]
-        else:
-            results = list(_pool().map(lambda c: fn(*c, *flat), chunks))
+        results = on_threads(lambda c: fn(*c, *flat), chunks)
         del keep
         return int(sum(results)) if self.returns else None
 
@@ -180,29 +174,12 @@ def _array(value: Any, arg: Arg, name: str) -> np.ndarray:
 
 def _chunks(n: int) -> list[tuple[int, int]]:
     """``range(n)`` in pieces for the threads: four per thread, of at least MIN_CHUNK."""
-    threads = _threads()
+    threads = workers()
     if threads < 2 or n < 2 * MIN_CHUNK:
         return [(0, n)]
     pieces = max(2, min(4 * threads, n // MIN_CHUNK))
     edges = [n * k // pieces for k in range(pieces + 1)]
     return list(zip(edges[:-1], edges[1:], strict=True))
-
-
-@functools.cache
-def _threads() -> int:
-    """Threads the kernels run on: ``NUMBA_NUM_THREADS`` if set, else the cores this process
-    may use."""
-    if os.environ.get("NUMBA_NUM_THREADS", "").isdigit():
-        return max(1, int(os.environ["NUMBA_NUM_THREADS"]))
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
-@functools.cache
-def _pool() -> ThreadPoolExecutor:
-    return ThreadPoolExecutor(_threads(), thread_name_prefix="lcfact kernel")
 
 
 # ---- the library: object code cached per machine, loaded through llvmlite ---------------
@@ -223,58 +200,175 @@ def cache_dir() -> Path:
 
 
 def cpu() -> dict[str, str]:
-    """What the object code was compiled for: numba's ``NUMBA_CPU_NAME`` /
-    ``NUMBA_CPU_FEATURES`` if set, else this host's CPU and its features (llvmlite's)."""
-    import llvmlite.binding as llvm
-
-    name = os.environ.get("NUMBA_CPU_NAME") or llvm.get_host_cpu_name()
+    """What the object code is compiled for: numba's ``NUMBA_CPU_NAME`` /
+    ``NUMBA_CPU_FEATURES`` if set, else this host's CPU and its features (LLVM's)."""
+    name = os.environ.get("NUMBA_CPU_NAME") or _host("LLVMPY_GetHostCPUName")
     features = os.environ.get("NUMBA_CPU_FEATURES")
     if features is None:
         features = "" if os.environ.get("NUMBA_CPU_NAME") else \
-            llvm.get_host_cpu_features().flatten()
+            _host("LLVMPY_GetHostCPUFeatures")
     return {"name": name, "features": features}
 
 
-def cache_file() -> Path:
-    """The object code for this Python, llvmlite, lcfact and CPU, in
-    :func:`cache_dir` (the sources it was built from are checked
-    when it loads)."""
-    import llvmlite
+@functools.cache
+def cache_key() -> str:
+    """What the object code depends on besides its sources: Python, llvmlite, lcfact and
+    the CPU (:func:`cpu`)."""
+    import llvmlite  # the package alone: its version
 
     from lcfact.conventions import VERSION
 
-    key = json.dumps({"python": sys.version, "llvmlite": llvmlite.__version__,
-                      "lcfact": VERSION, "cpu": cpu()}, sort_keys=True)
-    digest = hashlib.sha256(key.encode()).hexdigest()[:16]
-    return cache_dir() / f"kernels-{digest}.bin"
+    return json.dumps({"python": sys.version, "llvmlite": llvmlite.__version__,
+                       "lcfact": VERSION, "cpu": cpu()}, sort_keys=True)
+
+
+def cache_file() -> Path:
+    """Where the object code for :func:`cache_key` is kept, in :func:`cache_dir`."""
+    return cache_dir() / f"kernels-{zlib.crc32(cache_key().encode()):08x}.bin"
 
 
 def read_cache(path: Path) -> tuple[dict[str, Any], bytes] | None:
-    """The index and the object code of a cache file, if it is one and every source it was
-    built from is unchanged."""
+    """The index and the object code of a cache file, if it is one, built for
+    :func:`cache_key`, from sources that are unchanged."""
     try:
         data = path.read_bytes()
         head, _, body = data.partition(b"\n")
         index = json.loads(head)
+        if index["key"] != cache_key():
+            return None
         for source, digest in index["sources"].items():
-            if hashlib.sha256(Path(source).read_bytes()).hexdigest() != digest:
+            if digest != _digest(Path(source).read_bytes()):
                 return None
         return index, body
     except (OSError, ValueError, KeyError, TypeError):
         return None
 
 
-class Library:
-    """The kernels' object code, loaded into one llvmlite execution engine."""
+def _digest(data: bytes) -> str:
+    """A source file's fingerprint: its size and CRC-32 (a change, not an attack, is what
+    it detects; ``hashlib`` would cost a run 6 ms to import)."""
+    return f"{len(data)}:{zlib.crc32(data):08x}"
 
-    def __init__(self, index: dict[str, Any], body: bytes) -> None:
+
+C_API = {"LLVMPY_GetDefaultTargetTriple": 1, "LLVMPY_GetTargetFromTriple": 2,
+         "LLVMPY_CreateTargetMachine": 10, "LLVMPY_GetGlobalContext": 0,
+         "LLVMPY_ParseAssembly": 3, "LLVMPY_CreateMCJITCompiler": 4,
+         "LLVMPY_CreateObjectFile": 2, "LLVMPY_MCJITAddObjectFile": 2,
+         "LLVMPY_FinalizeObject": 1, "LLVMPY_GetFunctionAddress": 2, "LLVMPY_AddSymbol": 2,
+         "LLVMPY_InitializeNativeTarget": 0, "LLVMPY_InitializeNativeAsmPrinter": 0}
+"""The functions of llvmlite's C library the loader calls, and how many arguments each
+takes in the llvmlite this loader is written for (0.50; the build records them from the
+llvmlite it runs with, and another count loads through llvmlite's own Python layer)."""
+
+
+@functools.cache
+def _c_library() -> ctypes.CDLL:
+    """llvmlite's C library (LLVM and its ``LLVMPY_*`` functions), opened without importing
+    llvmlite's Python layer, which takes 60 ms to import where opening the library takes 8."""
+    import llvmlite  # the package alone: its version, not its binding
+
+    name = {"darwin": "libllvmlite.dylib", "win32": "llvmlite.dll"}.get(sys.platform,
+                                                                        "libllvmlite.so")
+    return ctypes.CDLL(str(Path(llvmlite.__file__).parent / "binding" / name))
+
+
+def _host(function: str) -> str:
+    """A string llvmlite's C library gives about the host (``LLVMPY_GetHostCPUName``,
+    ``LLVMPY_GetHostCPUFeatures``)."""
+    lib = _c_library()
+    out = ctypes.c_char_p()
+    getattr(lib, function)(ctypes.byref(out))
+    return (out.value or b"").decode()
+
+
+class _Engine:
+    """An MCJIT execution engine made through llvmlite's C library."""
+
+    def __init__(self) -> None:
+        lib = _c_library()
+        p, s = ctypes.c_void_p, ctypes.c_char_p
+        sig = {"LLVMPY_GetTargetFromTriple": (p, s, ctypes.POINTER(s)),
+               "LLVMPY_CreateTargetMachine": (p, p, s, s, s, ctypes.c_int, s, s, ctypes.c_int,
+                                              ctypes.c_int, s),
+               "LLVMPY_GetGlobalContext": (p,),
+               "LLVMPY_ParseAssembly": (p, p, s, ctypes.POINTER(s)),
+               "LLVMPY_CreateMCJITCompiler": (p, p, p, ctypes.c_bool, ctypes.POINTER(s)),
+               "LLVMPY_CreateObjectFile": (p, s, ctypes.c_size_t),
+               "LLVMPY_MCJITAddObjectFile": (None, p, p),
+               "LLVMPY_FinalizeObject": (None, p),
+               "LLVMPY_GetFunctionAddress": (ctypes.c_uint64, p, s),
+               "LLVMPY_AddSymbol": (None, s, p)}
+        self._f = {}
+        for name, (restype, *argtypes) in sig.items():
+            fn = getattr(lib, name)
+            fn.restype, fn.argtypes = restype, argtypes
+            self._f[name] = fn
+        lib.LLVMPY_InitializeNativeTarget()
+        lib.LLVMPY_InitializeNativeAsmPrinter()
+        triple, err = ctypes.c_char_p(), ctypes.c_char_p()
+        lib.LLVMPY_GetDefaultTargetTriple(ctypes.byref(triple))
+        target = self._f["LLVMPY_GetTargetFromTriple"](triple.value, ctypes.byref(err))
+        if not target:
+            raise RuntimeError(f"LLVM has no target for {triple.value!r}: {err.value!r}")
+        machine = self._f["LLVMPY_CreateTargetMachine"](
+            target, triple.value, b"", b"", 2, b"default", b"jitdefault", 0, 0, b"")
+        module = self._f["LLVMPY_ParseAssembly"](self._f["LLVMPY_GetGlobalContext"](), b"",
+                                                 ctypes.byref(err))
+        import platform
+
+        arm = platform.machine().lower() in ("arm64", "aarch64")  # as llvmlite chooses
+        self._engine = self._f["LLVMPY_CreateMCJITCompiler"](module, machine, arm,
+                                                             ctypes.byref(err))
+        if not (machine and module and self._engine):
+            raise RuntimeError(f"LLVM's execution engine: {err.value!r}")
+        self._objects: list[bytes] = []  # kept alive with the engine
+
+    def add_symbol(self, name: str, address: int) -> None:
+        self._f["LLVMPY_AddSymbol"](name.encode(), address)
+
+    def add_object(self, data: bytes) -> None:
+        self._objects.append(data)
+        obj = self._f["LLVMPY_CreateObjectFile"](data, len(data))
+        self._f["LLVMPY_MCJITAddObjectFile"](self._engine, obj)  # the engine takes it
+        self._f["LLVMPY_FinalizeObject"](self._engine)
+
+    def address(self, symbol: str) -> int:
+        return int(self._f["LLVMPY_GetFunctionAddress"](self._engine, symbol.encode()))
+
+
+class _BindingEngine:
+    """The same engine through llvmlite's Python layer (for an llvmlite whose C functions
+    take other arguments than :data:`C_API` says)."""
+
+    def __init__(self) -> None:
         import llvmlite.binding as llvm
 
         llvm.initialize_native_target()
         llvm.initialize_native_asmprinter()
+        machine = llvm.Target.from_default_triple().create_target_machine()
+        self._llvm = llvm
+        self._engine = llvm.create_mcjit_compiler(llvm.parse_assembly(""), machine)
+
+    def add_symbol(self, name: str, address: int) -> None:
+        self._llvm.add_symbol(name, address)
+
+    def add_object(self, data: bytes) -> None:
+        self._engine.add_object_file(self._llvm.ObjectFileRef.from_data(data))
+        self._engine.finalize_object()
+
+    def address(self, symbol: str) -> int:
+        return int(self._engine.get_function_address(symbol))
+
+
+class Library:
+    """The kernels' object code, loaded into one LLVM execution engine (MCJIT)."""
+
+    def __init__(self, index: dict[str, Any], body: bytes) -> None:
+        self._engine = _Engine() if index.get("c_api") == C_API else _BindingEngine()
         libc = ctypes.CDLL(None)
         for name, target in [*((s, "abort") for s in STUBS), *ALIASES.items()]:
-            llvm.add_symbol(name, ctypes.cast(getattr(libc, target), ctypes.c_void_p).value)
+            address = ctypes.cast(getattr(libc, target), ctypes.c_void_p).value
+            self._engine.add_symbol(name, address or 0)
         missing = sorted({name for _, _, _, imports in index["kernels"].values()
                           for name in imports
                           if name not in STUBS and name not in ALIASES and
@@ -282,9 +376,7 @@ class Library:
         if missing:  # loading code that calls them would abort the process
             raise RuntimeError(f"the compiled kernels call {', '.join(missing)}, which this "
                                f"process does not have")
-        machine = llvm.Target.from_default_triple().create_target_machine()
-        self._engine = llvm.create_mcjit_compiler(llvm.parse_assembly(""), machine)
-        self._llvm, self._index, self._body = llvm, index, body
+        self._index, self._body = index, body
         self._functions: dict[str, Any] = {}
         self._lock = threading.Lock()
 
@@ -299,11 +391,11 @@ class Library:
                 if entry is None:
                     raise RuntimeError(f"the compiled library has no kernel {k.name}")
                 symbol, start, size, _ = entry
-                obj = self._llvm.ObjectFileRef.from_data(self._body[start:start + size])
-                self._engine.add_object_file(obj)
-                self._engine.finalize_object()
-                self._functions[k.name] = k.ctypes_signature()(
-                    self._engine.get_function_address(symbol))
+                self._engine.add_object(self._body[start:start + size])
+                address = self._engine.address(symbol)
+                if not address:
+                    raise RuntimeError(f"the compiled library lost kernel {k.name}")
+                self._functions[k.name] = k.ctypes_signature()(address)
         return self._functions[k.name]
 
 
@@ -374,6 +466,8 @@ def build(path: Path) -> None:
     root = str(Path(__file__).resolve().parents[2])
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         [root, *filter(None, [os.environ.get("PYTHONPATH")])])}
+    import subprocess
+
     done = subprocess.run([sys.executable, "-m", "lcfact.kernels.build", str(path)], env=env,
                           capture_output=True, text=True, check=False)
     if done.returncode != 0:
@@ -382,10 +476,11 @@ def build(path: Path) -> None:
 
 
 def source_digests(modules: Sequence[str]) -> dict[str, str]:
-    """SHA-256 of the source file of each named module (imported)."""
+    """The fingerprint (:func:`_digest`) of the source file of each named module
+    (imported)."""
     out = {}
     for name in modules:
         file = getattr(sys.modules[name], "__file__", None)
         if file and file.endswith(".py"):
-            out[str(Path(file).resolve())] = hashlib.sha256(Path(file).read_bytes()).hexdigest()
+            out[str(Path(file).resolve())] = _digest(Path(file).read_bytes())
     return out
