@@ -400,6 +400,30 @@ def test_colmap_streaming_falls_back_on_inconsistent_tracks(tmp_path, jit, damag
         read_scene(str(tmp_path))
 
 
+@pytest.mark.parametrize("jit", [False, True], ids=["numpy", "compiled"])
+def test_colmap_streaming_falls_back_on_a_point_id_beyond_32_bits(tmp_path, jit):
+    """A keypoint that observes a point id of more than 32 bits: the streaming reader's
+    gathering (both paths) gives up, and the exact parser reads the model."""
+    from lcfact.io.colmap.format import IMAGE_HEADER, INVALID_ID, KEYPOINT
+    from lcfact.io.colmap.stream import Fallback, read_arrays
+
+    if jit and not JIT:
+        pytest.skip("numba is not installed")
+    for f in ("cameras.bin", "images.bin", "points3D.bin"):
+        shutil.copy(HEXGP_BIN / f, tmp_path)
+    data = bytearray((tmp_path / "images.bin").read_bytes())
+    end = data.index(b"\0", 8 + IMAGE_HEADER.size)
+    first = end + 9  # the first image's first keypoint
+    n = struct.unpack_from("<Q", data, end + 1)[0]
+    ids = [struct.unpack_from("<Q", data, first + KEYPOINT.itemsize * j + 16)[0]
+           for j in range(n)]
+    j = next(j for j, i in enumerate(ids) if i != INVALID_ID)
+    struct.pack_into("<Q", data, first + KEYPOINT.itemsize * j + 16, 2**40)
+    (tmp_path / "images.bin").write_bytes(bytes(data))
+    with pytest.raises(Fallback):
+        read_arrays(tmp_path / "images.bin", tmp_path / "points3D.bin", jit=jit)
+
+
 def test_colmap_point_records_match_struct_packing():
     from lcfact.io.colmap.write import point_records
 

@@ -1,7 +1,10 @@
-"""The compiled twin (numba) of the binary COLMAP reader's record walk and point parsing.
+"""The compiled twin (numba) of the binary COLMAP reader's keypoint gathering, record walk
+and point parsing.
 
-A record's size depends on its track length, so finding record starts is one sequential
-pass; compiled it costs nothing next to reading the file, in Python it is a loop per point
+The keypoints that observe a point are counted, then gathered, image by image, the work of
+the numpy code of :func:`lcfact.io.colmap.stream._images`. A record's size depends on its
+track length, so finding record starts is one sequential pass; compiled it costs nothing
+next to reading the file, in Python it is a loop per point
 (:func:`lcfact.io.colmap.stream.record_starts` picks). The records are then parsed and
 checked against the keypoints in one compiled pass, the same work as the block-wise numpy
 code of :func:`lcfact.io.colmap.stream._points`. The tests run both paths.
@@ -114,3 +117,51 @@ def parse_points(k0: int, k1: int, data: np.ndarray, starts: np.ndarray, layout:
             obs_image[dst + j] = v
             obs_xy[dst + j, 0] = xy_in[r, 0]
             obs_xy[dst + j, 1] = xy_in[r, 1]
+
+
+@kernel("u1[:] i8[:] i8[:] i8[:] u8[:] i8[:]!", returns="i8")
+def count_observing(i0: int, i1: int, data: np.ndarray, layout: np.ndarray, kp_pos: np.ndarray,
+                    kp_first: np.ndarray, ids: np.ndarray, count: np.ndarray) -> int:
+    """The keypoints of images ``i0..i1`` that observe a point, counted into ``count``.
+
+    ``layout`` (4,): a keypoint's size and the byte offsets of its x, y and point id;
+    ``kp_pos``: where each image's keypoints start in ``data``; ``kp_first`` (+1): each
+    image's first keypoint; ``ids`` (2,): the id of no point and the largest id the caller
+    takes. Returns how many observing keypoints have a larger one (the caller falls back)."""
+    size, at_id = layout[0], layout[3]
+    big = 0
+    for i in range(i0, i1):
+        pos = kp_pos[i]
+        c = 0
+        for j in range(kp_first[i + 1] - kp_first[i]):
+            point = _u64(data, pos + size * j + at_id)
+            if point != ids[0]:
+                c += 1
+                if point > ids[1]:
+                    big += 1
+        count[i] = c
+    return big
+
+
+@kernel("u1[:] i8[:] i8[:] i8[:] u8[:] i8[:] f8[:,:]! u4[:]! i4[:]!")
+def gather_observing(i0: int, i1: int, data: np.ndarray, layout: np.ndarray,
+                     kp_pos: np.ndarray, kp_first: np.ndarray, ids: np.ndarray,
+                     obs_first: np.ndarray, xy: np.ndarray, pid: np.ndarray,
+                     slot: np.ndarray) -> None:
+    """The observing keypoints of images ``i0..i1`` (as :func:`count_observing` takes them)
+    into ``xy`` and ``pid`` from each image's ``obs_first``, and every keypoint's row there
+    (-1: it observes nothing) into ``slot``, in file order."""
+    size, at_x, at_y, at_id = layout[0], layout[1], layout[2], layout[3]
+    for i in range(i0, i1):
+        pos, k0, m = kp_pos[i], kp_first[i], obs_first[i]
+        for j in range(kp_first[i + 1] - k0):
+            at = pos + size * j
+            point = _u64(data, at + at_id)
+            if point == ids[0]:
+                slot[k0 + j] = -1
+                continue
+            slot[k0 + j] = m
+            xy[m, 0] = _f64(data, at + at_x)
+            xy[m, 1] = _f64(data, at + at_y)
+            pid[m] = point
+            m += 1

@@ -111,14 +111,15 @@ class Mapped:
             self.released = upto
 
 
-def _images(path: Path) -> tuple[list[tuple[int, tuple[float, ...], int, str]], I64, F64,
-                                 NDArray[np.uint32], np.ndarray]:
+def _images(path: Path, jit: bool | None = None,
+            ) -> tuple[list[tuple[int, tuple[float, ...], int, str]], I64, F64,
+                       NDArray[np.uint32], np.ndarray]:
     """Image headers, keypoint offsets (I + 1,), and the keypoints that observe a point.
 
     Returns the headers (id, qvec + tvec, camera id, name), each image's first keypoint in
     the file's keypoint numbering, the observing keypoints' pixels (M, 2) and point ids (M,
     uint32: larger ids fall back) in file order, and ``slot`` (K,): each keypoint's row
-    among them, or -1.
+    among them, or -1. ``jit``: gather them compiled; default: where it pays.
     """
     f = Mapped(path)
     mm = f.mm
@@ -155,11 +156,13 @@ def _images(path: Path) -> tuple[list[tuple[int, tuple[float, ...], int, str]], 
     xy = np.empty((k, 2))
     pid = np.empty(k, dtype=np.uint32)  # ids beyond 32 bits: the exact parser
     slot = np.empty(k, dtype=np.int32 if k < 2**31 else np.int64)
+    if slot.dtype == np.int32 and dispatch.use_compiled("colmap_keypoints", k, jit):
+        m = _gather_compiled(f, kp_pos, kp_first, xy, pid, slot)
+        return heads, kp_first, xy[:m], pid[:m], slot
     f8, u8 = f.view("<f8"), f.view("<u8")
     m, a = 0, 0
     while a < n_images:
-        b = int(np.searchsorted(kp_first, kp_first[a] + KEYPOINT_BATCH, side="right")) - 1
-        b = min(max(b, a + 1), n_images)
+        b = _batch_end(kp_first, a)
         k0, k1 = int(kp_first[a]), int(kp_first[b])
         sizes = np.diff(kp_first[a:b + 1])
         at = np.repeat(kp_pos[a:b] - KEYPOINT.itemsize * (kp_first[a:b] - k0), sizes) \
@@ -178,6 +181,48 @@ def _images(path: Path) -> tuple[list[tuple[int, tuple[float, ...], int, str]], 
         f.release(int(kp_pos[b - 1]) + KEYPOINT.itemsize * int(sizes[-1]))
     f.release(f.size, force=True)
     return heads, kp_first, xy[:m], pid[:m], slot
+
+
+def _batch_end(kp_first: I64, a: int) -> int:
+    """The image after a batch of whole images from image ``a``: about KEYPOINT_BATCH
+    keypoints, at least one image."""
+    b = int(np.searchsorted(kp_first, kp_first[a] + KEYPOINT_BATCH, side="right")) - 1
+    return min(max(b, a + 1), len(kp_first) - 1)
+
+
+def _gather_compiled(f: Mapped, kp_pos: I64, kp_first: I64, xy: F64,
+                     pid: NDArray[np.uint32], slot: np.ndarray) -> int:
+    """:func:`_images`' gathering, compiled (:mod:`lcfact.kernels.numba_colmap_records`):
+    the observing keypoints counted, then gathered, batch by batch; how many observe.
+
+    Raises
+    ------
+    Fallback
+        If a point id does not fit 32 bits.
+    """
+    from lcfact.kernels.numba_colmap_records import count_observing, gather_observing
+
+    data = np.frombuffer(f.mm, dtype=np.uint8)
+    fields = KEYPOINT.fields
+    assert fields is not None
+    layout = np.array([KEYPOINT.itemsize, *(fields[name][1] for name in ("x", "y", "id"))],
+                      dtype=np.int64)
+    ids = np.array([INVALID_ID, MAX_ID32], dtype=np.uint64)
+    count = np.empty(len(kp_pos), dtype=np.int64)
+    m, a = 0, 0
+    while a < len(kp_pos):
+        b = _batch_end(kp_first, a)
+        if count_observing(b - a, data, layout, kp_pos[a:b], kp_first[a:b + 1], ids,
+                           count[a:b]):
+            raise Fallback
+        obs_first = m + np.concatenate([[0], np.cumsum(count[a:b])])
+        gather_observing(b - a, data, layout, kp_pos[a:b], kp_first[a:b + 1], ids,
+                         obs_first[:-1], xy, pid, slot)
+        m, a = int(obs_first[-1]), b
+        f.release(int(kp_pos[b - 1]) + KEYPOINT.itemsize * int(kp_first[b] - kp_first[b - 1]))
+    del data
+    f.release(f.size, force=True)
+    return m
 
 
 def _lengths_by_id(pid: NDArray[np.uint32]) -> tuple[I64, I64] | None:
@@ -391,14 +436,15 @@ def index_of(sorted_ids: I64, query: I64) -> I64:
 def read_arrays(images: Path, points: Path, jit: bool | None = None) -> Arrays:
     """Images and observations of a binary model; see the module docstring.
 
-    ``jit``: walk and parse the point records compiled (numba); default: where it pays.
+    ``jit``: gather the keypoints, walk and parse the point records compiled; default: where
+    it pays.
 
     Raises
     ------
     Fallback
         Where the files are not as COLMAP writes them (the caller parses them exactly).
     """
-    heads, kp_first, xy, pid, slot = _images(images)
+    heads, kp_first, xy, pid, slot = _images(images, jit)
     found = _lengths_by_id(pid)
     if found is None:
         raise Fallback
