@@ -406,6 +406,10 @@ def test_the_first_run_compiles_once_and_says_so(tmp_path, monkeypatch):
     index["sources"][source] = "0" * 64  # as if that source had changed since
     builds[0].write_bytes(json.dumps(index).encode() + b"\n" + body)
     assert native.read_cache(builds[0]) is None
+    index["sources"][source] = native.fingerprint(Path(source).read_bytes())
+    damaged = bytes([body[0] ^ 1]) + body[1:]
+    builds[0].write_bytes(json.dumps(index).encode() + b"\n" + damaged)
+    assert native.read_cache(builds[0]) is None  # object code damaged since
     builds[0].write_bytes(b"not a library")
     assert native.read_cache(builds[0]) is None
     monkeypatch.setattr(native, "_library", None)
@@ -683,6 +687,7 @@ def test_text_models_read_the_same_compiled(monkeypatch):
 
     monkeypatch.setattr(parse, "bulk_numbers", spy)
     model = FIXTURES / "colmap-hexgp" / "colmap_text"
+    monkeypatch.setitem(dispatch.GAIN_US, "decimals", 0.0)  # never pays
     plain = read_scene(str(model))
     monkeypatch.setitem(dispatch.GAIN_US, "decimals", 1e6)
     compiled = read_scene(str(model))

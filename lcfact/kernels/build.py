@@ -5,8 +5,8 @@ and not in the run. Each kernel module's :func:`~lcfact.kernels.native.helper` f
 become numba ``njit`` functions (in the module's namespace, which the kernels' code reads),
 each :func:`~lcfact.kernels.native.kernel` an ``njit`` function wrapped in a numba
 ``cfunc`` over pointers and shapes; the object code of each goes to FILE after a JSON
-index line (the cache key; kernel -> symbol, offset, size, imported symbols; source file
--> fingerprint; the llvmlite C functions' argument counts), written to a
+index line (the cache key; kernel -> symbol, offset, size, imported symbols; the object
+code's and each source file's fingerprint; the llvmlite C functions' argument counts), written to a
 temporary file and renamed.
 """
 
@@ -92,7 +92,7 @@ def compile_all() -> tuple[dict[str, Any], bytes]:
             kernels[value.name] = [cf.native_name, len(body), len(obj), _imports(library)]
             body += obj
     lcfact = [name for name in sys.modules if name == "lcfact" or name.startswith("lcfact.")]
-    return {"key": native.cache_key(), "kernels": kernels,
+    return {"key": native.cache_key(), "kernels": kernels, "body": native.fingerprint(bytes(body)),
             "sources": native.source_digests(lcfact), "c_api": _c_api()}, bytes(body)
 
 

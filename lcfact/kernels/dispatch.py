@@ -25,12 +25,12 @@ AVAILABLE = importlib.util.find_spec("numba") is not None
 """Whether numba is installed (it compiles the kernels; llvmlite, which loads them, comes
 with it)."""
 
-COLD_SECONDS = 0.02
+COLD_SECONDS = 0.023
 """Loading the compiled kernels' library in a process: opening llvmlite's C library, making
-an LLVM execution engine, reading the cached object code (:mod:`lcfact.kernels.native`;
-10-20 ms measured, 35 ms with its imports)."""
-WARM_SECONDS = 0.002
-"""Adding one kernel's object code to the loaded library (the first 4 ms, the next 1)."""
+an LLVM execution engine, reading the cached object code, and the first kernel's linking
+(:mod:`lcfact.kernels.native`; 18-27 ms measured, imports included)."""
+WARM_SECONDS = 0.001
+"""Adding one more kernel's object code to the loaded library (0.7 ms measured)."""
 
 GAIN_US = {
     "factorize": 0.37,
@@ -52,6 +52,13 @@ per observation); per point record of a binary COLMAP file (0.47-0.5); per keypo
 images.bin (numpy 100 ns, compiled 10; 2e6 keypoints); per character of a
 text COLMAP model's keypoint and point lines (0.027-0.043: numpy 36-52 ns, compiled 9, on
 the 1e6-observation text model's images.txt and points3D.txt)."""
+
+
+FIXED_GAIN_SECONDS = {"refine": 0.005}
+"""Seconds the compiled kernel saves whatever the size, where its numpy twin has a cost of
+its own per run: the numpy refinement's iterations over the shrinking set of points not yet
+converged (4.9 ms + 1.69 us per observation in process, against 0.17-0.37 us compiled, on
+the corpus from 1e4 to 1e6 observations)."""
 
 
 PYCOLMAP_SECONDS = 0.18
@@ -82,7 +89,9 @@ def worth_loading(work: Mapping[str, int]) -> bool:
     A run that will do several steps asks this once for all of them: where it pays, it
     loads the library first (:func:`lcfact.kernels.preload.now`, before reading its input)
     and each step then pays for its own kernel only (:func:`pays`)."""
-    return sum(GAIN_US[k] * n for k, n in work.items()) * 1e-6 > load_seconds(len(work))
+    gain = sum(GAIN_US[k] * n * 1e-6 + (FIXED_GAIN_SECONDS.get(k, 0.0) if n else 0.0)
+               for k, n in work.items())
+    return gain > load_seconds(len(work))
 
 
 def load_seconds(kernels: int) -> float:

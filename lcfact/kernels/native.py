@@ -234,19 +234,19 @@ def read_cache(path: Path) -> tuple[dict[str, Any], bytes] | None:
         data = path.read_bytes()
         head, _, body = data.partition(b"\n")
         index = json.loads(head)
-        if index["key"] != cache_key():
+        if index["key"] != cache_key() or index["body"] != fingerprint(body):
             return None
         for source, digest in index["sources"].items():
-            if digest != _digest(Path(source).read_bytes()):
+            if digest != fingerprint(Path(source).read_bytes()):
                 return None
         return index, body
     except (OSError, ValueError, KeyError, TypeError):
         return None
 
 
-def _digest(data: bytes) -> str:
-    """A source file's fingerprint: its size and CRC-32 (a change, not an attack, is what
-    it detects; ``hashlib`` would cost a run 6 ms to import)."""
+def fingerprint(data: bytes) -> str:
+    """A file's fingerprint: its size and CRC-32 (a change, not an attack, is what it
+    detects; ``hashlib`` would cost a run 6 ms to import)."""
     return f"{len(data)}:{zlib.crc32(data):08x}"
 
 
@@ -476,11 +476,11 @@ def build(path: Path) -> None:
 
 
 def source_digests(modules: Sequence[str]) -> dict[str, str]:
-    """The fingerprint (:func:`_digest`) of the source file of each named module
+    """The fingerprint (:func:`fingerprint`) of the source file of each named module
     (imported)."""
     out = {}
     for name in modules:
         file = getattr(sys.modules[name], "__file__", None)
         if file and file.endswith(".py"):
-            out[str(Path(file).resolve())] = _digest(Path(file).read_bytes())
+            out[str(Path(file).resolve())] = fingerprint(Path(file).read_bytes())
     return out
