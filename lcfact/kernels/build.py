@@ -105,7 +105,8 @@ def _c_api() -> dict[str, int]:
 
 
 def main(argv: list[str]) -> int:
-    path = Path(argv[1])
+    """``argv[-1]``: the cache file to write."""
+    path = Path(argv[-1])
     index, body = compile_all()
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")

@@ -460,16 +460,20 @@ def library() -> Library:
     return _library
 
 
+BUILD = ("import sys; sys.path.insert(0, sys.argv[1]); from lcfact.kernels.build import main; "
+         "sys.exit(main(sys.argv[1:]))")
+"""The child process's program: the lcfact this process runs (its folder first on the
+path, whatever the child's own path would find), then :func:`lcfact.kernels.build.main`."""
+
+
 def build(path: Path) -> None:
     """Compile every kernel into ``path`` in a child process (numba imports there, not in
     this one), which writes it whole or not at all."""
-    root = str(Path(__file__).resolve().parents[2])
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        [root, *filter(None, [os.environ.get("PYTHONPATH")])])}
     import subprocess
 
-    done = subprocess.run([sys.executable, "-m", "lcfact.kernels.build", str(path)], env=env,
-                          capture_output=True, text=True, check=False)
+    root = str(Path(__file__).resolve().parents[2])
+    done = subprocess.run([sys.executable, "-c", BUILD, root, str(path)], capture_output=True,
+                          text=True, check=False)
     if done.returncode != 0:
         last = (done.stderr.strip().splitlines() or ["(no message)"])[-1]
         raise RuntimeError(f"compiling the kernels failed: {last}")

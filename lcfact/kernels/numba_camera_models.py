@@ -1,4 +1,5 @@
-"""Optional compiled refinement (numba): per-track Levenberg-Marquardt, analytic Jacobians.
+"""The compiled camera models: undistortion, reprojection errors and per-track
+Levenberg-Marquardt refinement with analytic Jacobians.
 
 The same formulas, algorithm and step control as :func:`lcfact.geometry.refine.refine_packed`
 (its numpy twin; :func:`lcfact.geometry.refine.refine_points`, with numeric Jacobians through
