@@ -487,7 +487,8 @@ print("ok")
                          env=env, capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     assert run.stderr.count("Warning: the compiled kernels do not load (RuntimeError: "
-                            "compiling the kernels failed: ImportError: Numba needs NumPy") == 1
+                            "compiling the kernels failed (exit status 1): ImportError: "
+                            "Numba needs NumPy") == 1
     assert "Traceback" not in run.stderr
     numpy_only = subprocess.run(
         [sys.executable, "-m", "lcfact", "triangulate", model, "--json", "--refine"],

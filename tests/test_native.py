@@ -83,3 +83,95 @@ def test_results_do_not_depend_on_the_threads(monkeypatch, rng, threads):
     assert numba_decimals._counts(len(lines), data, starts, ends, counts) == 2
     ok = [i for i in range(len(lines)) if i not in (5, len(lines) - 1)]
     assert counts[ok].tolist() == [len(lines[i].split()) for i in ok]
+
+
+@needs_kernels
+def test_loop_bounds_and_read_only_outputs_are_refused():
+    """The compiled code checks no bound: the loop's length must be its array's, and an
+    output must be writable (a read-only buffer would be written through its pointer)."""
+    from lcfact.kernels import numba_camera_models as m
+
+    view, code, intr = np.zeros(3, dtype=np.int64), np.zeros(1, dtype=np.int64), np.ones((1, 16))
+    xy, out = np.zeros((3, 2)), np.zeros((3, 2))
+    with pytest.raises(ValueError, match="4 iterations over an argument of 3"):
+        m._undistort_kernel(4, view, code, intr, xy, out)
+    out.flags.writeable = False
+    with pytest.raises(TypeError, match="output array is read-only"):
+        m._undistort_kernel(3, view, code, intr, xy, out)
+    with pytest.raises(ValueError, match="is a scalar"):
+        native.kernel("f8 f8[:]")(lambda start, stop, x, y: None)
+
+
+def test_the_cache_is_this_installs_own(tmp_path, monkeypatch):
+    """Two clones or installs never share a build: the key names this package's folder, and
+    a cache built from sources outside it is not loaded, even where they are unchanged."""
+    assert str(native.PACKAGE) in native.cache_key()
+    other = tmp_path / "lcfact" / "kernels" / "numba_symmedian.py"
+    other.parent.mkdir(parents=True)
+    other.write_bytes(b"# another tree's kernels\n")
+    body = b"object code"
+    index = {"key": native.cache_key(), "body": native.fingerprint(body), "kernels": {},
+             "sources": {str(other): native.fingerprint(other.read_bytes())}}
+    path = tmp_path / "kernels.bin"
+    import json
+
+    path.write_bytes(json.dumps(index).encode() + b"\n" + body)
+    assert native.read_cache(path) is None
+    mine = native.PACKAGE / "kernels" / "numba_symmedian.py"
+    index["sources"] = {str(mine): native.fingerprint(mine.read_bytes())}
+    path.write_bytes(json.dumps(index).encode() + b"\n" + body)
+    assert native.read_cache(path) == (index, body)
+    monkeypatch.setenv("NUMBA_OPT", "0")  # numba's settings change what it compiles
+    native.cache_key.cache_clear()
+    try:
+        assert '"NUMBA_OPT": "0"' in native.cache_key()
+        assert native.read_cache(path) is None
+    finally:
+        monkeypatch.delenv("NUMBA_OPT")
+        native.cache_key.cache_clear()
+
+
+@needs_kernels
+def test_an_unwritable_cache_is_found_before_compiling(tmp_path, monkeypatch):
+    """A cache folder that cannot be made or written: no minute of compiling for nothing,
+    the steps run in numpy and say why; ``jit=True`` raises that reason, cleanly."""
+    blocker = tmp_path / "a file"
+    blocker.write_text("")
+    monkeypatch.setenv("LCFACT_CACHE_DIR", str(blocker / "cache"))
+    builds = []
+    monkeypatch.setattr(native, "build", builds.append)
+    monkeypatch.setattr(native, "_library", None)
+    monkeypatch.setattr(native, "_broken", None)
+    assert not native.usable() and builds == []
+    assert "NotADirectoryError" in (native.broken() or "")
+    assert not dispatch.use_compiled("refine", 10**8)
+    with pytest.raises(RuntimeError, match="jit=True, but the compiled kernels do not load"):
+        dispatch.use_compiled("refine", 10, jit=True)
+
+
+@needs_kernels
+def test_numba_in_the_same_process_keeps_its_own_runtime():
+    """Loading the kernels binds numba's runtime functions only where nothing has: a numba
+    used beside lcfact still raises its exceptions (instead of stopping the process)."""
+    import subprocess
+    import sys
+
+    code = """
+import numba, numpy as np, lcfact
+
+@numba.njit
+def fails(x):
+    if x > 0:
+        raise ValueError("numba's own exception")
+    return x
+
+fails(-1)
+lcfact.factorize(np.random.rand(4, 3, 4), jit=True)  # loads lcfact's kernels
+try:
+    fails(1)
+except ValueError as e:
+    print(e)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "numba's own exception"

@@ -21,9 +21,10 @@ import os
 import sys
 from collections.abc import Mapping
 
-AVAILABLE = importlib.util.find_spec("numba") is not None
-"""Whether numba is installed (it compiles the kernels; llvmlite, which loads them, comes
-with it)."""
+AVAILABLE = sys.platform != "win32" and importlib.util.find_spec("numba") is not None
+"""Whether the compiled kernels can be had: numba installed (it compiles them; llvmlite,
+which loads them, comes with it), not on Windows (the loader finds the C library's and
+Python's functions the compiled code calls through ``dlopen``, which Windows lacks)."""
 
 COLD_SECONDS = 0.023
 """Loading the compiled kernels' library in a process: opening llvmlite's C library, making
@@ -135,9 +136,19 @@ def use_compiled(work: str, size: int, jit: bool | None = None) -> bool:
         A key of :data:`GAIN_US`.
     size : int
     jit : bool, optional
-        True or False: the caller's choice (True needs numba installed, and compiles the
-        kernels if this machine's cache has none). None: where it pays.
+        True or False: the caller's choice (True: compiled where they can be had, compiling
+        them first where this machine's cache has none; RuntimeError where they cannot be
+        built or loaded). None: where it pays.
+
+    Raises
+    ------
+    RuntimeError
+        With ``jit=True``, if the compiled kernels do not load.
     """
+    if jit:
+        if AVAILABLE and not usable():
+            raise RuntimeError(f"jit=True, but the compiled kernels do not load ({broken()})")
+        return AVAILABLE
     if jit is not None:
-        return jit and AVAILABLE
+        return False
     return enabled() and pays(work, size) and usable()

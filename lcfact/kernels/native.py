@@ -32,6 +32,8 @@ import numpy as np
 from lcfact.geometry.linalg import on_threads, workers
 from lcfact.progress import note
 
+PACKAGE = Path(__file__).resolve().parents[1]
+"""The lcfact package this module belongs to (its folder)."""
 KERNEL_MODULES = (
     "lcfact.kernels.numba_angles",
     "lcfact.kernels.numba_camera_models",
@@ -51,8 +53,8 @@ STUBS = ("NRT_Free", "NRT_MemInfo_call_dtor", "numba_do_raise", "numba_gil_ensur
 """numba runtime functions the object code names but never calls: arrays made from
 pointers own no memory (``NRT_*`` run only for arrays that do), and the kernels raise no
 exception (numpy's error model, no bounds checks: the rest handle a raised one). They are
-bound to ``abort``, so a call that should not happen stops the process instead of running
-on."""
+bound to ``abort`` (unless numba, loaded in the same process, has bound its own), so a call
+that should not happen stops the process instead of running on."""
 ALIASES = {"numba_ldexp": "ldexp"}
 """numba's C helpers the kernels call, and the C library function each one is."""
 
@@ -112,11 +114,16 @@ class Kernel:
     """A compiled kernel: ``func(start, stop, *args)`` loops over ``range(start, stop)``;
     ``k(n, *args)`` runs ``range(n)`` on all cores (``serial``: in one call, for a loop whose
     iterations depend on each other) and returns the sum of the chunks' results for
-    ``returns="i8"`` (None for a kernel that returns nothing)."""
+    ``returns="i8"`` (None for a kernel that returns nothing). ``n`` must be the length of
+    argument ``over`` less ``extra`` (1 for CSR offsets), and every output writable: the
+    compiled code checks no bound."""
 
     def __init__(self, func: Callable[..., Any], spec: str, returns: str | None,
-                 serial: bool) -> None:
+                 serial: bool, over: int, extra: int) -> None:
         self.py_func, self.args, self.returns, self.serial = func, parse_spec(spec), returns, serial
+        if self.args[over].ndim == 0:
+            raise ValueError(f"kernel argument {over} is a scalar: no loop runs over it")
+        self.over, self.extra = over, extra
         self.name = f"{func.__module__}.{func.__qualname__}"
         functools.update_wrapper(self, func)
 
@@ -131,11 +138,16 @@ class Kernel:
                 flat.append(value)
                 continue
             a = _array(value, arg, self.name)
+            if arg.out and not a.flags.writeable:
+                raise TypeError(f"{self.name}: an output array is read-only")
             keep.append(a)
             flat.append(a.ctypes.data)
             flat.extend(a.shape)
-        fn = library().function(self)
         n = int(n)
+        bound = keep[sum(a.ndim > 0 for a in self.args[:self.over])].shape[0] - self.extra
+        if n != bound:
+            raise ValueError(f"{self.name}: {n} iterations over an argument of {bound}")
+        fn = library().function(self)
         chunks = _chunks(n) if not self.serial else [(0, n)]
         results = on_threads(lambda c: fn(*c, *flat), chunks)
         del keep
@@ -150,13 +162,14 @@ class Kernel:
         return ctypes.CFUNCTYPE(ctypes.c_int64 if self.returns else None, *types)
 
 
-def kernel(spec: str, returns: str | None = None,
-           serial: bool = False) -> Callable[[Callable[..., Any]], Kernel]:
+def kernel(spec: str, returns: str | None = None, serial: bool = False, over: int = 0,
+           extra: int = 0) -> Callable[[Callable[..., Any]], Kernel]:
     """Mark a kernel: ``func(start, stop, *args)`` with ``args`` as ``spec`` says
-    (:func:`parse_spec`); see :class:`Kernel`."""
+    (:func:`parse_spec`), its loop over argument ``over`` (less ``extra``); see
+    :class:`Kernel`."""
     if returns not in (None, "i8"):
         raise ValueError("a kernel returns nothing or i8 (summed over the chunks)")
-    return lambda func: Kernel(func, spec, returns, serial)
+    return lambda func: Kernel(func, spec, returns, serial, over, extra)
 
 
 def _array(value: Any, arg: Arg, name: str) -> np.ndarray:
@@ -186,13 +199,11 @@ def _chunks(n: int) -> list[tuple[int, int]]:
 
 def cache_dir() -> Path:
     """Where compiled kernels are cached: ``$LCFACT_CACHE_DIR/kernels``, else the platform's
-    per-user cache folder (``$XDG_CACHE_HOME`` or ``~/.cache`` on Linux,
-    ``~/Library/Caches`` on macOS, ``%LOCALAPPDATA%`` on Windows) + ``lcfact/kernels``."""
+    per-user cache folder (``$XDG_CACHE_HOME`` or ``~/.cache`` on Linux, ``~/Library/Caches``
+    on macOS) + ``lcfact/kernels``."""
     if os.environ.get("LCFACT_CACHE_DIR"):
         return Path(os.environ["LCFACT_CACHE_DIR"]) / "kernels"
-    if sys.platform == "win32":
-        base = Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
-    elif sys.platform == "darwin":
+    if sys.platform == "darwin":
         base = Path.home() / "Library" / "Caches"
     else:
         base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
@@ -200,26 +211,25 @@ def cache_dir() -> Path:
 
 
 def cpu() -> dict[str, str]:
-    """What the object code is compiled for: numba's ``NUMBA_CPU_NAME`` /
-    ``NUMBA_CPU_FEATURES`` if set, else this host's CPU and its features (LLVM's)."""
-    name = os.environ.get("NUMBA_CPU_NAME") or _host("LLVMPY_GetHostCPUName")
-    features = os.environ.get("NUMBA_CPU_FEATURES")
-    if features is None:
-        features = "" if os.environ.get("NUMBA_CPU_NAME") else \
-            _host("LLVMPY_GetHostCPUFeatures")
-    return {"name": name, "features": features}
+    """The host's CPU and its features, as LLVM names them."""
+    return {"name": _host("LLVMPY_GetHostCPUName"),
+            "features": _host("LLVMPY_GetHostCPUFeatures")}
 
 
 @functools.cache
 def cache_key() -> str:
-    """What the object code depends on besides its sources: Python, llvmlite, lcfact and
-    the CPU (:func:`cpu`)."""
+    """What the object code depends on besides its sources: Python, llvmlite, this lcfact
+    (its version and its folder: two clones or installs never share a build), the host's
+    CPU (:func:`cpu`) and numba's settings that change what it compiles (every ``NUMBA_*``
+    variable: ``NUMBA_CPU_NAME``, ``NUMBA_OPT``, ``NUMBA_BOUNDSCHECK``, ...)."""
     import llvmlite  # the package alone: its version
 
     from lcfact.conventions import VERSION
 
+    numba = {k: v for k, v in os.environ.items() if k.startswith("NUMBA_")}
     return json.dumps({"python": sys.version, "llvmlite": llvmlite.__version__,
-                       "lcfact": VERSION, "cpu": cpu()}, sort_keys=True)
+                       "lcfact": VERSION, "package": str(PACKAGE), "cpu": cpu(),
+                       "numba": numba}, sort_keys=True)
 
 
 def cache_file() -> Path:
@@ -237,7 +247,8 @@ def read_cache(path: Path) -> tuple[dict[str, Any], bytes] | None:
         if index["key"] != cache_key() or index["body"] != fingerprint(body):
             return None
         for source, digest in index["sources"].items():
-            if digest != fingerprint(Path(source).read_bytes()):
+            if not Path(source).is_relative_to(PACKAGE) or \
+                    digest != fingerprint(Path(source).read_bytes()):
                 return None
         return index, body
     except (OSError, ValueError, KeyError, TypeError):
@@ -255,6 +266,7 @@ C_API = {"LLVMPY_GetDefaultTargetTriple": 1, "LLVMPY_GetTargetFromTriple": 2,
          "LLVMPY_ParseAssembly": 3, "LLVMPY_CreateMCJITCompiler": 4,
          "LLVMPY_CreateObjectFile": 2, "LLVMPY_MCJITAddObjectFile": 2,
          "LLVMPY_FinalizeObject": 1, "LLVMPY_GetFunctionAddress": 2, "LLVMPY_AddSymbol": 2,
+         "LLVMPY_SearchAddressOfSymbol": 1,
          "LLVMPY_InitializeNativeTarget": 0, "LLVMPY_InitializeNativeAsmPrinter": 0}
 """The functions of llvmlite's C library the loader calls, and how many arguments each
 takes in the llvmlite this loader is written for (0.50; the build records them from the
@@ -297,7 +309,8 @@ class _Engine:
                "LLVMPY_MCJITAddObjectFile": (None, p, p),
                "LLVMPY_FinalizeObject": (None, p),
                "LLVMPY_GetFunctionAddress": (ctypes.c_uint64, p, s),
-               "LLVMPY_AddSymbol": (None, s, p)}
+               "LLVMPY_AddSymbol": (None, s, p),
+               "LLVMPY_SearchAddressOfSymbol": (p, s)}
         self._f = {}
         for name, (restype, *argtypes) in sig.items():
             fn = getattr(lib, name)
@@ -326,6 +339,10 @@ class _Engine:
     def add_symbol(self, name: str, address: int) -> None:
         self._f["LLVMPY_AddSymbol"](name.encode(), address)
 
+    def defined(self, name: str) -> bool:
+        """Whether a symbol is bound in this process's LLVM symbol table already."""
+        return bool(self._f["LLVMPY_SearchAddressOfSymbol"](name.encode()))
+
     def add_object(self, data: bytes) -> None:
         self._objects.append(data)
         obj = self._f["LLVMPY_CreateObjectFile"](data, len(data))
@@ -352,6 +369,9 @@ class _BindingEngine:
     def add_symbol(self, name: str, address: int) -> None:
         self._llvm.add_symbol(name, address)
 
+    def defined(self, name: str) -> bool:
+        return bool(self._llvm.address_of_symbol(name))
+
     def add_object(self, data: bytes) -> None:
         self._engine.add_object_file(self._llvm.ObjectFileRef.from_data(data))
         self._engine.finalize_object()
@@ -367,8 +387,9 @@ class Library:
         self._engine = _Engine() if index.get("c_api") == C_API else _BindingEngine()
         libc = ctypes.CDLL(None)
         for name, target in [*((s, "abort") for s in STUBS), *ALIASES.items()]:
-            address = ctypes.cast(getattr(libc, target), ctypes.c_void_p).value
-            self._engine.add_symbol(name, address or 0)
+            if not self._engine.defined(name):  # numba, loaded in this process, binds its own
+                address = ctypes.cast(getattr(libc, target), ctypes.c_void_p).value
+                self._engine.add_symbol(name, address or 0)
         missing = sorted({name for _, _, _, imports in index["kernels"].values()
                           for name in imports
                           if name not in STUBS and name not in ALIASES and
@@ -447,6 +468,7 @@ def library() -> Library:
                 path = cache_file()
                 cached = read_cache(path)
                 if cached is None:
+                    writable(path.parent)
                     note(f"compiling lcfact's kernels for this CPU (once: later runs load "
                          f"them from {path.parent})")
                     build(path)
@@ -475,8 +497,25 @@ def build(path: Path) -> None:
     done = subprocess.run([sys.executable, "-c", BUILD, root, str(path)], capture_output=True,
                           text=True, check=False)
     if done.returncode != 0:
-        last = (done.stderr.strip().splitlines() or ["(no message)"])[-1]
-        raise RuntimeError(f"compiling the kernels failed: {last}")
+        last = (done.stderr.strip().splitlines() or ["no message"])[-1]
+        raise RuntimeError(f"compiling the kernels failed (exit status {done.returncode}): "
+                           f"{last}")
+
+
+def writable(folder: Path) -> None:
+    """Make ``folder`` if needed and check that a file can be created in it, before a build
+    spends a minute compiling for it.
+
+    Raises
+    ------
+    OSError
+        If it cannot (a read-only home or container image: then the steps run in numpy).
+    """
+    import tempfile
+
+    folder.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryFile(dir=folder):
+        pass
 
 
 def source_digests(modules: Sequence[str]) -> dict[str, str]:

@@ -17,7 +17,7 @@ from lcfact.kernels.native import kernel
 from lcfact.types import F64
 
 
-@kernel("i8[:] i8[:] f8[:,:] f8[:,:] f8[:,:] b1[:] f8[:,:]! f8[:]!")
+@kernel("i8[:] i8[:] f8[:,:] f8[:,:] f8[:,:] b1[:] f8[:,:]! f8[:]!", extra=1)
 def _kernel(start: int, stop: int, offsets: np.ndarray, view: np.ndarray, xyz: F64,
             centre: F64, direction: F64, pinhole: np.ndarray, ray: F64, out: F64) -> None:
     for t in range(start, stop):

@@ -286,7 +286,7 @@ def _normal_equations(first: int, last: int, view: np.ndarray, ox: F64, oy: F64,
 
 
 @kernel("i8[:] i8[:] f8[:] f8[:] i8[:] f8[:,:] f8[:,:] f8[:,:] i8 f8 f8[:,:]! f8[:]! f8[:]! "
-        "b1[:]! i8[:]!")
+        "b1[:]! i8[:]!", extra=1)
 def _kernel(t0: int, t1: int, first_obs: np.ndarray, view: np.ndarray, ox: F64, oy: F64,
             code: np.ndarray, intr: F64, mats: F64, start: F64, max_iterations: int,
             rtol: float, xyz: F64, cost_start: F64, cost_out: F64, converged: np.ndarray,

@@ -17,7 +17,7 @@ import numpy as np
 from lcfact.kernels.native import helper, kernel
 
 
-@kernel("u1[:] i8 i8[:]! i8[:]!", serial=True)
+@kernel("u1[:] i8 i8[:]! i8[:]!", serial=True, over=2)
 def walk(start: int, n: int, data: np.ndarray, header: int, starts: np.ndarray,
          out: np.ndarray) -> None:
     """Fill ``starts`` (n,) with record offsets from byte 8 of ``data`` (uint8), records
@@ -65,7 +65,7 @@ def _u32(data: np.ndarray, at: int) -> np.int64:
 
 
 @kernel("u1[:] i8[:] i8[:] i8[:] i8[:] i8[:] i8[:] i8[:] i8[:] i4[:] u4[:] f8[:,:] f8[:,:]! "
-        "u1[:,:]! f8[:]! i8[:]! f8[:,:]! b1[:]! b1[:]!")
+        "u1[:,:]! f8[:]! i8[:]! f8[:,:]! b1[:]! b1[:]!", over=1)
 def parse_points(k0: int, k1: int, data: np.ndarray, starts: np.ndarray, layout: np.ndarray,
                  point_table: np.ndarray, lengths: np.ndarray, track_first: np.ndarray,
                  image_table: np.ndarray, file_pos: np.ndarray, kp_first: np.ndarray,
@@ -119,7 +119,7 @@ def parse_points(k0: int, k1: int, data: np.ndarray, starts: np.ndarray, layout:
             obs_xy[dst + j, 1] = xy_in[r, 1]
 
 
-@kernel("u1[:] i8[:] i8[:] i8[:] u8[:] i8[:]!", returns="i8")
+@kernel("u1[:] i8[:] i8[:] i8[:] u8[:] i8[:]!", returns="i8", over=2)
 def count_observing(i0: int, i1: int, data: np.ndarray, layout: np.ndarray, kp_pos: np.ndarray,
                     kp_first: np.ndarray, ids: np.ndarray, count: np.ndarray) -> int:
     """The keypoints of images ``i0..i1`` that observe a point, counted into ``count``.
@@ -143,7 +143,7 @@ def count_observing(i0: int, i1: int, data: np.ndarray, layout: np.ndarray, kp_p
     return big
 
 
-@kernel("u1[:] i8[:] i8[:] i8[:] u8[:] i8[:] f8[:,:]! u4[:]! i4[:]!")
+@kernel("u1[:] i8[:] i8[:] i8[:] u8[:] i8[:] f8[:,:]! u4[:]! i4[:]!", over=2)
 def gather_observing(i0: int, i1: int, data: np.ndarray, layout: np.ndarray,
                      kp_pos: np.ndarray, kp_first: np.ndarray, ids: np.ndarray,
                      obs_first: np.ndarray, xy: np.ndarray, pid: np.ndarray,

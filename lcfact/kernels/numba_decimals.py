@@ -181,7 +181,7 @@ def _token(data: np.ndarray, a: int, b: int, powers: np.ndarray) -> tuple[bool, 
     return True, -value if negative else value
 
 
-@kernel("u1[:] i8[:] i8[:] i8[:]!", returns="i8")
+@kernel("u1[:] i8[:] i8[:] i8[:]!", returns="i8", over=1)
 def _counts(start: int, stop: int, data: np.ndarray, starts: np.ndarray, ends: np.ndarray,
             counts: np.ndarray) -> int:
     """Tokens of each line (``data[starts[l]:ends[l]]``) into ``counts``; returns how many
@@ -204,7 +204,7 @@ def _counts(start: int, stop: int, data: np.ndarray, starts: np.ndarray, ends: n
     return bad
 
 
-@kernel("u1[:] i8[:] i8[:] i8[:] u8[:,:] f8[:]! b1[:]!")
+@kernel("u1[:] i8[:] i8[:] i8[:] u8[:,:] f8[:]! b1[:]!", over=1)
 def _parse(start: int, stop: int, data: np.ndarray, starts: np.ndarray, ends: np.ndarray,
            offsets: np.ndarray, powers: np.ndarray, out: np.ndarray,
            unresolved: np.ndarray) -> None:

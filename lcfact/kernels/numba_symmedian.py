@@ -33,7 +33,7 @@ def _eig_extremes(a11: float, a12: float, a13: float, a22: float, a23: float,
     return q + 2.0 * p * math.cos(phi), q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
 
 
-@kernel("i8[:] i8[:] f8[:,:] f8[:,:] f8[:,:] f8[:,:] b1[:] f8 f8[:,:]! i8[:]! f8[:]!")
+@kernel("i8[:] i8[:] f8[:,:] f8[:,:] f8[:,:] f8[:,:] b1[:] f8 f8[:,:]! i8[:]! f8[:]!", extra=1)
 def _kernel(start: int, stop: int, first_obs: np.ndarray, view: np.ndarray, xy: F64,
             two: F64, centre: F64, direction: F64, pinhole: np.ndarray, max_cond: float,
             xyz: F64, views: np.ndarray, cond: F64) -> None:
