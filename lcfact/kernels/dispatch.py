@@ -1,6 +1,6 @@
 """The one place that chooses compiled, numpy or pycolmap for a piece of work.
 
-Every compiled kernel (``lcfact.kernels.numba_*``, compiled by numba once per machine and
+Every compiled kernel (``lcfact.kernels.numba_*``, compiled by numba once per install and
 loaded without it: :mod:`lcfact.kernels.native`; numba is a dependency, but lcfact also
 runs without it, numpy only) has a numpy twin that gives the same numbers within roundoff. A
 kernel is used where it saves more time than it costs to load: :data:`GAIN_US` is how much

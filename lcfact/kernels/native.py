@@ -1,6 +1,6 @@
 """The compiled kernels, loaded as machine code without importing numba.
 
-numba compiles (:mod:`lcfact.kernels.build`, in a child process, once per machine, CPU and
+numba compiles (:mod:`lcfact.kernels.build`, in a child process, once per install, CPU and
 version) each kernel of the ``numba_*`` modules into a C function over a range of its loop,
 ``f(start, stop, <each array: its data pointer and shape>, <each scalar>)``, and the object
 code is kept in the per-user cache folder. A run loads it into an LLVM execution engine
