@@ -32,3 +32,9 @@ def test_scale_runner_runs(tmp_path):
     out = run("run.py", "--sizes", "2000,4000", "--cache", str(tmp_path), "--subset", "20",
               "--repeat", "1")
     assert "time ~ observations^" in out and "peak RSS" in out
+
+
+def test_refine_rate_runs():
+    out = run("refine_rate.py", "--runs", "1", str(ROOT / "fixtures" / "colmap-hexgp" /
+                                                   "colmap_sparse" / "0"))
+    assert "refine us/obs, compiled" in out and "| 0 | 863 |" in out
