@@ -173,6 +173,9 @@ def kernel(spec: str, returns: str | None = None, serial: bool = False, over: in
 
 
 def _array(value: Any, arg: Arg, name: str) -> np.ndarray:
+    """``value`` as kernel ``name``'s argument ``arg`` takes it: C-ordered, of its dtype (an
+    input converted if it is not; an output refused, as the kernel's writes would go to a
+    copy)."""
     dtype = _DTYPES[arg.code]
     a = np.asarray(value)
     if a.ndim != arg.ndim:
@@ -195,7 +198,7 @@ def _chunks(n: int) -> list[tuple[int, int]]:
     return list(zip(edges[:-1], edges[1:], strict=True))
 
 
-# ---- the library: object code cached per machine, loaded through llvmlite ---------------
+# ---- the library: object code cached per install and CPU, loaded through llvmlite -------
 
 def cache_dir() -> Path:
     """Where compiled kernels are cached: ``$LCFACT_CACHE_DIR/kernels``, else the platform's
