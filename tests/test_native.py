@@ -29,16 +29,18 @@ def test_helpers_run_only_inside_kernels():
         numba_symmedian._eig_extremes(1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
 
 
-@pytest.mark.parametrize("n, threads", [(0, 2), (1, 2), (2 * native.MIN_CHUNK - 1, 2),
-                                        (2 * native.MIN_CHUNK, 2), (10**6 + 7, 2),
-                                        (10**6, 1), (10**6, 64)])
-def test_chunks_cover_the_range_in_order(monkeypatch, n, threads):
+@pytest.mark.parametrize("grain", [native.MIN_CHUNK, 128])
+@pytest.mark.parametrize("n, threads", [(0, 2), (1, 2), ("2g-1", 2), ("2g", 2),
+                                        (10**6 + 7, 2), (10**6, 1), (10**6, 64)])
+def test_chunks_cover_the_range_in_order(monkeypatch, n, threads, grain):
+    """Pieces of at least ``grain`` iterations ("2g": twice the grain)."""
+    n = {"2g-1": 2 * grain - 1, "2g": 2 * grain}.get(n, n)
     monkeypatch.setattr(native, "workers", lambda: threads)
-    chunks = native._chunks(n)
+    chunks = native._chunks(n, grain)
     assert chunks[0][0] == 0 and chunks[-1][1] == n
     assert all(a[1] == b[0] for a, b in zip(chunks, chunks[1:], strict=False))
-    assert all(b - a >= native.MIN_CHUNK for a, b in chunks) or len(chunks) == 1
-    assert len(chunks) == 1 if threads == 1 or n < 2 * native.MIN_CHUNK else len(chunks) > 1
+    assert all(b - a >= grain for a, b in chunks) or len(chunks) == 1
+    assert len(chunks) == 1 if threads == 1 or n < 2 * grain else len(chunks) > 1
 
 
 @needs_kernels

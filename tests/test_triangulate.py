@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pycolmap
@@ -424,10 +428,17 @@ def test_on_threads_keeps_order_context_and_errors(monkeypatch):
 
     def fn(x: int) -> tuple[int, str]:
         seen.add(threading.get_ident())
+        time.sleep(0.002)
         return x * x, var.get()
 
     assert linalg.on_threads(fn, list(range(50))) == [(x * x, "caller") for x in range(50)]
-    assert threading.get_ident() not in seen  # on worker threads
+    assert len(seen) == 3  # the caller's thread and two kept ones
+
+    def nested(x: int) -> list[tuple[int, str]]:  # the kept threads are busy: fresh ones
+        return linalg.on_threads(fn, [x, x + 1])
+
+    assert linalg.on_threads(nested, [0, 10, 20]) == [
+        [(x * x, "caller"), ((x + 1) ** 2, "caller")] for x in (0, 10, 20)]
 
     def fails(x: int) -> int:
         if x == 7:
@@ -437,3 +448,18 @@ def test_on_threads_keeps_order_context_and_errors(monkeypatch):
     with pytest.raises(ValueError, match="item 7"):
         linalg.on_threads(fails, list(range(20)))
     assert linalg.on_threads(fn, [4]) == [(16, "caller")]
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="no fork")
+def test_on_threads_in_a_forked_child():
+    """A child forked after ``on_threads`` ran gets threads of its own (the parent's kept
+    ones do not exist in it): its call returns instead of waiting forever."""
+    code = ("import os\n"
+            "from lcfact.geometry import linalg\n"
+            "linalg.workers = lambda: 2\n"
+            "assert linalg.on_threads(abs, [-1, -2, -3]) == [1, 2, 3]\n"
+            "pid = os.fork()\n"
+            "if pid == 0:\n"
+            "    os._exit(0 if linalg.on_threads(abs, [-4, -5]) == [4, 5] else 1)\n"
+            "assert os.waitpid(pid, 0)[1] == 0\n")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)

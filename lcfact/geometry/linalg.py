@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextvars
 import os
 import threading
+from _queue import SimpleQueue  # queue's, without its 3 ms import
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
@@ -36,10 +37,11 @@ def det3(m: F64) -> F64:
 
 
 def on_threads(fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
-    """``[fn(x) for x in items]`` on :func:`workers` threads, each item in a copy of the
-    caller's context (the progress shown, :mod:`lcfact.progress`); the first exception an
-    item raises is raised here, once every thread has stopped. One item runs inline. Plain
-    threads: ``concurrent.futures`` costs a small run 10 ms to import."""
+    """``[fn(x) for x in items]`` on :func:`workers` threads (the caller's and kept ones,
+    :class:`_Pool`), each item in a copy of the caller's context (the progress shown,
+    :mod:`lcfact.progress`); the first exception an item raises is raised here, once every
+    thread has stopped. One item runs inline. Plain threads: ``concurrent.futures`` costs a
+    small run 10 ms to import."""
     if len(items) <= 1:
         return [fn(x) for x in items]
     contexts = [contextvars.copy_context() for _ in items]  # of this thread
@@ -59,14 +61,81 @@ def on_threads(fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
             except BaseException as e:  # raised again by the caller's thread
                 failed.append(e)
 
-    threads = [threading.Thread(target=work) for _ in range(min(workers(), len(items)))]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
+    helpers = min(workers(), len(items)) - 1
+    pool = _Pool.take(helpers)
+    if pool is not None:
+        pool.run(work, helpers)
+    else:  # the kept threads are busy (a call from another thread, or from an item)
+        threads = [threading.Thread(target=work) for _ in range(helpers)]
+        for t in threads:
+            t.start()
+        work()
+        for t in threads:
+            t.join()
     if failed:
         raise failed[0]
     return results
+
+
+class _Pool:
+    """Daemon threads kept for :func:`on_threads`, one call at a time: starting and joining
+    a thread costs a call about 0.18 ms, handing work to a kept one 0.02 ms. Made on first
+    use, and again in a forked child (threads do not survive ``fork``)."""
+
+    _kept: _Pool | None = None
+    _making = threading.Lock()
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.busy = threading.Lock()
+        self.jobs: list[SimpleQueue[Callable[[], None]]] = [SimpleQueue() for _ in range(size)]
+        self.done: SimpleQueue[None] = SimpleQueue()
+        for q in self.jobs:
+            threading.Thread(target=self._serve, args=(q,), daemon=True,
+                             name="lcfact-worker").start()
+
+    def _serve(self, jobs: SimpleQueue[Callable[[], None]]) -> None:
+        while True:
+            job = jobs.get()
+            try:
+                job()  # on_threads' work: keeps its items' exceptions
+            finally:
+                self.done.put(None)
+
+    @classmethod
+    def take(cls, size: int) -> _Pool | None:
+        """The kept threads, at least ``size`` of them, reserved for one call (release with
+        :meth:`run`); None if another call has them."""
+        with cls._making:
+            pool = cls._kept
+            if pool is None or pool.size < size:  # (the cores allowed grew)
+                pool = cls._kept = _Pool(size)
+            if not pool.busy.acquire(blocking=False):
+                return None
+            return pool
+
+    def run(self, work: Callable[[], None], helpers: int) -> None:
+        """``work`` on ``helpers`` kept threads and on this one; then the pool is free."""
+        try:
+            for q in self.jobs[:helpers]:
+                q.put(work)
+            work()
+            for _ in range(helpers):
+                self.done.get()
+        except BaseException:  # interrupted while they work: theirs is no longer counted
+            _Pool._kept = None
+            raise
+        self.busy.release()
+
+    @classmethod
+    def forget(cls) -> None:
+        """After ``fork``: the child has none of the parent's threads."""
+        cls._kept = None
+        cls._making = threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_Pool.forget)
 
 
 def per_core(n: int, floor: int, limit: int) -> int:

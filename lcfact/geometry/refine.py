@@ -35,6 +35,15 @@ from lcfact.types import F64
 Project = Callable[[F64], F64]
 """Points (T, 3) -> predicted pixels (M, 2) of every observation."""
 
+DAMPING_START = 1e-9
+"""Levenberg-Marquardt damping of a point's first step (relative to the diagonal of J^T J):
+Gauss-Newton steps, damped only enough to stay bounded where J^T J is singular. From the
+symmedian point these usually land at once: classic LM's 1e-3 start shrinks every step
+along a narrow baseline's depth and costs most points two or three more projections."""
+DAMPING_FAILED = 1e-3
+"""The least damping after a step that raised the cost (classic LM's start); each further
+failure multiplies it by 10, each kept step divides it by 10."""
+
 
 @dataclass(frozen=True)
 class Refinement:
@@ -97,7 +106,7 @@ def refine_points(
 
     r, cost = cost_of(x)
     cost_start = cost.copy()
-    lam = np.full(t_count, 1e-3)
+    lam = np.full(t_count, DAMPING_START)
     converged = ~live
     accepted = np.ones(t_count, dtype=bool)  # the point's last step was kept
     iterations = 0
@@ -139,7 +148,7 @@ def refine_points(
         x[better] = cand[better]
         obs_better = better[track]
         r[obs_better] = r_new[obs_better]
-        lam = np.where(better, lam * 0.1, lam * 10.0)
+        lam = np.where(better, lam * 0.1, np.maximum(lam * 10.0, DAMPING_FAILED))
         accepted = np.where(good, better, accepted)
         # a step that moves the cost by less than rtol, kept or not, ends at the optimum
         converged |= active & (small | flat | (~better & (lam > 1e12)))
@@ -566,7 +575,7 @@ def refine_packed(models: Packed, offsets: NDArray[np.int64], view: NDArray[np.i
     c = np.zeros(t_count)
     c[act] = np.bincount(tr, r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1], minlength=len(act))
     cost_start = c.copy()
-    lam = np.full(t_count, 1e-3)
+    lam = np.full(t_count, DAMPING_START)
     converged = np.zeros(t_count, dtype=bool)
     accepted = np.ones(t_count, dtype=bool)  # the point's last step was kept
     iterations = 0
@@ -629,7 +638,7 @@ def refine_packed(models: Packed, offsets: NDArray[np.int64], view: NDArray[np.i
         better = solvable & (new < old)
         x[act[better]] = cand[better]
         c[act[better]] = new[better]
-        la = np.where(better, la * 0.1, la * 10.0)
+        la = np.where(better, la * 0.1, np.maximum(la * 10.0, DAMPING_FAILED))
         lam[act] = la
         accepted[act] = better
         stop = small | flat | (~better & (la > 1e12))

@@ -45,8 +45,8 @@ KERNEL_MODULES = (
 """The modules whose :func:`kernel` functions are compiled (all at once, by the build)."""
 
 MIN_CHUNK = 4096
-"""Fewest loop iterations a thread is given: below twice this, a kernel runs in the calling
-thread."""
+"""Fewest loop iterations a thread is given (unless the kernel says otherwise, ``grain``):
+below twice this, a kernel runs in the calling thread."""
 
 STUBS = ("NRT_Free", "NRT_MemInfo_call_dtor", "numba_do_raise", "numba_gil_ensure",
          "numba_gil_release", "numba_runtime_build_excinfo_struct", "numba_unpickle")
@@ -116,14 +116,14 @@ class Kernel:
     iterations depend on each other) and returns the sum of the chunks' results for
     ``returns="i8"`` (None for a kernel that returns nothing). ``n`` must be the length of
     argument ``over`` less ``extra`` (1 for CSR offsets), and every output writable: the
-    compiled code checks no bound."""
+    compiled code checks no bound. A thread gets at least ``grain`` iterations."""
 
     def __init__(self, func: Callable[..., Any], spec: str, returns: str | None,
-                 serial: bool, over: int, extra: int) -> None:
+                 serial: bool, over: int, extra: int, grain: int) -> None:
         self.py_func, self.args, self.returns, self.serial = func, parse_spec(spec), returns, serial
         if self.args[over].ndim == 0:
             raise ValueError(f"kernel argument {over} is a scalar: no loop runs over it")
-        self.over, self.extra = over, extra
+        self.over, self.extra, self.grain = over, extra, grain
         self.name = f"{func.__module__}.{func.__qualname__}"
         functools.update_wrapper(self, func)
 
@@ -148,7 +148,7 @@ class Kernel:
         if n != bound:
             raise ValueError(f"{self.name}: {n} iterations over an argument of {bound}")
         fn = library().function(self)
-        chunks = _chunks(n) if not self.serial else [(0, n)]
+        chunks = _chunks(n, self.grain) if not self.serial else [(0, n)]
         results = on_threads(lambda c: fn(*c, *flat), chunks)
         del keep
         return int(sum(results)) if self.returns else None
@@ -163,13 +163,13 @@ class Kernel:
 
 
 def kernel(spec: str, returns: str | None = None, serial: bool = False, over: int = 0,
-           extra: int = 0) -> Callable[[Callable[..., Any]], Kernel]:
+           extra: int = 0, grain: int = MIN_CHUNK) -> Callable[[Callable[..., Any]], Kernel]:
     """Mark a kernel: ``func(start, stop, *args)`` with ``args`` as ``spec`` says
-    (:func:`parse_spec`), its loop over argument ``over`` (less ``extra``); see
-    :class:`Kernel`."""
+    (:func:`parse_spec`), its loop over argument ``over`` (less ``extra``), at least
+    ``grain`` iterations to a thread; see :class:`Kernel`."""
     if returns not in (None, "i8"):
         raise ValueError("a kernel returns nothing or i8 (summed over the chunks)")
-    return lambda func: Kernel(func, spec, returns, serial, over, extra)
+    return lambda func: Kernel(func, spec, returns, serial, over, extra, grain)
 
 
 def _array(value: Any, arg: Arg, name: str) -> np.ndarray:
@@ -188,12 +188,12 @@ def _array(value: Any, arg: Arg, name: str) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=dtype)
 
 
-def _chunks(n: int) -> list[tuple[int, int]]:
-    """``range(n)`` in pieces for the threads: four per thread, of at least MIN_CHUNK."""
+def _chunks(n: int, grain: int = MIN_CHUNK) -> list[tuple[int, int]]:
+    """``range(n)`` in pieces for the threads: four per thread, of at least ``grain``."""
     threads = workers()
-    if threads < 2 or n < 2 * MIN_CHUNK:
+    if threads < 2 or n < 2 * grain:
         return [(0, n)]
-    pieces = max(2, min(4 * threads, n // MIN_CHUNK))
+    pieces = max(2, min(4 * threads, n // grain))
     edges = [n * k // pieces for k in range(pieces + 1)]
     return list(zip(edges[:-1], edges[1:], strict=True))
 

@@ -29,6 +29,7 @@ from lcfact.geometry.camera_models import (
     Packed,
 )
 from lcfact.geometry.cheirality import Cheirality
+from lcfact.geometry.refine import DAMPING_FAILED, DAMPING_START
 from lcfact.kernels.native import helper, kernel
 from lcfact.types import F64
 
@@ -286,7 +287,7 @@ def _normal_equations(first: int, last: int, view: np.ndarray, ox: F64, oy: F64,
 
 
 @kernel("i8[:] i8[:] f8[:] f8[:] i8[:] f8[:,:] f8[:,:] f8[:,:] i8 f8 f8[:,:]! f8[:]! f8[:]! "
-        "b1[:]! i8[:]!", extra=1)
+        "b1[:]! i8[:]!", extra=1, grain=128)  # 128 tracks: ~0.1 ms, 5 thread hand-offs
 def _kernel(t0: int, t1: int, first_obs: np.ndarray, view: np.ndarray, ox: F64, oy: F64,
             code: np.ndarray, intr: F64, mats: F64, start: F64, max_iterations: int,
             rtol: float, xyz: F64, cost_start: F64, cost_out: F64, converged: np.ndarray,
@@ -304,7 +305,7 @@ def _kernel(t0: int, t1: int, first_obs: np.ndarray, view: np.ndarray, ox: F64, 
         cost, h00, h01, h02, h11, h12, h22, g0, g1, g2 = _normal_equations(
             a, b, view, ox, oy, code, intr, mats, x0, x1, x2)
         cost_start[t] = cost
-        lam = 1e-3
+        lam = DAMPING_START
         done = False
         accepted = True  # the last step was kept
         it = 0
@@ -344,7 +345,7 @@ def _kernel(t0: int, t1: int, first_obs: np.ndarray, view: np.ndarray, ox: F64, 
                 lam *= 0.1
                 done = small or flat
             else:
-                lam *= 10.0
+                lam = max(lam * 10.0, DAMPING_FAILED)
                 done = small or flat or lam > 1e12
         xyz[t, 0], xyz[t, 1], xyz[t, 2] = x0, x1, x2
         cost_out[t] = cost
