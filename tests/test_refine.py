@@ -12,7 +12,13 @@ from conftest import ROOT
 
 from lcfact import read_scene
 from lcfact.geometry.camera_models import Packed, pack
-from lcfact.geometry.refine import project_packed, refine_packed, refine_points
+from lcfact.geometry.refine import (
+    in_inverse_depth,
+    project_packed,
+    refine_packed,
+    refine_points,
+)
+from lcfact.kernels import dispatch
 from lcfact.kernels.factorize import factorize
 from lcfact.kernels.observations import reproject
 from lcfact.kernels.triangulate import triangulate
@@ -184,3 +190,58 @@ def test_a_run_without_numba_imports_no_pycolmap():
                          capture_output=True, text=True, check=True,
                          env={**__import__("os").environ, "LCFACT_NO_JIT": "1"})
     assert out.stdout.strip().splitlines()[-1] == "False"
+
+
+def test_a_step_in_inverse_depth_is_straight_there(rng):
+    """``x + e / k`` has the inverse-depth coordinates ``(u/z, v/z, 1/z)`` of ``x`` plus
+    their linear change along ``e`` (the Gauss-Newton step taken in those coordinates);
+    where that change passes through infinity (k <= 0), and for a parallel view, the step
+    stays straight."""
+    n = 2000
+    view = rng.normal(size=(n, 3, 4))
+    x, e = rng.normal(size=(n, 3)), 0.3 * rng.normal(size=(n, 3))
+    c = np.einsum("nij,nj->ni", view[:, :, :3], x) + view[:, :, 3]
+    dc = np.einsum("nij,nj->ni", view[:, :, :3], e)
+    keep = np.abs(c[:, 2]) > 0.3
+    view, x, e, c, dc = view[keep], x[keep], e[keep], c[keep], dc[keep]
+    factor = in_inverse_depth(tuple(x.T), tuple(e.T), tuple(view[:, 2].T))
+    z, dz = c[:, 2], dc[:, 2]
+    linear = np.stack([c[:, 0] / z + dc[:, 0] / z - c[:, 0] * dz / z**2,
+                       c[:, 1] / z + dc[:, 1] / z - c[:, 1] * dz / z**2, 1 / z - dz / z**2], 1)
+    moved = np.einsum("nij,nj->ni", view[:, :, :3], x + factor[:, None] * e) + view[:, :, 3]
+    ahead = 1 - dz / z > 0
+    assert ahead.sum() > 500 and (~ahead).sum() > 20
+    got = moved[:, :2] / moved[:, 2:], 1 / moved[:, 2]
+    np.testing.assert_allclose(np.column_stack(got)[ahead], linear[ahead], rtol=1e-9,
+                               atol=1e-9 * np.abs(linear[ahead]).max())
+    np.testing.assert_array_equal(factor[~ahead], 1.0)
+    parallel = (np.zeros(len(x)), np.zeros(len(x)), np.zeros(len(x)), np.ones(len(x)))
+    np.testing.assert_array_equal(in_inverse_depth(tuple(x.T), tuple(e.T), parallel), 1.0)
+
+
+@pytest.mark.parametrize("model", ["OPENCV", "OPENCV_FISHEYE"])
+@pytest.mark.parametrize("compiled", [False, True])
+def test_narrow_baselines_converge_in_one_step(model, compiled, tmp_path):
+    """1000 images 0.36 degrees apart on the ring, each point seen by 2-8 consecutive ones:
+    from the symmedian point the first Gauss-Newton step in inverse depth lands, the second
+    confirms it, and every point converges within 3 iterations (straight steps took 4, and
+    more from classic LM's damping of 1e-3)."""
+    if compiled and not dispatch.usable():
+        pytest.skip("the compiled kernels do not load here")
+    scene = read_scene(str(write_model(tmp_path / "m", 20000, model, per_image=True,
+                                       images=1000)))
+    packed = pack(scene)
+    assert packed is not None
+    start = triangulate(scene, factorize(scene.cameras), jit=False).xyz
+    g = scene.by_track
+    view, xy = g.sort(scene.obs_view), g.sort(scene.obs_xy)
+    if compiled:
+        from lcfact.kernels import numba_camera_models
+
+        xyz, cost_start, cost, converged, iterations = numba_camera_models.refine_tracks(
+            g.offsets, view, xy, start, packed, 50, 1e-10)
+    else:
+        r = refine_packed(packed, g.offsets, view, xy, start)
+        cost_start, cost, converged, iterations = r.cost_start, r.cost, r.converged, r.iterations
+    assert converged.all() and (cost <= cost_start).all()
+    assert iterations <= 3

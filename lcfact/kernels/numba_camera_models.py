@@ -300,8 +300,9 @@ def _kernel(t0: int, t1: int, first_obs: np.ndarray, view: np.ndarray, ox: F64, 
         a, b = first_obs[t], first_obs[t + 1]
         x0, x1, x2 = start[t, 0], start[t, 1], start[t, 2]
         xyz[t, 0], xyz[t, 1], xyz[t, 2] = x0, x1, x2
-        if not (math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x2)):
+        if not (math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x2)) or a == b:
             continue
+        ref = mats[view[a]]
         cost, h00, h01, h02, h11, h12, h22, g0, g1, g2 = _normal_equations(
             a, b, view, ox, oy, code, intr, mats, x0, x1, x2)
         cost_start[t] = cost
@@ -331,6 +332,11 @@ def _kernel(t0: int, t1: int, first_obs: np.ndarray, view: np.ndarray, ox: F64, 
             if accepted and pred <= rtol * max(cost, 1e-300):
                 done = True
                 break
+            # geometry.refine.in_inverse_depth: the step in inverse depth of the first view
+            k = 1.0 - (ref[8] * e0 + ref[9] * e1 + ref[10] * e2) / (
+                ref[8] * x0 + ref[9] * x1 + ref[10] * x2 + ref[11])
+            if k > 0.0 and k < math.inf:
+                e0, e1, e2 = e0 / k, e1 / k, e2 / k
             n0, n1, n2 = x0 + e0, x1 + e1, x2 + e2
             new, k00, k01, k02, k11, k12, k22, f0, f1, f2 = _normal_equations(
                 a, b, view, ox, oy, code, intr, mats, n0, n1, n2)
