@@ -38,7 +38,7 @@ GAIN_US = {
     "symmedian": 0.07,
     "camera_models": 0.15,
     "angles": 0.13,
-    "refine": 1.6,
+    "refine": 0.75,
     "colmap_records": 0.5,
     "colmap_keypoints": 0.08,
     "decimals": 0.027,
@@ -48,18 +48,18 @@ the benchmark corpus (1e5-2e6 observations, one camera per image or shared, SIMP
 OPENCV, FULL_OPENCV, OPENCV_FISHEYE; numpy on two cores against the compiled kernel loaded):
 per camera to factorize; per observation to triangulate symmedian points (0.07-0.16), for
 each pass of undistortion or reprojection (0.11-0.55), for the triangulation angles
-(0.13-0.14) and to refine (analytic Jacobians on both paths: numpy 2.0-2.7, compiled 0.2-0.5
-per observation); per point record of a binary COLMAP file (0.47-0.5); per keypoint of its
+(0.13-0.14) and to refine (analytic Jacobians on both paths, Gauss-Newton steps in inverse
+depth: numpy 0.88-1.04, compiled 0.10-0.18 per observation from 1e5); per point record of a binary COLMAP file (0.47-0.5); per keypoint of its
 images.bin (numpy 100 ns, compiled 10; 2e6 keypoints); per character of a
 text COLMAP model's keypoint and point lines (0.027-0.043: numpy 36-52 ns, compiled 9, on
 the 1e6-observation text model's images.txt and points3D.txt)."""
 
 
-FIXED_GAIN_SECONDS = {"refine": 0.005}
+FIXED_GAIN_SECONDS = {"refine": 0.006}
 """Seconds the compiled kernel saves whatever the size, where its numpy twin has a cost of
 its own per run: the numpy refinement's iterations over the shrinking set of points not yet
-converged (4.9 ms + 1.69 us per observation in process, against 0.17-0.37 us compiled, on
-the corpus from 1e4 to 1e6 observations)."""
+converged (what refining adds to a triangulation in process, 1e4 observations: numpy 17.3
+ms, compiled 1.8; 1e5: 106 and 15)."""
 
 
 PYCOLMAP_SECONDS = 0.18
