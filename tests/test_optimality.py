@@ -1,6 +1,7 @@
 """Refined points are per-point L2 optima, checked independently: scipy's ``least_squares``,
 started at lcfact's refined point and projecting through pycolmap's own camera model (or the
-3x4 matrix for linear cameras), lowers no point's cost by more than 1e-6 relative."""
+3x4 matrix for linear cameras), lowers no point's cost by more than 1e-6 relative, for the
+numpy and for the compiled refinement."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import scipy.optimize
 from conftest import BARTOSZEK, DINO, HEXGP_BIN, HOUSE, ROOT
 
 import lcfact
+from lcfact.kernels import dispatch
 
 SAMPLE = 150
 """Points checked per model (a seeded sample), each a small least-squares problem."""
@@ -55,14 +57,17 @@ def _models():
     return write_model
 
 
+@pytest.mark.parametrize("jit", [False, True], ids=["numpy", "compiled"])
 @pytest.mark.parametrize("source", ["house", "dino", "bartoszek", "hexgp", "OPENCV_FISHEYE",
                                     "FULL_OPENCV"])
-def test_refined_points_are_l2_optima(source, tmp_path):
+def test_refined_points_are_l2_optima(source, jit, tmp_path):
+    if jit and not dispatch.usable():
+        pytest.skip("the compiled kernels do not load here")
     paths = {"house": HOUSE, "dino": DINO, "bartoszek": BARTOSZEK, "hexgp": HEXGP_BIN}
     path = paths.get(source) or _models()(tmp_path / "m", 20_000, source)
     scene = lcfact.read(str(path))
     factors = lcfact.factorize(scene.cameras)
-    refined = lcfact.triangulate(scene, factors, refine=True).refined
+    refined = lcfact.triangulate(scene, factors, refine=True, jit=jit).refined
     assert refined is not None
     live = np.flatnonzero(np.isfinite(refined.xyz).all(axis=1) & (scene.by_track.sizes >= 2))
     sample = np.random.default_rng(0).choice(live, min(SAMPLE, len(live)), replace=False)
