@@ -245,3 +245,49 @@ def test_narrow_baselines_converge_in_one_step(model, compiled, tmp_path):
         cost_start, cost, converged, iterations = r.cost_start, r.cost, r.converged, r.iterations
     assert converged.all() and (cost <= cost_start).all()
     assert iterations <= 3
+
+
+def test_both_paths_step_straight_where_inverse_depth_passes_infinity(tmp_path):
+    """Points started at a tenth of their depth along their first view's ray: there most
+    first Gauss-Newton steps more than double that depth (k = 1 - dz/z <= 0), so they are taken
+    straight (in inverse depth it would pass through infinity and land behind the view).
+    One iteration on each path gives ``start + e`` for those points, the compiled kernel's
+    within roundoff of numpy's."""
+    if not dispatch.usable():
+        pytest.skip("the compiled kernels do not load here")
+    from lcfact.kernels import numba_camera_models
+
+    scene = read_scene(str(write_model(tmp_path / "m", 4000, "OPENCV", per_image=True,
+                                       images=100)))
+    packed = pack(scene)
+    assert packed is not None
+    g = scene.by_track
+    view, xy = g.sort(scene.obs_view), g.sort(scene.obs_xy)
+    pose = packed.transform[view[g.offsets[:-1]]].reshape(-1, 3, 4)
+    centre = -np.einsum("nji,nj->ni", pose[:, :, :3], pose[:, :, 3])
+    start = centre + 0.1 * (triangulate(scene, factorize(scene.cameras), jit=False).xyz - centre)
+
+    track = np.repeat(np.arange(len(start)), np.diff(g.offsets))
+    p, jac, _ = project_packed(packed, view, start[track])
+    assert jac is not None
+    r = p - xy
+    h = np.zeros((len(start), 3, 3))
+    np.add.at(h, track, np.einsum("mki,mkj->mij", jac, jac))
+    grad = np.zeros((len(start), 3))
+    np.add.at(grad, track, np.einsum("mki,mk->mi", jac, r))
+    e = -np.linalg.solve(h, grad[..., None])[..., 0]  # Gauss-Newton (damping 1e-9 aside)
+    row = pose[:, 2]
+    k = 1 - np.einsum("ni,ni->n", row[:, :3], e) / (
+        np.einsum("ni,ni->n", row[:, :3], start) + row[:, 3])
+    through = k <= 0
+    assert through.sum() > 100 and (~through).sum() > 0
+    np.testing.assert_array_equal(
+        in_inverse_depth(tuple(start.T), tuple(e.T), tuple(row.T))[through], 1.0)
+
+    numpy_step = refine_packed(packed, g.offsets, view, xy, start, max_iterations=1).xyz
+    compiled_step = numba_camera_models.refine_tracks(g.offsets, view, xy, start, packed, 1,
+                                                      1e-10)[0]
+    scale = np.abs(e[through]).max()
+    np.testing.assert_allclose(numpy_step[through], (start + e)[through], rtol=0,
+                               atol=1e-6 * scale)
+    np.testing.assert_allclose(compiled_step, numpy_step, rtol=0, atol=1e-9 * scale)

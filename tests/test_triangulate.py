@@ -451,15 +451,85 @@ def test_on_threads_keeps_order_context_and_errors(monkeypatch):
 
 
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="no fork")
-def test_on_threads_in_a_forked_child():
-    """A child forked after ``on_threads`` ran gets threads of its own (the parent's kept
-    ones do not exist in it): its call returns instead of waiting forever."""
-    code = ("import os\n"
+@pytest.mark.parametrize("busy", [False, True])
+def test_on_threads_in_a_forked_child(busy):
+    """A process forks with no kept thread left where they are idle (they stop before the
+    fork: Python 3.12 warns at a fork with several threads), and a child forked while they
+    work, from an item, gets threads of its own (the parent's do not exist in it): either
+    way the child's call returns instead of waiting forever."""
+    code = ("import os, threading\n"
             "from lcfact.geometry import linalg\n"
             "linalg.workers = lambda: 2\n"
-            "assert linalg.on_threads(abs, [-1, -2, -3]) == [1, 2, 3]\n"
-            "pid = os.fork()\n"
-            "if pid == 0:\n"
+            "def child():\n"
             "    os._exit(0 if linalg.on_threads(abs, [-4, -5]) == [4, 5] else 1)\n"
-            "assert os.waitpid(pid, 0)[1] == 0\n")
+            "def kept():\n"
+            "    return [t for t in threading.enumerate() if t.name == 'lcfact-worker']\n"
+            "def item(x):\n"
+            "    if x == 0 and threading.current_thread() is threading.main_thread():\n"
+            "        pid = os.fork()\n"
+            "        if pid == 0:\n"
+            "            child()\n"
+            "        assert os.waitpid(pid, 0)[1] == 0\n"
+            "        return 'forked'\n"
+            "    return abs(x)\n"
+            "assert linalg.on_threads(abs, [-1, -2, -3]) == [1, 2, 3]\n"
+            "assert len(kept()) == 1\n"
+            f"if {busy}:\n"
+            "    linalg.on_threads(lambda x: x, [0, 1])  # warm\n"
+            "    forked = []\n"
+            "    while 'forked' not in forked:  # until the caller's thread takes item 0\n"
+            "        forked = linalg.on_threads(item, [0, -1, -2, -3])\n"
+            "else:\n"
+            "    pid = os.fork()\n"
+            "    if pid == 0:\n"
+            "        child()\n"
+            "    assert not kept()\n"
+            "    assert os.waitpid(pid, 0)[1] == 0\n"
+            "assert linalg.on_threads(abs, [-6, -7]) == [6, 7]\n")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+def test_on_threads_keeps_no_stray_threads(monkeypatch):
+    """The kept threads number ``workers() - 1`` whatever the calls' sizes; where more
+    cores are allowed, or a call is interrupted while it waits, the replaced threads stop."""
+    import threading
+
+    from lcfact.geometry import linalg
+
+    def kept() -> list[threading.Thread]:
+        return [t for t in threading.enumerate() if t.name == "lcfact-worker"]
+
+    linalg._Pool.stop_idle()
+    assert not kept()
+    monkeypatch.setattr(linalg, "workers", lambda: 8)
+    for n in range(2, 17):
+        assert linalg.on_threads(abs, list(range(-n, 0))) == list(range(n, 0, -1))
+    assert len(kept()) == 7
+    first = linalg._Pool._kept
+    assert first is not None
+
+    monkeypatch.setattr(linalg, "workers", lambda: 12)
+    assert linalg.on_threads(abs, list(range(-20, 0))) == list(range(20, 0, -1))
+    for t in first.threads:
+        t.join(timeout=10)
+    assert len(kept()) == 11
+
+    pool = linalg._Pool._kept
+    assert pool is not None
+    done = pool.done
+
+    class Interrupted:
+        def get(self) -> None:
+            raise KeyboardInterrupt
+
+        def put(self, x: None) -> None:
+            done.put(x)
+
+    monkeypatch.setattr(pool, "done", Interrupted())
+    with pytest.raises(KeyboardInterrupt):
+        linalg.on_threads(lambda x: time.sleep(0.01), list(range(40)))
+    for t in pool.threads:
+        t.join(timeout=10)
+    assert not kept() and linalg._Pool._kept is None
+    assert linalg.on_threads(abs, [-1, -2]) == [1, 2]
+    linalg._Pool.stop_idle()

@@ -5,8 +5,8 @@ from __future__ import annotations
 import contextvars
 import os
 import threading
-from _queue import SimpleQueue  # queue's, without its 3 ms import
 from collections.abc import Callable, Sequence
+from queue import SimpleQueue
 from typing import Any, TypeVar
 
 import numpy as np
@@ -64,7 +64,11 @@ def on_threads(fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
     helpers = min(workers(), len(items)) - 1
     pool = _Pool.take(helpers)
     if pool is not None:
-        pool.run(work, helpers)
+        try:
+            pool.run(work, helpers)
+        except BaseException as e:  # interrupted while waiting: the helpers stop
+            failed.append(e)
+            raise
     else:  # the kept threads are busy (a call from another thread, or from an item)
         threads = [threading.Thread(target=work) for _ in range(helpers)]
         for t in threads:
@@ -80,7 +84,10 @@ def on_threads(fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
 class _Pool:
     """Daemon threads kept for :func:`on_threads`, one call at a time: starting and joining
     a thread costs a call about 0.18 ms, handing work to a kept one 0.02 ms. Made on first
-    use, and again in a forked child (threads do not survive ``fork``)."""
+    use with ``workers() - 1`` threads, and made again where more cores are allowed, after
+    an interrupted call and after ``fork``; the replaced threads stop (none is left waiting).
+    Before ``fork`` the idle threads stop, so that the process forks with one thread (Python
+    3.12 warns at a ``fork`` of a process with several)."""
 
     _kept: _Pool | None = None
     _making = threading.Lock()
@@ -88,19 +95,25 @@ class _Pool:
     def __init__(self, size: int) -> None:
         self.size = size
         self.busy = threading.Lock()
-        self.jobs: list[SimpleQueue[Callable[[], None]]] = [SimpleQueue() for _ in range(size)]
+        self.jobs: list[SimpleQueue[Callable[[], None] | None]] = [
+            SimpleQueue() for _ in range(size)]
         self.done: SimpleQueue[None] = SimpleQueue()
-        for q in self.jobs:
-            threading.Thread(target=self._serve, args=(q,), daemon=True,
-                             name="lcfact-worker").start()
+        self.threads = [threading.Thread(target=self._serve, args=(q,), daemon=True,
+                                         name="lcfact-worker") for q in self.jobs]
+        for t in self.threads:
+            t.start()
 
-    def _serve(self, jobs: SimpleQueue[Callable[[], None]]) -> None:
-        while True:
-            job = jobs.get()
+    def _serve(self, jobs: SimpleQueue[Callable[[], None] | None]) -> None:
+        while (job := jobs.get()) is not None:  # None: stop
             try:
                 job()  # on_threads' work: keeps its items' exceptions
             finally:
                 self.done.put(None)
+
+    def _stop(self) -> None:
+        """Each thread stops once its current job is done."""
+        for q in self.jobs:
+            q.put(None)
 
     @classmethod
     def take(cls, size: int) -> _Pool | None:
@@ -108,8 +121,10 @@ class _Pool:
         :meth:`run`); None if another call has them."""
         with cls._making:
             pool = cls._kept
-            if pool is None or pool.size < size:  # (the cores allowed grew)
-                pool = cls._kept = _Pool(size)
+            if pool is None or pool.size < size:
+                if pool is not None and pool.busy.acquire(blocking=False):
+                    pool._stop()  # idle: its threads go
+                pool = cls._kept = _Pool(max(size, workers() - 1))
             if not pool.busy.acquire(blocking=False):
                 return None
             return pool
@@ -122,10 +137,29 @@ class _Pool:
             work()
             for _ in range(helpers):
                 self.done.get()
-        except BaseException:  # interrupted while they work: theirs is no longer counted
-            _Pool._kept = None
+        except BaseException:  # interrupted: the threads stop after their jobs
+            with _Pool._making:
+                if _Pool._kept is self:
+                    _Pool._kept = None
+            self._stop()
             raise
-        self.busy.release()
+        with _Pool._making:
+            if _Pool._kept is self:
+                self.busy.release()
+                return
+        self._stop()  # replaced while it worked
+
+    @classmethod
+    def stop_idle(cls) -> None:
+        """Before ``fork``: the kept threads, if no call has them, stop and are joined."""
+        with cls._making:
+            pool = cls._kept
+            if pool is None or not pool.busy.acquire(blocking=False):
+                return
+            cls._kept = None
+        pool._stop()
+        for t in pool.threads:
+            t.join()
 
     @classmethod
     def forget(cls) -> None:
@@ -135,7 +169,7 @@ class _Pool:
 
 
 if hasattr(os, "register_at_fork"):
-    os.register_at_fork(after_in_child=_Pool.forget)
+    os.register_at_fork(before=_Pool.stop_idle, after_in_child=_Pool.forget)
 
 
 def per_core(n: int, floor: int, limit: int) -> int:

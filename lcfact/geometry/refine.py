@@ -177,15 +177,17 @@ def predicted_decrease(h: tuple[F64, ...], g: tuple[F64, ...], e: tuple[F64, ...
 
 def in_inverse_depth(x: tuple[F64, ...], e: tuple[F64, ...], row: tuple[F64, ...],
                      ) -> F64:
-    """The factor that turns a Gauss-Newton step ``e`` from ``x`` into the same step taken
-    in inverse depth of a reference view (``1 / k``, ``k = 1 - dz / z``: ``z`` the view's
-    depth of ``x``, ``dz`` that of ``e``, from its third row ``row`` = (r0, r1, r2, r3)), or 1
-    where ``k`` is not positive (the step would pass through infinity). In the view's
-    coordinates ``(u/z, v/z, 1/z)`` a straight step maps back to the same line through
-    ``x``, ``x + e / k``. The projections of a point seen along a narrow baseline are
-    nearly linear there, so the steps land: on the corpus 2.0-2.1 projections per point
-    instead of 2.1-3.1 (straight steps). A parallel view's row is (0, 0, 0, w): k = 1.
-    The compiled kernel takes the same step."""
+    """The factor that maps a step ``e`` from ``x`` into inverse depth of a reference view
+    (``1 / k``, ``k = 1 - dz / z``: ``z`` the view's depth of ``x``, ``dz`` that of ``e``,
+    from its third row ``row`` = (r0, r1, r2, r3)), or 1 where ``k`` is not positive or not
+    finite (the step would pass through infinity). In the view's coordinates
+    ``(u/z, v/z, 1/z)`` the step's linear change maps back to the same line through ``x``,
+    ``x + e / k``: for an undamped Gauss-Newton step, the Gauss-Newton step taken in those
+    coordinates (a damped one is damped in ``x``, then mapped). The projections of a point
+    seen along a narrow baseline are nearly linear there, so the steps land: 2.0-2.1
+    iterations per point on the corpus (``refine-rate-2026-12-17-b.md``; 3.6-5.9 with
+    straight steps). A parallel view's row is (0, 0, 0, w): k = 1. The compiled kernel takes
+    the same step."""
     x0, x1, x2 = x
     e0, e1, e2 = e
     r0, r1, r2, r3 = row

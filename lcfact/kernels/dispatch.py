@@ -49,18 +49,18 @@ OPENCV, FULL_OPENCV, OPENCV_FISHEYE; numpy on two cores against the compiled ker
 per camera to factorize; per observation to triangulate symmedian points (0.07-0.16), for
 each pass of undistortion or reprojection (0.11-0.55), for the triangulation angles
 (0.13-0.14) and to refine (analytic Jacobians on both paths, Gauss-Newton steps in inverse
-depth: numpy 0.88-1.04, compiled 0.10-0.18 per observation from 1e5); per point record of a
-binary COLMAP file (0.47-0.5); per keypoint of its images.bin (numpy 100 ns, compiled 10;
-2e6 keypoints); per character of a text COLMAP model's keypoint and point lines
-(0.027-0.043: numpy 36-52 ns, compiled 9, on the 1e6-observation text model's images.txt and
-points3D.txt)."""
+depth: numpy 1.00-1.60, compiled 0.145-0.253 per observation from 1e5,
+``refine-rate-2026-12-17-b.md``); per point record of a binary COLMAP file (0.47-0.5); per
+keypoint of its images.bin (numpy 100 ns, compiled 10; 2e6 keypoints); per character of a
+text COLMAP model's keypoint and point lines (0.027-0.043: numpy 36-52 ns, compiled 9, on the
+1e6-observation text model's images.txt and points3D.txt)."""
 
 
 FIXED_GAIN_SECONDS = {"refine": 0.006}
 """Seconds the compiled kernel saves whatever the size, where its numpy twin has a cost of
 its own per run: the numpy refinement's iterations over the shrinking set of points not yet
-converged (what refining adds to a triangulation in process, 1e4 observations: numpy 17.3
-ms, compiled 1.8; 1e5: 106 and 15)."""
+converged (what refining adds to a triangulation in process, ``refine-rate-2026-12-17-b.md``:
+1e4 observations, numpy 17.4 ms, compiled 1.7; 1e5 OPENCV, 159 and 14.5)."""
 
 
 PYCOLMAP_SECONDS = 0.18
