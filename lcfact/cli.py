@@ -196,7 +196,8 @@ def cli() -> None:
 
     \b
     Exit status: 0 ok, 1 some images' projections invalid or a gate failed, 2 bad input or
-    usage. Every command prints tables on a terminal and JSON elsewhere (--json, --table).
+    usage, 130 interrupted (Ctrl-C). Every command prints tables on a terminal and JSON
+    elsewhere (--json, --table).
     """
 
 
@@ -724,5 +725,15 @@ def info(input: str, fmt: str | None, as_json: bool, table: bool,
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """Console-script entry point."""
-    cli.main(args=list(argv) if argv is not None else None, prog_name="lcfact")
+    """Console-script entry point: click's own handling, except that an interrupt (Ctrl-C)
+    exits with 130, as a shell reports a command stopped by SIGINT (1 is a failed gate)."""
+    try:
+        code = cli.main(args=list(argv) if argv is not None else None, prog_name="lcfact",
+                        standalone_mode=False)
+    except click.Abort:
+        click.echo("Aborted!", err=True)
+        sys.exit(130)
+    except click.ClickException as e:
+        e.show()
+        sys.exit(e.exit_code)
+    sys.exit(code if isinstance(code, int) else 0)

@@ -10,6 +10,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -341,6 +342,35 @@ def test_sigkill_never_leaves_a_partial_model(tmp_path, encoding):
             if not previous and out.exists():
                 shutil.rmtree(out)
     assert len(hits) >= 4, hits  # the later moments are short: a kill may come too late
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGINT") or sys.platform == "win32",
+                    reason="POSIX signals")
+def test_ctrl_c_exits_130_with_no_traceback_and_no_output(tmp_path):
+    """SIGINT (Ctrl-C) to a real ``lcfact triangulate --refine`` at once and later (as it
+    imports and reads, then refining or writing): exit status 130 (not 1, a failed gate's),
+    ``Aborted!`` on stderr, no traceback, and none of its output files or temporaries left."""
+    sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
+    from synth import write_model
+
+    model = write_model(tmp_path / "in", 300_000, "OPENCV", per_image=True, images=300)
+    # the console script's entry point, once Python and lcfact.cli are imported
+    entry = ("import sys; from lcfact.cli import main; print('ready', file=sys.stderr, "
+             "flush=True); main(sys.argv[1:])")
+    command = [sys.executable, "-c", entry, "triangulate", str(model), "--refine",
+               "--output", str(tmp_path / "out"), "--ply", str(tmp_path / "p.ply"), "--json"]
+    env = {**os.environ, "LCFACT_NO_JIT": "1"}
+    for delay in (0.0, 0.5):
+        proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                env=env, text=True)
+        assert proc.stderr is not None and proc.stderr.readline() == "ready\n"
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+        assert proc.returncode == 130, (delay, proc.returncode, stderr)
+        assert stderr.endswith("Aborted!\n") and "Traceback" not in stderr, stderr
+        assert stdout == ""
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["in"]
 
 
 # ------------------------------------------------------------------------------ more refusals
