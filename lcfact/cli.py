@@ -34,11 +34,17 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 
 class _Group(click.Group):
-    """Maps every :class:`LcfactError` to ``Error: ...`` and exit status 2, in one place."""
+    """Maps every :class:`LcfactError` to ``Error: ...`` and exit status 2, and an
+    interrupt (Ctrl-C) to ``Aborted!`` and 130, as a shell reports a command stopped by
+    SIGINT (click's own 1 is a failed gate's status), in one place."""
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
             return super().invoke(ctx)
+        except KeyboardInterrupt:
+            click.echo(err=True)  # closes the terminal's ^C
+            click.echo("Aborted!", err=True)
+            ctx.exit(130)
         except LcfactError as exc:
             click.echo(f"Error: {exc}", err=True)
             ctx.exit(2)
@@ -725,15 +731,5 @@ def info(input: str, fmt: str | None, as_json: bool, table: bool,
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """Console-script entry point: click's own handling, except that an interrupt (Ctrl-C)
-    exits with 130, as a shell reports a command stopped by SIGINT (1 is a failed gate)."""
-    try:
-        code = cli.main(args=list(argv) if argv is not None else None, prog_name="lcfact",
-                        standalone_mode=False)
-    except click.Abort:
-        click.echo("Aborted!", err=True)
-        sys.exit(130)
-    except click.ClickException as e:
-        e.show()
-        sys.exit(e.exit_code)
-    sys.exit(code if isinstance(code, int) else 0)
+    """Console-script entry point."""
+    cli.main(args=list(argv) if argv is not None else None, prog_name="lcfact")

@@ -290,4 +290,6 @@ def test_both_paths_step_straight_where_inverse_depth_passes_infinity(tmp_path):
     scale = np.abs(e[through]).max()
     np.testing.assert_allclose(numpy_step[through], (start + e)[through], rtol=0,
                                atol=1e-6 * scale)
-    np.testing.assert_allclose(compiled_step, numpy_step, rtol=0, atol=1e-9 * scale)
+    # each point to roundoff of its own step (1/k magnifies the step's rounding)
+    step = np.linalg.norm(numpy_step - start, axis=1)
+    assert (np.abs(compiled_step - numpy_step).max(axis=1) <= 1e-9 * step + 1e-12 * scale).all()

@@ -212,6 +212,14 @@ def test_subprocess_refusal_has_no_traceback(work):
     assert digest(work / "sparse") == before
 
 
+@pytest.mark.skipif(sys.platform == "win32", reason="POSIX shell")
+def test_closed_standard_input_is_refused(tmp_path):
+    """``lcfact factorize - <&-``: standard input closed is one line and exit 2."""
+    res = subprocess.run(["sh", "-c", 'exec "$0" -m lcfact factorize - <&-', sys.executable],
+                         capture_output=True, text=True, cwd=tmp_path)
+    assert (res.returncode, res.stderr) == (2, "Error: -: standard input is closed\n")
+
+
 def test_non_empty_folder_needs_overwrite(work):
     foreign = work / "mine"
     foreign.mkdir()
@@ -344,23 +352,30 @@ def test_sigkill_never_leaves_a_partial_model(tmp_path, encoding):
     assert len(hits) >= 4, hits  # the later moments are short: a kill may come too late
 
 
-@pytest.mark.skipif(not hasattr(signal, "SIGINT") or sys.platform == "win32",
-                    reason="POSIX signals")
-def test_ctrl_c_exits_130_with_no_traceback_and_no_output(tmp_path):
+@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+def test_ctrl_c_exits_130_with_no_traceback_and_no_partial_output(tmp_path):
     """SIGINT (Ctrl-C) to a real ``lcfact triangulate --refine`` at once and later (as it
-    imports and reads, then refining or writing): exit status 130 (not 1, a failed gate's),
-    ``Aborted!`` on stderr, no traceback, and none of its output files or temporaries left."""
+    reads, then refining or writing): exit status 130 (not 1, a failed gate's), ``Aborted!``
+    on stderr, no traceback, and no temporary or half-written output left (a model finished
+    before the interrupt is complete)."""
     sys.path.insert(0, str(ROOT / "tests" / "benchmarks"))
     from synth import write_model
 
+    from lcfact import read_scene
+
     model = write_model(tmp_path / "in", 300_000, "OPENCV", per_image=True, images=300)
-    # the console script's entry point, once Python and lcfact.cli are imported
-    entry = ("import sys; from lcfact.cli import main; print('ready', file=sys.stderr, "
-             "flush=True); main(sys.argv[1:])")
+    points = read_scene(str(model)).num_tracks
+    # the console script, saying "ready" once the command runs (click's handling around it)
+    entry = ("import sys; from lcfact import cli; invoke = cli._Group.invoke\n"
+             "def ready(self, ctx):\n"
+             "    print('ready', file=sys.stderr, flush=True)\n"
+             "    return invoke(self, ctx)\n"
+             "cli._Group.invoke = ready; cli.main(sys.argv[1:])")
+    out = tmp_path / "out"
     command = [sys.executable, "-c", entry, "triangulate", str(model), "--refine",
-               "--output", str(tmp_path / "out"), "--ply", str(tmp_path / "p.ply"), "--json"]
+               "--output", str(out), "--ply", str(tmp_path / "p.ply"), "--json"]
     env = {**os.environ, "LCFACT_NO_JIT": "1"}
-    for delay in (0.0, 0.5):
+    for delay in (0.0, 0.3):
         proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 env=env, text=True)
         assert proc.stderr is not None and proc.stderr.readline() == "ready\n"
@@ -368,9 +383,16 @@ def test_ctrl_c_exits_130_with_no_traceback_and_no_output(tmp_path):
         proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=60)
         assert proc.returncode == 130, (delay, proc.returncode, stderr)
-        assert stderr.endswith("Aborted!\n") and "Traceback" not in stderr, stderr
+        assert stderr == "\nAborted!\n", stderr
         assert stdout == ""
-        assert sorted(p.name for p in tmp_path.iterdir()) == ["in"]
+        left = {p.name for p in tmp_path.iterdir()} - {"in"}
+        assert left <= {"out", "p.ply"}, left  # no temporary
+        if "p.ply" in left:  # written after the model
+            assert "out" in left
+        if "out" in left:
+            assert _model_complete(out, points)
+            shutil.rmtree(out)
+        (tmp_path / "p.ply").unlink(missing_ok=True)
 
 
 # ------------------------------------------------------------------------------ more refusals

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextvars
 import os
 import threading
+import time
 from collections.abc import Callable, Sequence
 from queue import SimpleQueue
 from typing import Any, TypeVar
@@ -41,7 +42,8 @@ def on_threads(fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
     :class:`_Pool`), each item in a copy of the caller's context (the progress shown,
     :mod:`lcfact.progress`); the first exception an item raises is raised here, once every
     thread has stopped. One item runs inline. Plain threads: ``concurrent.futures`` costs a
-    small run 10 ms to import."""
+    small run 10 ms to import. An item that forks ends the child with ``os._exit``: the
+    child has none of the threads this call waits for."""
     if len(items) <= 1:
         return [fn(x) for x in items]
     contexts = [contextvars.copy_context() for _ in items]  # of this thread
@@ -62,14 +64,17 @@ def on_threads(fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
                 failed.append(e)
 
     helpers = min(workers(), len(items)) - 1
-    pool = _Pool.take(helpers)
-    if pool is not None:
-        try:
+    pool = None
+    try:
+        pool = _Pool.take(helpers)
+        if pool is not None:
             pool.run(work, helpers)
-        except BaseException as e:  # interrupted while waiting: the helpers stop
-            failed.append(e)
-            raise
-    else:  # the kept threads are busy (a call from another thread, or from an item)
+    except BaseException as e:  # interrupted: the helpers stop after their items
+        failed.append(e)
+        if pool is not None:
+            pool.retire()
+        raise
+    if pool is None:  # the kept threads are busy (a call from another thread, or an item)
         threads = [threading.Thread(target=work) for _ in range(helpers)]
         for t in threads:
             t.start()
@@ -98,10 +103,15 @@ class _Pool:
         self.jobs: list[SimpleQueue[Callable[[], None] | None]] = [
             SimpleQueue() for _ in range(size)]
         self.done: SimpleQueue[None] = SimpleQueue()
+        self.owner: int | None = None  # the thread of the call that has the pool
         self.threads = [threading.Thread(target=self._serve, args=(q,), daemon=True,
                                          name="lcfact-worker") for q in self.jobs]
-        for t in self.threads:
-            t.start()
+        try:
+            for t in self.threads:
+                t.start()
+        except BaseException:  # interrupted: those started stop
+            self._stop()
+            raise
 
     def _serve(self, jobs: SimpleQueue[Callable[[], None] | None]) -> None:
         while (job := jobs.get()) is not None:  # None: stop
@@ -127,27 +137,33 @@ class _Pool:
                 pool = cls._kept = _Pool(max(size, workers() - 1))
             if not pool.busy.acquire(blocking=False):
                 return None
+            pool.owner = threading.get_ident()
             return pool
 
     def run(self, work: Callable[[], None], helpers: int) -> None:
         """``work`` on ``helpers`` kept threads and on this one; then the pool is free."""
-        try:
-            for q in self.jobs[:helpers]:
-                q.put(work)
-            work()
-            for _ in range(helpers):
-                self.done.get()
-        except BaseException:  # interrupted: the threads stop after their jobs
-            with _Pool._making:
-                if _Pool._kept is self:
-                    _Pool._kept = None
-            self._stop()
-            raise
+        for q in self.jobs[:helpers]:
+            q.put(work)
+        work()
+        for _ in range(helpers):
+            self.done.get()
         with _Pool._making:
+            self.owner = None
             if _Pool._kept is self:
                 self.busy.release()
                 return
         self._stop()  # replaced while it worked
+
+    def retire(self) -> None:
+        """After an interrupted call, if this thread's call still has the pool: its threads
+        stop after their jobs, and the next call makes new ones."""
+        with _Pool._making:
+            if self.owner != threading.get_ident():
+                return
+            self.owner = None
+            if _Pool._kept is self:
+                _Pool._kept = None
+        self._stop()
 
     @classmethod
     def stop_idle(cls) -> None:
@@ -160,6 +176,12 @@ class _Pool:
         pool._stop()
         for t in pool.threads:
             t.join()
+            # join returns before the system's thread is gone, which Python 3.12 counts
+            task = f"/proc/self/task/{t.native_id}"
+            for _ in range(500):  # 50 ms at most
+                if not os.path.exists(task):
+                    break
+                time.sleep(1e-4)
 
     @classmethod
     def forget(cls) -> None:

@@ -15,7 +15,12 @@ STDIN = "-"
 def read_bytes(path: str | Path) -> bytes:
     """All bytes of a file or of standard input (``-``), with one-line errors."""
     if str(path) == STDIN:
-        return sys.stdin.buffer.read()
+        if sys.stdin is None:  # closed when Python started (``<&-``)
+            raise InputError(path, "standard input is closed")
+        try:
+            return sys.stdin.buffer.read()
+        except OSError as exc:
+            raise InputError(path, f"cannot read: {exc.strerror or exc}") from None
     p = Path(path)
     try:
         return p.read_bytes()
