@@ -365,23 +365,30 @@ def test_ctrl_c_exits_130_with_no_traceback_and_no_partial_output(tmp_path):
 
     model = write_model(tmp_path / "in", 300_000, "OPENCV", per_image=True, images=300)
     points = read_scene(str(model)).num_tracks
-    # the console script, saying "ready" once the command runs (click's handling around it)
-    entry = ("import sys; from lcfact import cli; invoke = cli._Group.invoke\n"
+    # the console script, saying "ready" once the command runs (lcfact's handling around it)
+    entry = ("import sys, click; from lcfact import cli; invoke = click.Group.invoke\n"
              "def ready(self, ctx):\n"
              "    print('ready', file=sys.stderr, flush=True)\n"
              "    return invoke(self, ctx)\n"
-             "cli._Group.invoke = ready; cli.main(sys.argv[1:])")
+             "click.Group.invoke = ready; cli.main(sys.argv[1:])")
     out = tmp_path / "out"
     command = [sys.executable, "-c", entry, "triangulate", str(model), "--refine",
                "--output", str(out), "--ply", str(tmp_path / "p.ply"), "--json"]
     env = {**os.environ, "LCFACT_NO_JIT": "1"}
     for delay in (0.0, 0.3):
-        proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                env=env, text=True)
-        assert proc.stderr is not None and proc.stderr.readline() == "ready\n"
-        time.sleep(delay)
-        proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=60)
+        for _ in range(3):
+            proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    env=env, text=True)
+            assert proc.stderr is not None and proc.stderr.readline() == "ready\n"
+            time.sleep(delay)
+            proc.send_signal(signal.SIGINT)
+            stdout, stderr = proc.communicate(timeout=60)
+            # CPython drops an interrupt that lands in a callback of its import machinery
+            # ("Exception ignored in ...", and the run goes on): about 1 in 100 at once
+            if not ("Exception ignored" in stderr and "KeyboardInterrupt" in stderr):
+                break
+            shutil.rmtree(out, ignore_errors=True)  # what that run wrote
+            (tmp_path / "p.ply").unlink(missing_ok=True)
         assert proc.returncode == 130, (delay, proc.returncode, stderr)
         assert stderr == "\nAborted!\n", stderr
         assert stdout == ""
